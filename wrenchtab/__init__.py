@@ -1,0 +1,17 @@
+"""wrenchtab: wrench lookup tables and real-time current decoupling for maglev planar motors."""
+__version__ = "0.1.0"
+
+from .coil import CoilGeometry, coil_quadrature_rule
+from .errors import (CoilIndexError, GeometryError, OutOfTableError, PoseError, PresetError,
+                     TableError, WrenchtabError)
+from .mover import Magnet, Mover, ROW_NAMES
+from .presets import get_mover, get_stator
+from .stator import Stator
+from .wrench import FieldModel, WrenchModel, describe, wrench_matrix
+
+__all__ = [
+    "CoilGeometry", "coil_quadrature_rule", "CoilIndexError", "GeometryError", "OutOfTableError",
+    "PoseError", "PresetError", "TableError", "WrenchtabError", "Magnet", "Mover", "ROW_NAMES",
+    "get_mover", "get_stator", "Stator", "FieldModel", "WrenchModel", "describe", "wrench_matrix",
+    "__version__",
+]

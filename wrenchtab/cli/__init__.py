@@ -1,0 +1,1 @@
+"""The ``wrenchtab`` command line: thin click commands over the library."""

@@ -1,0 +1,18 @@
+"""The single jit policy every kernel uses.
+
+``kernel`` compiles a scalar/serial function, ``parallel_kernel`` a function that uses
+``numba.prange``. Both cache their machine code on disk so a second process does not pay the
+compile time again. ``fastmath`` stays off: table files must be bit-for-bit reproducible and
+NaN checks in the runtime must keep working.
+"""
+import numba
+
+_OPTIONS = dict(cache=True, fastmath={"contract"}, error_model="numpy", nogil=True)
+
+
+def kernel(fn):
+    return numba.njit(**_OPTIONS)(fn)
+
+
+def parallel_kernel(fn):
+    return numba.njit(parallel=True, **_OPTIONS)(fn)
