@@ -1,0 +1,1 @@
+"""wrenchtab benchmark suite: ``python -m benchmarks [--quick] [SECTION ...]``."""

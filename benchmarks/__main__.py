@@ -1,0 +1,44 @@
+"""Run the benchmark suite: ``python -m benchmarks [--quick] [--write] [SECTION ...]``.
+
+Every section times wrenchtab against a baseline side by side in the same process and prints
+medians and ratios. ``--quick`` is small enough for CI (so no section rots); ``--write``
+records the run in benchmarks/RESULTS.md.
+"""
+import argparse
+import datetime
+import sys
+from pathlib import Path
+
+from . import bench_wrench
+from .common import machine, table
+
+SECTIONS = {"wrench": bench_wrench.run}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
+    ap.add_argument("sections", nargs="*", choices=[[]] + sorted(SECTIONS), metavar="SECTION",
+                    help=f"sections to run (default: all): {', '.join(sorted(SECTIONS))}")
+    ap.add_argument("--quick", action="store_true", help="small sizes, for CI")
+    ap.add_argument("--write", action="store_true", help="append the results to benchmarks/RESULTS.md")
+    args = ap.parse_args(argv)
+    names = args.sections or sorted(SECTIONS)
+    stamp = datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds")
+    cmd = "python -m benchmarks " + " ".join(sys.argv[1:] if argv is None else argv)
+    lines = [f"## {stamp}", "", f"- machine: {machine()}", f"- command: `{cmd.strip()}`", ""]
+    for name in names:
+        res = SECTIONS[name](quick=args.quick)
+        block = [f"### {res['title']}", "", table(res["rows"], res["header"]), ""]
+        if res.get("notes"):
+            block += [res["notes"], ""]
+        print("\n".join(block), flush=True)
+        lines += block
+    if args.write:
+        path = Path(__file__).with_name("RESULTS.md")
+        head = path.read_text() if path.exists() else "# Benchmark results\n\n"
+        path.write_text(head.rstrip() + "\n\n" + "\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
