@@ -88,12 +88,17 @@ class WrenchModel:
         self.arrays = pack_mover(self.mover, self.model.field, self.model.nodes_per_face)
         self.rule = coil_quadrature_rule(self.stator.coil, self.model.quadrature_order)
 
-    def compute(self, poses, coil_xyz):
-        """Unvalidated batch: poses (P, 6), coil_xyz (P or 1, C, 3) -> K (P, 6, C)."""
+    def compute(self, poses, coil_xyz, serial=False):
+        """Unvalidated batch: poses (P, 6), coil_xyz (P or 1, C, 3) -> K (P, 6, C).
+
+        ``serial=True`` runs on the calling thread only (for callers that are threads themselves);
+        the result is the same bit for bit.
+        """
         poses = np.ascontiguousarray(poses, dtype=float)
         coil_xyz = np.ascontiguousarray(coil_xyz, dtype=float)
         out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
-        _fast.wrench_batch(poses, coil_xyz, self.rule[0], self.rule[1], *self.arrays, out)
+        fn = _fast.wrench_batch_serial if serial else _fast.wrench_batch
+        fn(poses, coil_xyz, self.rule[0], self.rule[1], *self.arrays, out)
         return out
 
     def check_clearance(self, poses):

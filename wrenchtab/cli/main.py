@@ -101,3 +101,92 @@ def wrench(mover, stator, pose, coils, as_json):
     click.echo("coil     " + " ".join(f"{i:>9d}" for i in idx))
     for name, row in zip(rows, K):
         click.echo(f"{name:<8} " + " ".join(f"{v:>9.4f}" for v in row))
+
+
+def _tqdm_progress(quiet):
+    def make(total, initial):
+        if quiet:
+            return None
+        from tqdm import tqdm
+        return tqdm(total=total, initial=initial, unit="pose", unit_scale=True, dynamic_ncols=True,
+                    desc="build", disable=None, file=sys.stderr)
+    return make
+
+
+@main.command()
+@click.option("--mover", default=None, metavar="NAME",
+              help="Build the shipped spec tables/NAME.toml (single_disc, four_disc).")
+@click.option("--spec", "spec_path", default=None, type=click.Path(dir_okay=False), metavar="FILE",
+              help="Build any other TOML table spec.")
+@click.option("--out", default=None, type=click.Path(dir_okay=False), metavar="PATH",
+              help="Output HDF5 file.  [default: tables/<name>.h5]")
+@click.option("--jobs", "-j", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Parallel workers across chunks (joblib).")
+@click.option("--backend", default="processes", show_default=True,
+              type=click.Choice(["processes", "threads", "dask"]),
+              help="How workers run when --jobs > 1; dask runs them on a dask.distributed cluster.")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler address (tcp://host:port); default: a local cluster of --jobs workers.")
+@click.option("--threads", default=None, type=click.IntRange(min=1),
+              help="Numba threads per worker.  [default: cores / jobs]")
+@click.option("--chunk-size", default=None, type=click.IntRange(min=1),
+              help="Poses per chunk, the unit of parallel work and of resumption.  [default: 256]")
+@click.option("--resume", is_flag=True, help="Continue an interrupted build, computing only what is missing.")
+@click.option("--force", is_flag=True, help="Overwrite an existing table or interrupted build.")
+@click.option("--dtype", default=None, type=click.Choice(["float64", "float32"]),
+              help="Storage type of K.  [default: the spec's, float64]")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar or summary (for scripts).")
+def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, resume, force, dtype, quiet):
+    """Build a wrench lookup table (HDF5) over the first quadrant of the active coil array.
+
+    Interrupt it at any time (Ctrl-C): finished chunks are kept, and the same command with
+    --resume computes only what is missing. The output file appears only when complete.
+    """
+    from ..builder import build as _build, resolve_spec
+    spec = resolve_spec(mover, spec_path, dtype)
+    if not quiet:
+        click.echo(f"building {spec.name}: {spec.n_poses:,} poses x {spec.n_coils} coils, axes "
+                   + " x ".join(f"{a.name}[{a.size}]" for a in spec.axes), err=True)
+    try:
+        res = _build(spec, out, jobs=jobs, backend=backend, scheduler=scheduler, resume=resume,
+                     force=force, chunk_size=chunk_size, threads=threads,
+                     progress=_tqdm_progress(quiet), log=(lambda m: None) if quiet else
+                     (lambda m: click.echo(m, err=True)))
+    except KeyboardInterrupt:
+        click.echo("\ninterrupted: finished chunks are kept; run the same command with --resume "
+                   "to continue", err=True)
+        sys.exit(130)
+    if not quiet:
+        rate = res["computed_poses"] / res["compute_seconds"] if res.get("compute_seconds") else 0.0
+        click.echo(f"wrote {res['path']}: {res['n_poses']:,} poses ({res.get('n_invalid', 0):,} "
+                   f"physically impossible, marked in 'valid'), computed {res['computed_poses']:,} in "
+                   f"{res['seconds']:.1f} s ({rate:,.0f} poses/s)", err=True)
+
+
+@main.command()
+@click.argument("path", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@click.option("--no-verify", is_flag=True, help="Skip the checksum (faster on big files).")
+def info(path, as_json, no_verify):
+    """What a table file holds: axes, size, completeness, checksum and how it was built."""
+    from ..tablefile import describe_file
+    d = describe_file(path, verify=not no_verify)
+    if as_json:
+        click.echo(json.dumps(d, indent=2))
+        return
+    click.echo(f"{d['path']}: {d['format']} v{d['format_version']}, table {d['name']!r}, "
+               f"complete, checksum {d['checksum']}")
+    click.echo(f"  built {d['created']} by wrenchtab {d['wrenchtab_version']}; mover "
+               f"{d['description']['mover']['name']}, stator {d['description']['stator']['name']}, "
+               f"field {d['description']['model']['field']}, quadrature "
+               f"{d['description']['model']['quadrature_order']}")
+    for name, a in d["axes"].items():
+        click.echo(f"  {name:<5} {a['size']:>3} values {a['min']:.6g} .. {a['max']:.6g} {a['units']}")
+    click.echo(f"  K {d['shape']} {d['dtype']}: {d['n_poses']:,} poses, {d['size_bytes'] / 2**20:.1f} MiB "
+               f"(file {d['file_bytes'] / 2**20:.1f} MiB)")
+    click.echo(f"  {d['n_invalid']:,} poses physically impossible (a magnet below the coil top), marked "
+               "0 in 'valid'")
+
+
+if __name__ == "__main__":
+    main()

@@ -2,12 +2,13 @@
 
 ``kernel`` compiles a scalar/serial function, ``parallel_kernel`` a function that uses
 ``numba.prange``. Both cache their machine code on disk so a second process does not pay the
-compile time again. ``fastmath`` stays off: table files must be bit-for-bit reproducible and
-NaN checks in the runtime must keep working.
+compile time again. ``fastmath`` stays off (not even FMA contraction, which may differ between the serial and the
+parallel compile of one kernel): table files must be bit-for-bit reproducible whatever the
+backend, and NaN checks in the runtime must keep working.
 """
 import numba
 
-_OPTIONS = dict(cache=True, fastmath={"contract"}, error_model="numpy", nogil=True)
+_OPTIONS = dict(cache=True, fastmath=False, error_model="numpy", nogil=True)
 
 
 def kernel(fn):

@@ -133,6 +133,24 @@ def coil_wrench(pose, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, reman
     out6[5] = R[2, 0] * tx + R[2, 1] * ty + R[2, 2] * tz
 
 
+@kernel
+def pose_wrench(p, poses, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, remanence,
+                verts, signs, nvert, mpole, out):
+    """``out[p]`` = K at ``poses[p]`` (see ``wrench_batch``); allocates its own scratch."""
+    R = np.empty((3, 3))
+    work = np.empty((SCRATCH_ROWS, BLOCK))
+    idx = np.empty(BLOCK, dtype=np.int64)
+    w = np.empty(6)
+    i = np.int64(p)  # prange hands out unsigned indices
+    rotation_xyz(poses[i, 3], poses[i, 4], poses[i, 5], R)
+    cp = i * np.int64(coil_xyz.shape[0] != 1)
+    for c in range(coil_xyz.shape[1]):
+        coil_wrench(poses[i], coil_xyz[cp, c], rule_pts, rule_j, kind, center, rot, dims,
+                    remanence, verts, signs, nvert, mpole, R, work, idx, w)
+        for k in range(6):
+            out[i, k, c] = w[k]
+
+
 @parallel_kernel
 def wrench_batch(poses, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, remanence,
                  verts, signs, nvert, mpole, out):
@@ -140,20 +158,17 @@ def wrench_batch(poses, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, rem
 
     poses (P, 6) m/rad; coil_xyz (P, C, 3) or (1, C, 3) coil top-centre positions (m) per pose
     (a leading 1 broadcasts one coil set to every pose); out (P, 6, C). Parallel over poses;
-    each pose's result depends only on that pose, never on how the batch was cut.
+    each pose's result depends only on that pose, never on how the batch was cut or run.
     """
-    n_pose = poses.shape[0]
-    n_coil = coil_xyz.shape[1]
-    stride = 0 if coil_xyz.shape[0] == 1 else 1
-    for p in prange(n_pose):
-        R = np.empty((3, 3))
-        work = np.empty((SCRATCH_ROWS, BLOCK))
-        idx = np.empty(BLOCK, dtype=np.int64)
-        w = np.empty(6)
-        rotation_xyz(poses[p, 3], poses[p, 4], poses[p, 5], R)
-        cp = p * stride
-        for c in range(n_coil):
-            coil_wrench(poses[p], coil_xyz[cp, c], rule_pts, rule_j, kind, center, rot, dims,
-                        remanence, verts, signs, nvert, mpole, R, work, idx, w)
-            for k in range(6):
-                out[p, k, c] = w[k]
+    for p in prange(poses.shape[0]):
+        pose_wrench(p, poses, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, remanence,
+                    verts, signs, nvert, mpole, out)
+
+
+@kernel
+def wrench_batch_serial(poses, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, remanence,
+                        verts, signs, nvert, mpole, out):
+    """``wrench_batch`` on the calling thread only (for callers that are threads themselves)."""
+    for p in range(poses.shape[0]):
+        pose_wrench(p, poses, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, remanence,
+                    verts, signs, nvert, mpole, out)

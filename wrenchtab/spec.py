@@ -1,0 +1,206 @@
+"""Declarative table specs (TOML): what grid of Q1 poses a table holds and how K is computed.
+
+A spec names the mover, the stator, the active-array size, the field model and the grid axes
+x, y, z, roll, pitch (and yaw for a mover with a yaw axis), each as start / stop / step in the
+units written in the file (``m`` or ``mm`` for x, y, z; ``rad`` or ``deg`` for angles).
+Everything is checked before any work starts.
+"""
+from dataclasses import dataclass
+import hashlib
+import json
+import math
+from pathlib import Path
+import tomllib
+
+import numpy as np
+
+from .errors import PresetError, TableError, WrenchtabError
+from .presets import get_mover, get_stator
+from .stator import Stator
+from .wrench import FieldModel
+
+LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
+ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180}
+AXES_5 = ("x", "y", "z", "roll", "pitch")
+AXES_6 = AXES_5 + ("yaw",)
+DTYPES = ("float64", "float32")
+
+
+def shipped_spec_dirs():
+    """Where ``--mover NAME`` looks for ``NAME.toml``: ./tables, then the repository's tables/."""
+    return [Path.cwd() / "tables", Path(__file__).resolve().parent.parent / "tables"]
+
+
+def find_shipped_spec(name):
+    for d in shipped_spec_dirs():
+        p = d / f"{name}.toml"
+        if p.is_file():
+            return p
+    raise TableError(f"no shipped table spec for mover {name!r} (looked for {name}.toml in "
+                     f"{', '.join(str(d) for d in shipped_spec_dirs())}); pass --spec FILE")
+
+
+@dataclass(frozen=True, eq=False)
+class Axis:
+    name: str
+    values: np.ndarray  # SI (m or rad)
+    units: str          # SI units of ``values``
+    source: dict        # as written in the spec
+
+    @property
+    def size(self):
+        return len(self.values)
+
+
+def _axis(name, d, where):
+    if not isinstance(d, dict):
+        raise TableError(f"{where}: axis {name!r} must be a table with start, stop, step, units")
+    missing = [k for k in ("start", "stop", "step", "units") if k not in d]
+    if missing:
+        raise TableError(f"{where}: axis {name!r} has no {', '.join(missing)}; expected start, stop, step, units")
+    angular = name in ("roll", "pitch", "yaw")
+    units = ANGLE_UNITS if angular else LENGTH_UNITS
+    if d["units"] not in units:
+        raise TableError(f"{where}: axis {name!r} units = {d['units']!r}; expected one of {sorted(units)}")
+    try:
+        start, stop, step = (float(d[k]) for k in ("start", "stop", "step"))
+    except (TypeError, ValueError):
+        raise TableError(f"{where}: axis {name!r} start/stop/step must be numbers") from None
+    if not all(map(math.isfinite, (start, stop, step))):
+        raise TableError(f"{where}: axis {name!r} start/stop/step must be finite")
+    if stop == start:
+        raw = np.array([start])
+    else:
+        if step <= 0 or stop < start:
+            raise TableError(f"{where}: axis {name!r} has start = {start}, stop = {stop}, step = {step}; "
+                             "expected start < stop and step > 0 (or start = stop)")
+        n = (stop - start) / step
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise TableError(f"{where}: axis {name!r}: (stop - start) / step = {n:.6g} is not a whole "
+                             f"number; expected stop = start + k * step")
+        raw = start + step * np.arange(round(n) + 1)
+        raw[-1] = stop
+    return Axis(name, raw * units[d["units"]], "rad" if angular else "m", dict(d))
+
+
+@dataclass(frozen=True, eq=False)
+class TableSpec:
+    """A validated table spec. ``axes`` in table order; values in SI."""
+
+    name: str
+    mover: object
+    stator: Stator
+    model: FieldModel
+    axes: tuple
+    dtype: str
+    source: dict  # the spec as read (JSON-able)
+
+    @property
+    def shape(self):
+        return tuple(a.size for a in self.axes)
+
+    @property
+    def n_poses(self):
+        return int(np.prod(self.shape))
+
+    @property
+    def n_coils(self):
+        return self.stator.array_size ** 2
+
+    def canonical(self):
+        """The spec as canonical JSON text (sorted keys): what the file stores and hashes."""
+        return json.dumps(self.source, sort_keys=True, separators=(",", ":"))
+
+    def digest(self):
+        return hashlib.sha256(self.canonical().encode()).hexdigest()
+
+    def local_coil_centers(self):
+        """(n_coils, 3) centres of the active array's coils relative to its centre (m), row-major
+        from the top-left coil: the columns of the table's K."""
+        n = self.stator.array_size
+        off = (np.arange(n) - 0.5 * (n - 1)) * self.stator.pitch
+        xx, yy = np.meshgrid(off, off[::-1])
+        return np.column_stack([xx.ravel(), yy.ravel(), np.zeros(n * n)])
+
+    def poses(self, start, stop):
+        """Grid poses with flat (C-order) indices start .. stop-1, shape (stop - start, 6)."""
+        flat = np.arange(start, stop)
+        idx = np.unravel_index(flat, self.shape)
+        out = np.zeros((len(flat), 6))
+        for k, a in enumerate(self.axes):
+            out[:, k] = a.values[idx[k]]
+        return out
+
+
+def spec_from_dict(d, where="spec", dtype=None):
+    """Validate a spec dict (as read from TOML) into a TableSpec."""
+    if not isinstance(d, dict):
+        raise TableError(f"{where}: expected a table of fields")
+    for k in ("name", "mover", "stator", "axes"):
+        if k not in d:
+            raise TableError(f"{where} has no field {k!r}; expected name, mover, stator, axes "
+                             "(see tables/four_disc.toml)")
+    src = json.loads(json.dumps(d))  # plain JSON types
+    try:
+        mover = get_mover(d["mover"])
+        stator = get_stator(d["stator"])
+    except PresetError as exc:
+        raise TableError(f"{where}: {exc}") from None
+    n = d.get("array_size", stator.array_size)
+    if not (isinstance(n, int) and 1 <= n <= min(stator.n_columns, stator.n_rows)):
+        raise TableError(f"{where}: array_size = {n!r}; expected an integer in 1 .. "
+                         f"{min(stator.n_columns, stator.n_rows)}")
+    stator = Stator(stator.name, stator.n_columns, stator.n_rows, stator.pitch, stator.coil, n)
+    m = d.get("model", {})
+    try:
+        model = FieldModel(m.get("field", "exact"), m.get("nodes_per_face"),
+                           tuple(m.get("quadrature_order", FieldModel().quadrature_order)))
+    except (WrenchtabError, TypeError) as exc:
+        raise TableError(f"{where}: model: {exc}") from None
+    dt = dtype or d.get("dtype", "float64")
+    if dt not in DTYPES:
+        raise TableError(f"{where}: dtype = {dt!r}; expected one of {list(DTYPES)}")
+    src["dtype"] = dt
+    src["model"] = model.describe()
+    src["array_size"] = n
+    names = AXES_6 if mover.yaw_period is not None else AXES_5
+    axes_d = d["axes"]
+    if not isinstance(axes_d, dict):
+        raise TableError(f"{where}: axes must be a table of axis tables")
+    missing = [a for a in names if a not in axes_d]
+    if missing:
+        raise TableError(f"{where}: missing axes {missing}; a {len(names)}-D table of "
+                         f"{mover.name!r} needs {list(names)}")
+    extra = sorted(set(axes_d) - set(names))
+    if extra:
+        why = (" (mover %r has no yaw axis)" % mover.name) if "yaw" in extra else ""
+        raise TableError(f"{where}: unexpected axes {extra}{why}; expected {list(names)}")
+    axes = tuple(_axis(a, axes_d[a], where) for a in names)
+    x, y = axes[0].values, axes[1].values
+    if x.min() < 0 or y.min() < 0:
+        raise TableError(f"{where}: x and y must cover the first quadrant (>= 0); got x from "
+                         f"{x.min()} m, y from {y.min()} m")
+    half = 0.5 * stator.pitch
+    if x.max() < half or y.max() < half:
+        raise TableError(f"{where}: x and y must reach at least half the pitch ({half} m) so that "
+                         f"every pose maps into the table; got x up to {x.max()} m, y up to {y.max()} m")
+    if "yaw" in names:
+        yaw = axes[5].values
+        if not (math.isclose(yaw[0], 0.0, abs_tol=1e-12)
+                and math.isclose(yaw[-1] - yaw[0], mover.yaw_period, rel_tol=1e-9)):
+            raise TableError(f"{where}: yaw axis must span one symmetry period of {mover.name!r}, "
+                             f"0 .. {mover.yaw_period:.6g} rad; got {yaw[0]:.6g} .. {yaw[-1]:.6g} rad")
+    if axes[2].values.min() <= 0:
+        raise TableError(f"{where}: z must be above the coil top (> 0); got z from {axes[2].values.min()} m")
+    return TableSpec(str(d["name"]), mover, stator, model, axes, dt, src)
+
+
+def load_spec(path, dtype=None):
+    p = Path(path)
+    if not p.is_file():
+        raise TableError(f"spec file {str(path)!r} does not exist; expected a TOML table spec")
+    try:
+        d = tomllib.loads(p.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise TableError(f"spec file {str(path)!r} is not valid TOML: {exc}") from None
+    return spec_from_dict(d, str(path), dtype)

@@ -1,0 +1,173 @@
+"""The table file, HDF5 format ``wrenchtab-table`` version 1 (documented in docs/table-format.md).
+
+Writing is deterministic: the same spec gives the same bytes however the build was chunked or
+run (set ``SOURCE_DATE_EPOCH`` to fix the creation time as well). Reading verifies the format,
+the version, the completion mark and the checksums, and says what to do when one fails.
+"""
+import datetime
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from . import __version__
+from .errors import TableError
+from .mover import ROW_NAMES
+
+FORMAT = "wrenchtab-table"
+FORMAT_VERSION = 1
+ROW_UNITS = ("N/A", "N/A", "N/A", "N m/A", "N m/A", "N m/A")
+
+
+def creation_time():
+    """ISO 8601 with zone; ``SOURCE_DATE_EPOCH`` (reproducible builds) overrides the clock."""
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch is not None:
+        t = datetime.datetime.fromtimestamp(int(epoch), datetime.timezone.utc)
+    else:
+        t = datetime.datetime.now(datetime.timezone.utc)
+    return t.isoformat(timespec="seconds")
+
+
+def sha256_of(dataset):
+    """sha256 of a dataset's values as little-endian C-order bytes, read one first-axis slab at a time."""
+    h = hashlib.sha256()
+    le = dataset.dtype.newbyteorder("<")
+    for i in range(dataset.shape[0]):
+        h.update(np.ascontiguousarray(dataset[i], dtype=le).tobytes())
+    return h.hexdigest()
+
+
+def write_table(path, spec, description, read_chunk, n_chunks, chunk_size, clearance):
+    """Write a complete table file at ``path``.
+
+    ``read_chunk(k)`` returns chunk k's K (poses k * chunk_size ..., in flat C order over the grid
+    axes), shape (poses, 6, n_coils), float64. K is a contiguous little-endian dataset: its storage
+    is allocated up front and the chunks are written straight into it in order, one at a time, so
+    memory stays bounded by the chunk size whatever the table's size.
+    """
+    shape = spec.shape
+    dtype = np.dtype(spec.dtype).newbyteorder("<")
+    with h5py.File(path, "w", track_order=True) as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["wrenchtab_version"] = __version__
+        f.attrs["created"] = creation_time()
+        f.attrs["name"] = spec.name
+        f.attrs["spec"] = spec.canonical()
+        f.attrs["description"] = json.dumps(description, sort_keys=True)
+        f.attrs["axes"] = json.dumps([a.name for a in spec.axes])
+        f.attrs["array_size"] = spec.stator.array_size
+        f.attrs["controlled_rows"] = json.dumps(list(spec.mover.controlled_rows))
+        f.attrs["yaw_period_rad"] = json.dumps(spec.mover.yaw_period)
+        f.attrs["complete"] = False
+        g = f.create_group("axes", track_order=True)
+        for a in spec.axes:
+            d = g.create_dataset(a.name, data=a.values, track_times=False)
+            d.attrs["units"] = a.units
+            d.make_scale(a.name)
+        cc = f.create_dataset("coil_centers", data=spec.local_coil_centers(), track_times=False)
+        cc.attrs["units"] = "m"
+        cc.attrs["description"] = ("coil top-centre positions relative to the active array centre, "
+                                   "in the order of K's last axis")
+        K = f.create_dataset("K", shape=shape + (6, spec.n_coils), dtype=dtype, track_times=False,
+                             fillvalue=0.0)
+        K[(0,) * K.ndim] = 0.0  # allocate the contiguous storage now
+        K.attrs["units"] = json.dumps(ROW_UNITS)
+        K.attrs["row_names"] = json.dumps(ROW_NAMES)
+        K.attrs["layout"] = ("C order [" + ", ".join(a.name for a in spec.axes) +
+                             ", row, coil]: wrench per ampere of each active coil at each grid pose "
+                             "(relative to the active array centre), system frame, torque about the "
+                             "mover origin")
+        K.attrs["sha256"] = "0" * 64
+        valid = (clearance >= 0).astype(np.uint8).reshape(shape)
+        v = f.create_dataset("valid", data=valid, track_times=False)
+        v.attrs["description"] = ("1 where the mover is physically possible (every magnet point at "
+                                  "or above the coil top z = 0), 0 where a magnet would cut into "
+                                  "the coils; K is computed there too (the field continues smoothly)")
+        c = f.create_dataset("clearance", data=clearance.reshape(shape), track_times=False)
+        c.attrs["units"] = "m"
+        c.attrs["description"] = "height of the mover's lowest magnet point above the coil top"
+        for i, a in enumerate(spec.axes):
+            K.dims[i].attach_scale(g[a.name])
+            v.dims[i].attach_scale(g[a.name])
+            c.dims[i].attach_scale(g[a.name])
+        v.attrs["sha256"] = sha256_of(v)
+        f.attrs["n_invalid"] = int(valid.size - valid.sum())
+        offset = K.id.get_offset()
+    h = hashlib.sha256()
+    with open(path, "r+b") as raw:
+        raw.seek(offset)
+        for k in range(n_chunks):
+            block = np.ascontiguousarray(read_chunk(k), dtype=np.float64).astype(dtype).tobytes()
+            h.update(block)
+            raw.write(block)
+        raw.flush()
+        os.fsync(raw.fileno())
+    with h5py.File(path, "r+") as f:
+        f["K"].attrs["sha256"] = h.hexdigest()
+        f.attrs["complete"] = True  # written last
+
+
+def describe_file(path, verify=True):
+    """Open ``path`` read-only, check it, and return its metadata as a dict (no K)."""
+    p = Path(path)
+    if not p.exists():
+        raise TableError(f"table file {str(path)!r} does not exist; build one with `wrenchtab build`")
+    try:
+        f = h5py.File(p, "r")
+    except OSError as exc:
+        raise TableError(f"{str(path)!r} is not a readable HDF5 file ({exc}); it may be truncated or "
+                         "corrupt: rebuild it with `wrenchtab build --force`") from None
+    with f:
+        fmt = f.attrs.get("format")
+        if fmt != FORMAT:
+            raise TableError(f"{str(path)!r} is not a wrenchtab table (format = {fmt!r}); expected "
+                             f"{FORMAT!r}")
+        ver = int(f.attrs.get("format_version", -1))
+        if ver != FORMAT_VERSION:
+            hint = ("upgrade wrenchtab" if ver > FORMAT_VERSION else "rebuild it with this wrenchtab")
+            raise TableError(f"{str(path)!r} has table format version {ver}; this wrenchtab reads "
+                             f"version {FORMAT_VERSION}: {hint}")
+        if not bool(f.attrs.get("complete", False)):
+            raise TableError(f"{str(path)!r} is incomplete (no completion mark); finish it with "
+                             "`wrenchtab build --resume` or rebuild with --force")
+        try:
+            K = f["K"]
+            info = {
+                "path": str(p),
+                "format": FORMAT,
+                "format_version": ver,
+                "wrenchtab_version": str(f.attrs["wrenchtab_version"]),
+                "created": str(f.attrs["created"]),
+                "name": str(f.attrs["name"]),
+                "spec": json.loads(f.attrs["spec"]),
+                "description": json.loads(f.attrs["description"]),
+                "axes": {a: {"units": str(f["axes"][a].attrs["units"]), "size": int(f["axes"][a].size),
+                             "min": float(f["axes"][a][0]), "max": float(f["axes"][a][-1])}
+                         for a in json.loads(f.attrs["axes"])},
+                "shape": list(K.shape),
+                "dtype": str(K.dtype.newbyteorder("=")),
+                "size_bytes": int(K.size * K.dtype.itemsize),
+                "file_bytes": p.stat().st_size,
+                "n_poses": int(np.prod(K.shape[:-2])),
+                "n_invalid": int(f.attrs["n_invalid"]),
+                "complete": True,
+                "K_sha256": str(K.attrs["sha256"]),
+            }
+            if verify:
+                ok = sha256_of(K) == info["K_sha256"] and sha256_of(f["valid"]) == str(f["valid"].attrs["sha256"])
+                info["checksum"] = "ok" if ok else "MISMATCH"
+                if not ok:
+                    raise TableError(f"{str(path)!r} fails its checksum: the data are corrupt; rebuild it "
+                                     "with `wrenchtab build --force`")
+            else:
+                info["checksum"] = "not checked"
+        except (KeyError, OSError, ValueError) as exc:
+            if isinstance(exc, TableError):
+                raise
+            raise TableError(f"{str(path)!r} is damaged ({exc}); rebuild it with `wrenchtab build --force`") from None
+    return info
