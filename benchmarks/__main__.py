@@ -9,10 +9,10 @@ import datetime
 import sys
 from pathlib import Path
 
-from . import bench_wrench
+from . import bench_build, bench_wrench
 from .common import machine, table
 
-SECTIONS = {"wrench": bench_wrench.run}
+SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run}
 
 
 def main(argv=None):

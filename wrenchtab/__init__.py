@@ -6,6 +6,7 @@ from .errors import (CoilIndexError, GeometryError, OutOfTableError, PoseError, 
                      TableError, WrenchtabError)
 from .mover import Magnet, Mover, ROW_NAMES
 from .presets import get_mover, get_stator
+from .runtime import Decoupling, Table, decouple, load
 from .stator import Stator
 from .wrench import FieldModel, WrenchModel, describe, wrench_matrix
 
@@ -13,5 +14,5 @@ __all__ = [
     "CoilGeometry", "coil_quadrature_rule", "CoilIndexError", "GeometryError", "OutOfTableError",
     "PoseError", "PresetError", "TableError", "WrenchtabError", "Magnet", "Mover", "ROW_NAMES",
     "get_mover", "get_stator", "Stator", "FieldModel", "WrenchModel", "describe", "wrench_matrix",
-    "__version__",
+    "Decoupling", "Table", "decouple", "load", "__version__",
 ]

@@ -188,5 +188,36 @@ def info(path, as_json, no_verify):
                "0 in 'valid'")
 
 
+@main.command()
+@click.argument("path", type=click.Path(dir_okay=False))
+@click.option("--pose", required=True, metavar="x,y,z,roll,pitch,yaw",
+              help="Mover pose: x, y, z in m and roll, pitch, yaw in rad.")
+@click.option("--wrench", "wrench_", default=None, metavar="Fx,Fy,...",
+              help="Desired wrench (N, N m) on the controlled rows (or all six): also print the currents.")
+@click.option("--clamp", is_flag=True, help="Clamp x, y, z, roll, pitch into the table instead of failing.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
+def decouple(path, pose, wrench_, clamp, as_json):
+    """Active coils, K and K+ at a pose from a table file (and the currents for a wrench)."""
+    from ..runtime import load
+    p = _floats(pose, 6, "--pose")
+    tbl = load(path)
+    d = tbl.decouple(p, clamp=clamp)
+    out = {"pose": p, "coils": d.coils.tolist(), "rows": list(d.rows), "K": d.K.tolist(),
+           "K_pinv": d.K_pinv.tolist()}
+    if wrench_ is not None:
+        w = [float(v) for v in wrench_.split(",")] if wrench_ else []
+        out["wrench"] = w
+        out["currents_A"] = d.currents(w).tolist()
+    if as_json:
+        click.echo(json.dumps(out))
+        return
+    click.echo("coils " + " ".join(str(c) for c in out["coils"]))
+    names = ("Fx N/A", "Fy N/A", "Fz N/A", "Tx Nm/A", "Ty Nm/A", "Tz Nm/A")
+    for name, row in zip(names, d.K):
+        click.echo(f"{name:<8} " + " ".join(f"{v:>9.4f}" for v in row))
+    if "currents_A" in out:
+        click.echo("currents A " + " ".join(f"{v:.4f}" for v in out["currents_A"]))
+
+
 if __name__ == "__main__":
     main()

@@ -1,0 +1,415 @@
+"""Real-time decoupling from a Q1 lookup table (paper Section 4.4, Steps 1-4, done exactly).
+
+One call per control cycle: pose -> active array -> equivalent Q1 pose (90-degree rotation of
+position *and* orientation, Euler angles re-extracted, yaw reduced by the mover's period) ->
+multilinear interpolation -> rows rotated back and columns remapped -> K+ = K^T (K K^T)^-1 by
+Cholesky. Nothing is allocated; problems are reported by the returned status code.
+
+The table travels in two arrays and each call's data in two more (few arguments keep the call
+from Python cheap): ``tf`` float64 = parameters (``F_*`` offsets below) followed by K
+(n_poses, 6 * n_coils) from offset ``ti[I_KOFF]``; ``ti`` int64 parameters (``I_*``); ``buf``
+float64 = pose in, then K and K+ out, then scratch (``B_*``); ``ibuf`` int64 = clamp flag in,
+status and coil indices out. ``wrenchtab.runtime`` builds them.
+"""
+import math
+
+import numpy as np
+
+from .jit import kernel
+
+# status codes (shared with the C decoupler)
+OK = 0
+ERR_NONFINITE = 1
+ERR_X_RANGE = 2
+ERR_Y_RANGE = 3
+ERR_Z_RANGE = 4
+ERR_ROLL_RANGE = 5
+ERR_PITCH_RANGE = 6
+ERR_IMPOSSIBLE = 7
+ERR_SINGULAR = 8
+
+# fp layout
+F_ORIGIN = 0       # 6 axis start values (SI)
+F_STEP = 6         # 6 axis steps (0 for a one-value axis)
+F_YAW_PERIOD = 12  # <= 0: the table has no yaw axis
+F_TOL = 13         # tolerance (fraction of a step) at the range ends
+F_GRIDS = 16       # x_grid (n_xg values) then y_grid (n_yg values), then per magnet 16 values
+MAG_STRIDE = 16    # centre (3), kernel-frame axes (9, row-major), half sizes (3), is_disc (1)
+
+# ip layout
+I_NDIM = 0
+I_NCOIL = 1
+I_ARRAY = 2
+I_NCOLUMNS = 3
+I_NXG = 4
+I_NYG = 5
+I_NROWS = 6
+I_NMAG = 7
+I_SIZE = 8        # 6 axis sizes
+I_STRIDE = 14     # 6 strides (in poses)
+I_ROWS = 20       # 6 controlled row indices (first I_NROWS used)
+I_KOFF = 26       # offset of K in tf
+I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant k
+
+# buf layout (n = n_coils): pose (6), K out (6 n), K+ out (n * 6), scratch
+B_POSE = 0
+B_K = 6
+
+
+def buf_size(n):
+    """Length of ``buf`` for n coils."""
+    return 6 + 18 * n + 24 + 114 + 6 * n + 128
+
+
+def ibuf_size(n):
+    return 2 + n
+
+
+@kernel
+def _nearest(grid, n, v):
+    best = 0
+    dist = abs(grid[0] - v)
+    for i in range(1, n):
+        d = abs(grid[i] - v)
+        if d < dist:
+            dist = d
+            best = i
+    return best
+
+
+@kernel
+def mover_clearance(pose, fp, ip):
+    """Height (m) of the mover's lowest magnet point above the coil top at ``pose``."""
+    cr = math.cos(pose[3])
+    sr = math.sin(pose[3])
+    cp = math.cos(pose[4])
+    sp = math.sin(pose[4])
+    cy = math.cos(pose[5])
+    sy = math.sin(pose[5])
+    r20 = -cr * sp * cy + sr * sy  # third row of R = Rx Ry Rz
+    r21 = cr * sp * sy + sr * cy
+    r22 = cr * cp
+    base = F_GRIDS + ip[I_NXG] + ip[I_NYG]
+    low = np.inf
+    for m in range(ip[I_NMAG]):
+        o = base + m * MAG_STRIDE
+        cz = r20 * fp[o] + r21 * fp[o + 1] + r22 * fp[o + 2]
+        a0 = r20 * fp[o + 3] + r21 * fp[o + 6] + r22 * fp[o + 9]    # z of the magnet's x axis
+        a1 = r20 * fp[o + 4] + r21 * fp[o + 7] + r22 * fp[o + 10]   # ... y axis
+        a2 = r20 * fp[o + 5] + r21 * fp[o + 8] + r22 * fp[o + 11]   # ... z axis
+        if fp[o + 15] > 0.5:  # disc: radius fp[o+12], half height fp[o+14]
+            depth = fp[o + 14] * abs(a2) + fp[o + 12] * math.sqrt(max(0.0, 1.0 - a2 * a2))
+        else:
+            depth = fp[o + 12] * abs(a0) + fp[o + 13] * abs(a1) + fp[o + 14] * abs(a2)
+        low = min(low, pose[2] + cz - depth)
+    return low
+
+
+@kernel
+def q1_pose(pose, fp, ip, q, info):
+    """Step 1-2: active array and the exact equivalent pose in Q1.
+
+    Writes q[0:6] = Q1 pose (x, y relative to the array centre), info[0] = first column,
+    info[1] = first row, info[2] = quadrant rotation k (S = Rz(-k * 90 deg)). Returns a status.
+    """
+    for k in range(6):
+        if not math.isfinite(pose[k]):
+            return ERR_NONFINITE
+    n_xg = ip[I_NXG]
+    n_yg = ip[I_NYG]
+    ix = _nearest(fp[F_GRIDS:], n_xg, pose[0])
+    iy = _nearest(fp[F_GRIDS + n_xg:], n_yg, pose[1])
+    dx = pose[0] - fp[F_GRIDS + ix]
+    dy = pose[1] - fp[F_GRIDS + n_xg + iy]
+    if dx >= 0.0 and dy >= 0.0:
+        k = 0
+        qx, qy = dx, dy
+    elif dx < 0.0 and dy >= 0.0:
+        k = 1
+        qx, qy = dy, -dx
+    elif dx < 0.0:
+        k = 2
+        qx, qy = -dx, -dy
+    else:
+        k = 3
+        qx, qy = -dy, dx
+    # orientation: R_Q1 = S R, S = Rz(-k 90 deg); re-extract x-y-z Euler angles
+    cr = math.cos(pose[3])
+    sr = math.sin(pose[3])
+    cp = math.cos(pose[4])
+    sp = math.sin(pose[4])
+    cy = math.cos(pose[5])
+    sy = math.sin(pose[5])
+    r00 = cp * cy
+    r01 = -cp * sy
+    r02 = sp
+    r10 = sr * sp * cy + cr * sy
+    r11 = -sr * sp * sy + cr * cy
+    r12 = -sr * cp
+    r22 = cr * cp
+    if k == 0:
+        s00, s01, s02, s12 = r00, r01, r02, r12
+    elif k == 1:   # S = [[0, 1], [-1, 0]]: rows (r1, -r0)
+        s00, s01, s02, s12 = r10, r11, r12, -r02
+    elif k == 2:   # S = -I in xy
+        s00, s01, s02, s12 = -r00, -r01, -r02, -r12
+    else:          # S = [[0, -1], [1, 0]]: rows (-r1, r0)
+        s00, s01, s02, s12 = -r10, -r11, -r12, r02
+    q[0] = qx
+    q[1] = qy
+    q[2] = pose[2]
+    q[3] = math.atan2(-s12, r22)
+    q[4] = math.asin(min(1.0, max(-1.0, s02)))
+    yaw = math.atan2(-s01, s00)
+    period = fp[F_YAW_PERIOD]
+    if period > 0.0:
+        yaw = yaw % period
+        if yaw >= period:  # rounding of the modulo
+            yaw -= period
+    else:
+        yaw = 0.0
+    q[5] = yaw
+    info[0] = ix
+    info[1] = iy
+    info[2] = k
+    return OK
+
+
+@kernel
+def _axis_index(fp, ip, d, v, clamp):
+    """Lower index and weight of value v on axis d; index -1 when out of range."""
+    n = ip[I_SIZE + d]
+    v0 = fp[F_ORIGIN + d]
+    if n == 1:
+        if abs(v - v0) <= 1e-12 or clamp:
+            return 0, 0.0
+        return -1, 0.0
+    t = (v - v0) / fp[F_STEP + d]
+    tol = fp[F_TOL]
+    if t < 0.0:
+        if t < -tol and not clamp:
+            return -1, 0.0
+        t = 0.0
+    top = n - 1.0
+    if t > top:
+        if t > top + tol and not clamp:
+            return -1, 0.0
+        t = top
+    i = int(math.floor(t))
+    if i > n - 2:
+        i = n - 2
+    return i, t - i
+
+
+@kernel
+def decouple_packed(tf, ti, buf, ibuf):
+    """The whole control-cycle computation; returns (and stores in ibuf[1]) a status code.
+
+    In: buf[0:6] pose (m, rad), ibuf[0] clamp (0/1). Out: ibuf[2:2+n] stator indices of the
+    active coils; buf[6:6+6n] K (6, n) row-major; buf[6+6n:6+12n] K+ (n, 6) row-major with zero
+    columns for uncontrolled rows.
+    """
+    nc = ti[I_NCOIL]
+    pose = buf[0:6]
+    Kout = buf[B_K:B_K + 6 * nc]
+    Kp = buf[B_K + 6 * nc:B_K + 12 * nc]
+    acc = buf[B_K + 12 * nc:B_K + 18 * nc]
+    w = buf[B_K + 18 * nc:]
+    status = _decouple(tf, ti, pose, ibuf[0] != 0, ibuf[2:2 + nc], Kout, Kp, acc, w)
+    ibuf[1] = status
+    return status
+
+
+@kernel
+def interpolate(tf, ti, idx, wts, acc, cw, co):
+    """Step 3: multilinear interpolation of the table at lower indices ``idx`` and weights
+    ``wts`` (per axis) into ``acc`` (6 n_coils).
+
+    Corner weights and offsets are built by doubling, one axis at a time (``cw``, ``co``:
+    scratch of 2^ndim); corners of zero weight are skipped, so a grid node returns its table
+    entry exactly.
+    """
+    nd = ti[I_NDIM]
+    m96 = 6 * ti[I_NCOIL]
+    cw[0] = 1.0
+    co[0] = 0.0
+    n = 1
+    for d in range(nd):
+        t = wts[d]
+        stride = ti[I_STRIDE + d]
+        base = int(idx[d]) * stride
+        for c in range(n):
+            w = cw[c]
+            o = co[c] + base
+            cw[c] = w * (1.0 - t)
+            co[c] = o
+            cw[n + c] = w * t
+            co[n + c] = o + stride
+        n *= 2
+    for j in range(m96):
+        acc[j] = 0.0
+    koff = ti[I_KOFF]
+    for c in range(n):
+        weight = cw[c]
+        if weight == 0.0:
+            continue
+        base = koff + int(co[c]) * m96
+        src = tf[base:base + m96]  # a slice: one bounds computation, then a vectorised loop
+        for j in range(m96):
+            acc[j] += weight * src[j]
+
+
+@kernel
+def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
+    q = w[0:6]
+    info = w[6:9]
+    status = q1_pose(pose, tf, ti, q, info)
+    if status != OK:
+        return status
+    ix = int(info[0])
+    iy = int(info[1])
+    k = int(info[2])
+    nd = ti[I_NDIM]
+    nc = ti[I_NCOIL]
+    idx = w[9:15]
+    wts = w[15:21]
+    for d in range(nd):
+        i, wd = _axis_index(tf, ti, d, q[d], clamp)
+        if i < 0:
+            return ERR_X_RANGE + d
+        idx[d] = i
+        wts[d] = wd
+    if mover_clearance(pose, tf, ti) < 0.0:
+        return ERR_IMPOSSIBLE
+    interpolate(tf, ti, idx, wts, acc, w[24 + 114 + 6 * nc:], w[24 + 114 + 6 * nc + 64:])
+    # Step 4: rows back by S^T, columns remapped (paper eqs. 25-26); S = Rz(-k 90 deg) =
+    # [[c, -s], [s, c]], so S^T = [[c, s], [-s, c]]
+    if k == 0:
+        c_, s_ = 1.0, 0.0
+    elif k == 1:
+        c_, s_ = 0.0, -1.0
+    elif k == 2:
+        c_, s_ = -1.0, 0.0
+    else:
+        c_, s_ = 0.0, 1.0
+    pbase = I_PERM + k * nc
+    n = ti[I_ARRAY]
+    ncol = ti[I_NCOLUMNS]
+    for m in range(nc):
+        j = ti[pbase + m]
+        coils[m] = (iy + m // n) * ncol + ix + m % n
+        for blk in range(2):
+            a = acc[(3 * blk) * nc + j]
+            b = acc[(3 * blk + 1) * nc + j]
+            Kout[(3 * blk) * nc + m] = c_ * a + s_ * b
+            Kout[(3 * blk + 1) * nc + m] = -s_ * a + c_ * b
+            Kout[(3 * blk + 2) * nc + m] = acc[(3 * blk + 2) * nc + j]
+    return pinv_rows(Kout, nc, ti, Kp, w[24:])
+
+
+@kernel
+def _dot(K, ra, rb, nc):
+    """Row dot product with four interleaved partial sums (a fixed order: deterministic, and
+    four independent add chains instead of one)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    c = 0
+    while c + 4 <= nc:
+        s0 += K[ra + c] * K[rb + c]
+        s1 += K[ra + c + 1] * K[rb + c + 1]
+        s2 += K[ra + c + 2] * K[rb + c + 2]
+        s3 += K[ra + c + 3] * K[rb + c + 3]
+        c += 4
+    while c < nc:
+        s0 += K[ra + c] * K[rb + c]
+        c += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@kernel
+def pinv_rows(K, nc, ti, Kp, g):
+    """Kp (n, 6) = A^T (A A^T)^-1 for A = the r controlled rows of K (6, n row-major).
+
+    The rows are first scaled to unit norm (forces in N/A and torques in N m/A differ by ~30x,
+    which would square into the Gram matrix's conditioning); with D = diag(1 / row norms),
+    G~ = D A A^T D is inverted through its Cholesky factor and K+^T = (D G~^-1 D) A. Columns of
+    uncontrolled rows are zero. ``g`` scratch (>= 114 + 6 n). Returns OK or ERR_SINGULAR.
+    """
+    r = ti[I_NROWS]
+    inv = g[0:6]          # 1 / row norms
+    G = g[6:42]           # Gram matrix, then its Cholesky factor L (lower)
+    Li = g[42:78]         # L^-1
+    M = g[78:114]         # D G~^-1 D
+    X = g[114:114 + 6 * nc]  # K+^T, (r, n)
+    for a in range(r):
+        ra = ti[I_ROWS + a] * nc
+        s = _dot(K, ra, ra, nc)
+        if not s > 0.0:
+            return ERR_SINGULAR
+        inv[a] = 1.0 / math.sqrt(s)
+    for a in range(r):
+        ra = ti[I_ROWS + a] * nc
+        for b in range(a + 1):
+            G[a * 6 + b] = _dot(K, ra, ti[I_ROWS + b] * nc, nc) * inv[a] * inv[b]
+    for a in range(r):  # Cholesky, in place
+        s = G[a * 6 + a]
+        for t in range(a):
+            s -= G[a * 6 + t] * G[a * 6 + t]
+        if not s > 1e-300:
+            return ERR_SINGULAR
+        d = math.sqrt(s)
+        G[a * 6 + a] = d
+        for b in range(a + 1, r):
+            s = G[b * 6 + a]
+            for t in range(a):
+                s -= G[b * 6 + t] * G[a * 6 + t]
+            G[b * 6 + a] = s / d
+    for a in range(r):  # L^-1 (lower triangular)
+        Li[a * 6 + a] = 1.0 / G[a * 6 + a]
+        for b in range(a):
+            s = 0.0
+            for t in range(b, a):
+                s += G[a * 6 + t] * Li[t * 6 + b]
+            Li[a * 6 + b] = -s * Li[a * 6 + a]
+    for a in range(r):  # M = D L^-T L^-1 D (symmetric)
+        for b in range(a + 1):
+            s = 0.0
+            for t in range(a, r):
+                s += Li[t * 6 + a] * Li[t * 6 + b]
+            M[a * 6 + b] = s * inv[a] * inv[b]
+            M[b * 6 + a] = M[a * 6 + b]
+    for b in range(r):  # X = M A, rows contiguous
+        xb = b * nc
+        for c in range(nc):
+            X[xb + c] = 0.0
+        for a in range(r):
+            m = M[b * 6 + a]
+            ra = ti[I_ROWS + a] * nc
+            for c in range(nc):
+                X[xb + c] += m * K[ra + c]
+    for j in range(6 * nc):
+        Kp[j] = 0.0
+    for b in range(r):
+        col = ti[I_ROWS + b]
+        for c in range(nc):
+            Kp[c * 6 + col] = X[b * nc + c]
+    return OK
+
+
+@kernel
+def decouple_batch(poses, clamp, tf, ti, buf, ibuf, coils, K_out, Kp_out, status):
+    """``decouple_packed`` for many poses (offline analysis): coils (P, n), K_out (P, 6, n),
+    Kp_out (P, n, 6), status (P,)."""
+    nc = ti[I_NCOIL]
+    ibuf[0] = 1 if clamp else 0
+    for p in range(poses.shape[0]):
+        for k in range(6):
+            buf[k] = poses[p, k]
+        status[p] = decouple_packed(tf, ti, buf, ibuf)
+        for m in range(nc):
+            coils[p, m] = ibuf[2 + m]
+            for r in range(6):
+                K_out[p, r, m] = buf[B_K + r * nc + m]
+                Kp_out[p, m, r] = buf[B_K + 6 * nc + m * 6 + r]

@@ -1,0 +1,300 @@
+"""Runtime decoupling from a table file: ``load(path).decouple(pose)`` -> coils, K, K+.
+
+The layer over ``wrenchtab.kernels.lookup``: it loads and validates the file, packs the table
+for the kernel, compiles the kernel at load (or loads it from Numba's cache) and turns status
+codes into exceptions that name the axis, the value and the range.
+"""
+from dataclasses import dataclass
+import json
+import math
+import os
+from pathlib import Path
+import time
+
+import h5py
+import numpy as np
+
+from .errors import OutOfTableError, PoseError, TableError
+from .kernels import lookup as _fast
+from .mover import ROW_NAMES
+from .presets import mover_from_dict, stator_from_dict
+from .tablefile import describe_file
+
+DEFAULT_TABLE_ENV = "WRENCHTAB_TABLE"
+AXIS_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
+_STATUS_AXIS = {_fast.ERR_X_RANGE: 0, _fast.ERR_Y_RANGE: 1, _fast.ERR_Z_RANGE: 2,
+                _fast.ERR_ROLL_RANGE: 3, _fast.ERR_PITCH_RANGE: 4}
+
+
+@dataclass
+class Decoupling:
+    """The result of one decoupling.
+
+    Attributes
+    ----------
+    coils : ndarray (n,) int
+        Stator indices of the active coils, in the order of K's columns.
+    K : ndarray (6, n)
+        Wrench matrix: Fx, Fy, Fz (N/A), Tx, Ty, Tz (N m/A) about the mover origin.
+    K_pinv : ndarray (n, r)
+        Right pseudoinverse K_c^T (K_c K_c^T)^-1 of the r controlled rows K_c.
+    rows : tuple of str
+        The controlled rows, e.g. ("Fx", "Fy", "Fz", "Tx", "Ty").
+    """
+
+    coils: np.ndarray
+    K: np.ndarray
+    K_pinv: np.ndarray
+    rows: tuple
+
+    def currents(self, wrench):
+        """Minimum-norm coil currents (A) giving ``wrench`` on the controlled rows.
+
+        ``wrench`` has one value per controlled row (N, N m), or all six (uncontrolled rows are
+        then ignored).
+        """
+        w = np.asarray(wrench, dtype=float).reshape(-1)
+        if w.size == 6 and len(self.rows) != 6:
+            w = w[[ROW_NAMES.index(r) for r in self.rows]]
+        if w.size != len(self.rows) or not np.all(np.isfinite(w)):
+            raise PoseError(f"wrench = {np.asarray(wrench).tolist()}; expected {len(self.rows)} finite "
+                            f"values ({', '.join(self.rows)}) or 6")
+        return self.K_pinv @ w
+
+
+class Table:
+    """A loaded lookup table, ready for real-time decoupling. Use ``wrenchtab.load(path)``."""
+
+    def __init__(self, path, verify=True):
+        t0 = time.perf_counter()
+        self.info = describe_file(path, verify=verify)
+        self.path = str(path)
+        desc = self.info["description"]
+        self.mover = mover_from_dict(desc["mover"], "table mover")
+        sd = dict(desc["stator"])
+        sd.pop("coil_centers_m", None)
+        self.stator = stator_from_dict(sd, "table stator")
+        with h5py.File(path, "r") as f:
+            names = json.loads(f.attrs["axes"])
+            self.axes = {a: f["axes"][a][...] for a in names}
+            K = f["K"][...]
+            self.valid = f["valid"][...].astype(bool)
+            local = f["coil_centers"][...]
+            self.controlled_rows = tuple(json.loads(f.attrs["controlled_rows"]))
+            self.yaw_period = json.loads(f.attrs["yaw_period_rad"])
+        self.grid_shape = K.shape[:-2]
+        self.n_coils = K.shape[-1]
+        fp, ip = self._pack(names, local)
+        ip[_fast.I_KOFF] = len(fp)
+        # one contiguous float64 array: parameters, then K (n_poses, 6 * n_coils)
+        self._tf = np.concatenate([fp, K.astype(np.float64, copy=False).ravel()])
+        self._ti = ip
+        self.K = self._tf[len(fp):].reshape(-1, 6, self.n_coils)
+        self._rows = np.array([ROW_NAMES.index(r) for r in self.controlled_rows])
+        r = len(self._rows)
+        self._kp_cols = slice(0, r) if list(self._rows) == list(range(r)) else self._rows
+        n = self.n_coils
+        self._nbuf = _fast.buf_size(n)
+        self._nibuf = _fast.ibuf_size(n)
+        self._kslice = slice(_fast.B_K, _fast.B_K + 6 * n)
+        self._pslice = slice(_fast.B_K + 6 * n, _fast.B_K + 12 * n)
+        self.load_seconds = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        self._warm_up()
+        self.compile_seconds = time.perf_counter() - t1
+
+    def _pack(self, names, local):
+        st = self.stator
+        n = st.array_size
+        if local.shape != (n * n, 3):
+            raise TableError(f"{self.path!r}: coil_centers has shape {local.shape}; expected ({n * n}, 3)")
+        xg, yg = st.array_centers()
+        fp = [0.0] * _fast.F_GRIDS
+        ip = [0] * _fast.I_PERM
+        for d, a in enumerate(names):
+            v = self.axes[a]
+            fp[_fast.F_ORIGIN + d] = float(v[0])
+            step = float(v[1] - v[0]) if len(v) > 1 else 0.0
+            if len(v) > 1 and not np.allclose(np.diff(v), step, rtol=1e-9, atol=1e-15):
+                raise TableError(f"{self.path!r}: axis {a!r} is not evenly spaced; rebuild the table")
+            fp[_fast.F_STEP + d] = step
+            ip[_fast.I_SIZE + d] = len(v)
+        fp[_fast.F_YAW_PERIOD] = float(self.yaw_period) if (self.yaw_period and "yaw" in names) else 0.0
+        fp[_fast.F_TOL] = 1e-9
+        fp += list(xg) + list(yg)
+        for m in self.mover.magnets:
+            q, half = m.kernel_frame()
+            fp += list(m.center) + list(q.ravel()) + list(half) + [1.0 if m.shape == "disc" else 0.0]
+        strides = np.cumprod([1] + [len(self.axes[a]) for a in names][::-1])[:-1][::-1]
+        ip[_fast.I_NDIM] = len(names)
+        ip[_fast.I_NCOIL] = n * n
+        ip[_fast.I_ARRAY] = n
+        ip[_fast.I_NCOLUMNS] = st.n_columns
+        ip[_fast.I_NXG] = len(xg)
+        ip[_fast.I_NYG] = len(yg)
+        ip[_fast.I_NROWS] = len(self.controlled_rows)
+        ip[_fast.I_NMAG] = len(self.mover.magnets)
+        for d, s in enumerate(strides):
+            ip[_fast.I_STRIDE + d] = int(s)
+        for j, r in enumerate(self.controlled_rows):
+            ip[_fast.I_ROWS + j] = ROW_NAMES.index(r)
+        # column map per quadrant k: the active coil m sits, in the Q1 frame, at S_k q_m, which is
+        # table column j (paper eq. 26, derived from the coil positions rather than hard-coded)
+        for k in range(4):
+            ang = -k * math.pi / 2
+            S = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+            rotated = local[:, :2] @ S.T
+            for m in range(n * n):
+                j = np.flatnonzero(np.all(np.abs(local[:, :2] - rotated[m]) < 1e-9 * st.pitch, axis=1))
+                if len(j) != 1:
+                    raise TableError(f"{self.path!r}: the active array is not four-fold symmetric")
+                ip.append(int(j[0]))
+        return np.array(fp, dtype=np.float64), np.array(ip, dtype=np.int64)
+
+    def buffers(self):
+        """Fresh (buf, ibuf) for ``decouple_into``: float64 and int64 scratch of the right size."""
+        return np.zeros(self._nbuf), np.zeros(self._nibuf, dtype=np.int64)
+
+    def _warm_up(self):
+        """Compile (or load from cache) the hot path now, not in the first control cycle."""
+        xg, yg = self.stator.array_centers()
+        pose = np.array([xg[0], yg[0], float(self.axes["z"][-1]), 0.0, 0.0, 0.0])
+        buf, ibuf = self.buffers()
+        buf[:6] = pose
+        _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
+        self.decouple_many(pose[None])
+
+    # ---- the hot path -------------------------------------------------------------------------
+
+    def decouple_into(self, buf, ibuf):
+        """Allocation-free decoupling in caller-owned buffers (from ``buffers()``); returns the
+        status code (0 = OK, else ``wrenchtab.kernels.lookup.ERR_*``; ``describe_status``
+        explains it).
+
+        Write the pose (m, rad) into ``buf[0:6]`` and the clamp flag into ``ibuf[0]``; read the
+        coil indices from ``ibuf[2:2+n]``, K (6, n) from ``buf[6:6+6n]`` and K+ (n, 6, zero
+        columns for uncontrolled rows) from ``buf[6+6n:6+12n]``, both row-major.
+        """
+        return _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
+
+    def decouple(self, pose, clamp=False):
+        """Coils, K and K+ at ``pose`` (x, y, z m; roll, pitch, yaw rad), paper Steps 1-4.
+
+        Raises OutOfTableError (a PoseError) naming the axis, value and range when the pose is
+        outside the table, PoseError for a non-finite pose or one where the mover would cut
+        into the coils. ``clamp=True`` clamps x, y, z, roll and pitch into the table instead.
+        """
+        buf = np.empty(self._nbuf)
+        ibuf = np.empty(self._nibuf, dtype=np.int64)
+        try:
+            buf[:6] = pose
+        except (ValueError, TypeError):
+            raise PoseError(f"pose has shape {np.shape(pose)}; expected 6 numbers: x, y, z (m), "
+                            "roll, pitch, yaw (rad)") from None
+        ibuf[0] = clamp
+        st = _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
+        if st:
+            raise self._error(st, buf[:6].copy())
+        n = self.n_coils
+        return Decoupling(ibuf[2:], buf[self._kslice].reshape(6, n),
+                          buf[self._pslice].reshape(n, 6)[:, self._kp_cols], self.controlled_rows)
+
+    def decouple_many(self, poses, clamp=False):
+        """Batched ``decouple`` for offline analysis.
+
+        Returns a dict with ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv`` (P, n, r) and
+        ``status`` (P,) (0 = OK; the other entries of a failed pose are undefined).
+        """
+        P = np.ascontiguousarray(np.asarray(poses, dtype=float))
+        if P.ndim != 2 or P.shape[1] != 6:
+            raise PoseError(f"poses have shape {np.shape(poses)}; expected (n, 6)")
+        n = len(P)
+        coils = np.zeros((n, self.n_coils), np.int64)
+        K = np.zeros((n, 6, self.n_coils))
+        Kp = np.zeros((n, self.n_coils, 6))
+        status = np.zeros(n, np.int64)
+        buf, ibuf = self.buffers()
+        _fast.decouple_batch(P, clamp, self._tf, self._ti, buf, ibuf, coils, K, Kp, status)
+        return {"coils": coils, "K": K, "K_pinv": Kp[:, :, self._kp_cols], "status": status}
+
+    def q1_pose(self, pose):
+        """(Q1-equivalent pose (6,), active array first column, first row, quadrant k)."""
+        q = np.zeros(6)
+        info = np.zeros(3)
+        st = _fast.q1_pose(np.asarray(pose, dtype=float), self._tf, self._ti, q, info)
+        if st:
+            raise self._error(st, np.asarray(pose, dtype=float))
+        return q, int(info[0]), int(info[1]), int(info[2])
+
+    # ---- errors -------------------------------------------------------------------------------
+
+    def describe_status(self, status, pose):
+        """A sentence saying what status code ``status`` means for ``pose``."""
+        return str(self._error(status, np.asarray(pose, dtype=float)))
+
+    def _error(self, status, pose):
+        if status == _fast.ERR_NONFINITE:
+            k = int(np.flatnonzero(~np.isfinite(pose))[0])
+            return PoseError(f"pose {AXIS_NAMES[k]} = {pose[k]} is not finite; expected a finite number")
+        if status == _fast.ERR_IMPOSSIBLE:
+            low = float(self.mover.lowest_points(pose[None])[0])
+            return PoseError(f"at this pose the mover's lowest magnet point would be at z = {low:.4g} m, "
+                             "below the coil top (z = 0): the mover cannot be there")
+        if status == _fast.ERR_SINGULAR:
+            return PoseError("K K^T is singular at this pose; the controlled rows cannot be decoupled")
+        d = _STATUS_AXIS.get(status)
+        if d is None:
+            return PoseError(f"decoupling failed with status {status}")
+        q = np.zeros(6)
+        info = np.zeros(3)
+        _fast.q1_pose(pose, self._tf, self._ti, q, info)
+        name = AXIS_NAMES[d]
+        v = self.axes[name]
+        unit = "m" if d < 3 else "rad"
+        if d < 2:
+            xg, yg = self.stator.array_centers()
+            c = (xg if d == 0 else yg)[int(info[d])]
+            return OutOfTableError(
+                f"pose {name} = {pose[d]:.6g} m is beyond the outermost active array: it is "
+                f"{abs(pose[d] - c):.6g} m from the nearest array centre ({c:.6g} m) and the table covers "
+                f"{v[-1]:.6g} m from a centre")
+        if d == 2:
+            return OutOfTableError(f"pose z = {pose[2]:.6g} m is outside the table range "
+                                   f"[{v[0]:.6g}, {v[-1]:.6g}] m")
+        return OutOfTableError(
+            f"pose {name} maps to {name} = {q[d]:.6g} rad in the first quadrant (pose roll = "
+            f"{pose[3]:.6g}, pitch = {pose[4]:.6g} rad), outside the table range [{v[0]:.6g}, {v[-1]:.6g}] {unit}")
+
+
+def load(path, verify=True):
+    """Load and validate a table file; returns a Table ready for ``decouple``.
+
+    The checksum is verified unless ``verify=False``; the hot path is compiled (or loaded from
+    Numba's cache) before this returns.
+    """
+    return Table(path, verify=verify)
+
+
+def default_table_path():
+    """``$WRENCHTAB_TABLE``, else tables/four_disc.h5 in the working directory, else in the
+    repository next to the package."""
+    env = os.environ.get(DEFAULT_TABLE_ENV)
+    if env:
+        return Path(env)
+    for d in (Path.cwd() / "tables", Path(__file__).resolve().parent.parent / "tables"):
+        if (d / "four_disc.h5").is_file():
+            return d / "four_disc.h5"
+    raise TableError(f"no default table: set {DEFAULT_TABLE_ENV} to a table file or build one with "
+                     "`wrenchtab build --mover four_disc`")
+
+
+_DEFAULT = {}
+
+
+def decouple(pose, clamp=False):
+    """``Table.decouple`` on the default table (see ``default_table_path``), loaded once."""
+    path = str(default_table_path())
+    tbl = _DEFAULT.get(path)
+    if tbl is None:
+        tbl = _DEFAULT[path] = load(path)
+    return tbl.decouple(pose, clamp)
