@@ -220,7 +220,7 @@ class Table:
     def q1_pose(self, pose):
         """(Q1-equivalent pose (6,), active array first column, first row, quadrant k)."""
         q = np.zeros(6)
-        info = np.zeros(3)
+        info = np.zeros(4)
         st = _fast.q1_pose(np.asarray(pose, dtype=float), self._tf, self._ti, q, info)
         if st:
             raise self._error(st, np.asarray(pose, dtype=float))
@@ -246,7 +246,7 @@ class Table:
         if d is None:
             return PoseError(f"decoupling failed with status {status}")
         q = np.zeros(6)
-        info = np.zeros(3)
+        info = np.zeros(4)
         _fast.q1_pose(pose, self._tf, self._ti, q, info)
         name = AXIS_NAMES[d]
         v = self.axes[name]

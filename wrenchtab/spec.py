@@ -177,6 +177,9 @@ def spec_from_dict(d, where="spec", dtype=None):
         raise TableError(f"{where}: unexpected axes {extra}{why}; expected {list(names)}")
     axes = tuple(_axis(a, axes_d[a], where) for a in names)
     x, y = axes[0].values, axes[1].values
+    if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=1e-12):
+        raise TableError(f"{where}: axes x and y must be identical (the quadrant rotations swap "
+                         f"them); got x {axes[0].source} and y {axes[1].source}")
     if x.min() < 0 or y.min() < 0:
         raise TableError(f"{where}: x and y must cover the first quadrant (>= 0); got x from "
                          f"{x.min()} m, y from {y.min()} m")

@@ -32,7 +32,7 @@ ERR_SINGULAR = 8
 F_ORIGIN = 0       # 6 axis start values (SI)
 F_STEP = 6         # 6 axis steps (0 for a one-value axis)
 F_YAW_PERIOD = 12  # <= 0: the table has no yaw axis
-F_TOL = 13         # tolerance (fraction of a step) at the range ends
+F_TOL = 13         # tolerance (fraction of a step) at the range ends and for snapping to nodes
 F_GRIDS = 16       # x_grid (n_xg values) then y_grid (n_yg values), then per magnet 16 values
 MAG_STRIDE = 16    # centre (3), kernel-frame axes (9, row-major), half sizes (3), is_disc (1)
 
@@ -106,11 +106,31 @@ def mover_clearance(pose, fp, ip):
 
 
 @kernel
-def q1_pose(pose, fp, ip, q, info):
+def boundary_alternative(dx, dy, k, eps):
+    """On a quadrant boundary (|dx| or |dy| <= eps) two rotations map the pose into Q1; the
+    other one than k, or -1 when there is none."""
+    if abs(dx) <= eps:
+        pair0, pair1 = (0, 1) if dy >= 0.0 else (3, 2)
+    elif abs(dy) <= eps:
+        pair0, pair1 = (0, 3) if dx >= 0.0 else (1, 2)
+    else:
+        return -1
+    if k == pair0:
+        return pair1
+    if k == pair1:
+        return pair0
+    return -1
+
+
+@kernel
+def q1_pose(pose, fp, ip, q, info, k_want=-1, clamp=True):
     """Step 1-2: active array and the exact equivalent pose in Q1.
 
     Writes q[0:6] = Q1 pose (x, y relative to the array centre), info[0] = first column,
-    info[1] = first row, info[2] = quadrant rotation k (S = Rz(-k * 90 deg)). Returns a status.
+    info[1] = first row, info[2] = quadrant rotation k (S = Rz(-k * 90 deg)), info[3] = the
+    other valid k on a quadrant boundary or -1. ``k_want`` >= 0 forces k. Unless ``clamp``,
+    a pose farther from the nearest array centre than the table reaches (beyond the outermost
+    array) gives ERR_X_RANGE / ERR_Y_RANGE. Returns a status.
     """
     for k in range(6):
         if not math.isfinite(pose[k]):
@@ -121,17 +141,31 @@ def q1_pose(pose, fp, ip, q, info):
     iy = _nearest(fp[F_GRIDS + n_xg:], n_yg, pose[1])
     dx = pose[0] - fp[F_GRIDS + ix]
     dy = pose[1] - fp[F_GRIDS + n_xg + iy]
+    if not clamp:  # x and y axes are identical (the rotations swap them)
+        reach = fp[F_ORIGIN] + (ip[I_SIZE] - 1) * fp[F_STEP] * (1.0 + fp[F_TOL])
+        if abs(dx) > reach:
+            return ERR_X_RANGE
+        if abs(dy) > reach:
+            return ERR_Y_RANGE
     if dx >= 0.0 and dy >= 0.0:
         k = 0
-        qx, qy = dx, dy
     elif dx < 0.0 and dy >= 0.0:
         k = 1
-        qx, qy = dy, -dx
     elif dx < 0.0:
         k = 2
-        qx, qy = -dx, -dy
     else:
         k = 3
+    alt = boundary_alternative(dx, dy, k, fp[F_TOL] * max(fp[F_STEP], fp[F_STEP + 1]))
+    if k_want >= 0:
+        alt = k if k_want == alt else alt
+        k = k_want
+    if k == 0:
+        qx, qy = dx, dy
+    elif k == 1:
+        qx, qy = dy, -dx
+    elif k == 2:
+        qx, qy = -dx, -dy
+    else:
         qx, qy = -dy, dx
     # orientation: R_Q1 = S R, S = Rz(-k 90 deg); re-extract x-y-z Euler angles
     cr = math.cos(pose[3])
@@ -172,6 +206,7 @@ def q1_pose(pose, fp, ip, q, info):
     info[0] = ix
     info[1] = iy
     info[2] = k
+    info[3] = alt
     return OK
 
 
@@ -195,6 +230,9 @@ def _axis_index(fp, ip, d, v, clamp):
         if t > top + tol and not clamp:
             return -1, 0.0
         t = top
+    r = math.floor(t + 0.5)
+    if abs(t - r) <= tol:  # on a node up to the rounding of the Euler round trip: snap to it
+        t = r
     i = int(math.floor(t))
     if i > n - 2:
         i = n - 2
@@ -262,23 +300,34 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
 @kernel
 def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     q = w[0:6]
-    info = w[6:9]
-    status = q1_pose(pose, tf, ti, q, info)
+    info = w[6:10]
+    idx = w[10:16]
+    wts = w[16:22]
+    status = q1_pose(pose, tf, ti, q, info, -1, clamp)
     if status != OK:
         return status
+    nd = ti[I_NDIM]
+    nc = ti[I_NCOIL]
+    first = OK
+    for attempt in range(2):
+        status = OK
+        for d in range(nd):
+            i, wd = _axis_index(tf, ti, d, q[d], clamp)
+            if i < 0:
+                status = ERR_X_RANGE + d
+                break
+            idx[d] = i
+            wts[d] = wd
+        if status == OK:
+            break
+        if attempt == 1 or info[3] < 0.0:
+            return first if attempt == 1 else status
+        # on a quadrant boundary: the other rotation may land inside the table's angle box
+        first = status
+        q1_pose(pose, tf, ti, q, info, int(info[3]), clamp)
     ix = int(info[0])
     iy = int(info[1])
     k = int(info[2])
-    nd = ti[I_NDIM]
-    nc = ti[I_NCOIL]
-    idx = w[9:15]
-    wts = w[15:21]
-    for d in range(nd):
-        i, wd = _axis_index(tf, ti, d, q[d], clamp)
-        if i < 0:
-            return ERR_X_RANGE + d
-        idx[d] = i
-        wts[d] = wd
     if mover_clearance(pose, tf, ti) < 0.0:
         return ERR_IMPOSSIBLE
     interpolate(tf, ti, idx, wts, acc, w[24 + 114 + 6 * nc:], w[24 + 114 + 6 * nc + 64:])

@@ -1,0 +1,233 @@
+"""Runtime decoupling: exactness at nodes through the quadrant symmetry, pseudoinverse, errors."""
+import json
+import math
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings, strategies as st
+
+import wrenchtab
+from wrenchtab.builder import build
+from wrenchtab.cli.main import main
+from wrenchtab.kernels import lookup
+from wrenchtab.rotation import euler_xyz, rotation_matrix
+from wrenchtab.spec import spec_from_dict
+
+DEG = math.pi / 180
+
+
+def _axes(z, yaw):
+    ax = {"x": dict(start=0.0, stop=40.0, step=10.0, units="mm"),
+          "y": dict(start=0.0, stop=40.0, step=10.0, units="mm"),
+          "z": dict(start=z[0], stop=z[1], step=z[2], units="mm"),
+          "roll": dict(start=-10.0, stop=10.0, step=10.0, units="deg"),
+          "pitch": dict(start=-10.0, stop=10.0, step=10.0, units="deg")}
+    if yaw:
+        ax["yaw"] = dict(start=0.0, stop=90.0, step=45.0, units="deg")
+    return ax
+
+
+@pytest.fixture(scope="session")
+def tables(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tables")
+    out = {}
+    for mover, z, yaw in (("four_disc", (20.0, 30.0, 5.0), True), ("single_disc", (26.35, 36.35, 5.0), False)):
+        spec = spec_from_dict({"name": mover, "mover": mover, "stator": "proto64", "axes": _axes(z, yaw)})
+        build(spec, d / f"{mover}.h5")
+        out[mover] = wrenchtab.load(d / f"{mover}.h5")
+    return out
+
+
+def _nodes(tbl, rng, n):
+    """Random valid Q1 grid nodes inside the central array's cell (x, y <= pitch / 2)."""
+    axes = [tbl.axes[a] for a in tbl.axes]
+    out = []
+    while len(out) < n:
+        i = [rng.integers(len(a)) for a in axes]
+        p = np.zeros(6)
+        p[:len(axes)] = [a[k] for a, k in zip(axes, i)]
+        # the yaw axis spans exactly one period: its last node is its first one again, and the
+        # runtime wraps yaw onto the first
+        wraps = len(axes) == 6 and i[5] == len(axes[5]) - 1
+        if p[0] <= 0.0381 and p[1] <= 0.0381 and not wraps and tbl.mover.lowest_points(p[None])[0] >= 0:
+            out.append((p, i))
+    return out
+
+
+def test_exact_at_q1_nodes(tables, rng):
+    for tbl in tables.values():
+        with h5py.File(tbl.path) as f:
+            K = f["K"][...]
+        for p, i in _nodes(tbl, rng, 40):
+            d = tbl.decouple(p)
+            np.testing.assert_array_equal(d.K, K[tuple(i)])
+            assert d.coils.tolist() == tbl.stator.active_coils(0.0, 0.0).tolist()
+
+
+def _place(node, center, k, turns, period):
+    """A physical pose whose exact Q1 equivalent is ``node``: rotated by k * 90 deg into another
+    quadrant, about the array centre ``center``, with extra yaw of whole symmetry periods."""
+    T = rotation_matrix(0, 0, k * math.pi / 2)
+    pos = T[:2, :2] @ node[:2] + center
+    R = T @ rotation_matrix(*node[3:]) @ rotation_matrix(0, 0, turns * (period or 0.0))
+    return np.array([*pos, node[2], *euler_xyz(R)])
+
+
+@pytest.mark.parametrize("mover", ["four_disc", "single_disc"])
+def test_exact_through_quadrant_symmetry(tables, rng, mover):
+    tbl = tables[mover]
+    wm = wrenchtab.WrenchModel(tbl.mover, tbl.stator)
+    xg, yg = tbl.stator.array_centers()
+    nodes = [p for p, _ in _nodes(tbl, rng, 12)]
+    z = tbl.axes["z"][-1]
+    nodes.append(np.array([0.02, 0.03, z, 10 * DEG, 10 * DEG, 45 * DEG if mover == "four_disc" else 0.0]))
+    nodes.append(np.array([0.03, 0.01, z, -10 * DEG, 10 * DEG, 0.0]))
+    nodes.append(np.array([0.0, 0.02, z, -10 * DEG, -10 * DEG, 0.0]))  # on a quadrant boundary
+    worst = 0.0
+    for j, node in enumerate(nodes):
+        for k in range(4):
+            center = np.array([xg[(j + k) % len(xg)], yg[(2 * j + k) % len(yg)]])
+            turns = (j + 3 * k) % 4 - 2 if mover == "four_disc" else j - 3  # yaw across the full turn
+            pose = _place(node, center, k, turns, tbl.yaw_period)
+            d = tbl.decouple(pose)
+            assert d.coils.tolist() == tbl.stator.active_coils(pose[0], pose[1]).tolist()
+            ref = wm.wrench_matrix(pose, d.coils)
+            worst = max(worst, np.abs(d.K - ref).max() / np.abs(ref).max())
+    assert worst <= 1e-9
+
+
+def test_small_angle_omega_is_not_exact(tables):
+    """The paper's Omega applied to (roll, pitch, yaw) misplaces combined roll and pitch."""
+    tbl = tables["four_disc"]
+    node = np.array([0.02, 0.03, 0.03, 10 * DEG, 10 * DEG, 45 * DEG])
+    pose = _place(node, np.zeros(2), 1, 0, tbl.yaw_period)  # in Q2 of the central array
+    q, _, _, k = tbl.q1_pose(pose)
+    assert k == 1
+    np.testing.assert_allclose(q, node, atol=1e-12)
+    omega = np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1]])  # paper eq. 24, Q2 -> Q1
+    q_paper = omega @ pose[3:]
+    q_paper[2] %= tbl.yaw_period
+    wm = wrenchtab.WrenchModel(tbl.mover, tbl.stator)
+    central = tbl.stator.active_coils(0, 0)
+    K_exact = wm.wrench_matrix(node, central)
+    K_paper = wm.wrench_matrix([*node[:3], *q_paper], central)
+    assert np.abs(q_paper - node[3:]).max() > 0.5 * DEG
+    assert np.abs(K_paper - K_exact).max() / np.abs(K_exact).max() > 1e-3
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-0.18, 0.18), st.floats(-0.18, 0.18), st.floats(0.024, 0.030),
+       st.floats(-0.17, 0.17), st.floats(-0.17, 0.17), st.floats(-20.0, 20.0))
+def test_moore_penrose_identities(tables, x, y, z, roll, pitch, yaw):
+    tbl = tables["four_disc"]
+    pose = [x, y, z, roll, pitch, yaw]
+    try:
+        d = tbl.decouple(pose)
+    except wrenchtab.OutOfTableError:  # a Q1 roll/pitch just beyond 10 degrees
+        return
+    K, P = d.K, d.K_pinv
+    np.testing.assert_allclose(K @ P, np.eye(6), atol=1e-10)
+    np.testing.assert_allclose(P @ K @ P, P, atol=1e-10 * np.abs(P).max())
+    np.testing.assert_allclose(K @ P @ K, K, atol=1e-10 * np.abs(K).max())
+    np.testing.assert_allclose((P @ K).T, P @ K, atol=1e-10)
+    np.testing.assert_allclose(P, np.linalg.pinv(K), rtol=0, atol=1e-9 * np.abs(P).max())
+
+
+def test_five_dof_mover_decouples_its_five_rows(tables):
+    tbl = tables["single_disc"]
+    d = tbl.decouple([0.05, -0.1, 0.03, 0.05, -0.02, 1.3])
+    assert d.rows == ("Fx", "Fy", "Fz", "Tx", "Ty") and d.K_pinv.shape == (16, 5)
+    np.testing.assert_allclose(d.K[:5] @ d.K_pinv, np.eye(5), atol=1e-10)
+    np.testing.assert_array_equal(d.K, tbl.decouple([0.05, -0.1, 0.03, 0.05, -0.02, -2.0]).K)
+    w = np.array([0.1, -0.2, 8.8, 0.01, 0.0])
+    np.testing.assert_allclose(d.K[:5] @ d.currents(w), w, atol=1e-9)
+    np.testing.assert_allclose(d.currents([*w, 5.0]), d.currents(w))  # Tz ignored for 5 rows
+    with pytest.raises(ValueError, match="expected 5 finite values"):
+        d.currents([1.0, 2.0])
+
+
+def test_batched_and_buffer_paths_agree(tables, rng):
+    tbl = tables["four_disc"]
+    poses = np.column_stack([rng.uniform(-0.15, 0.15, (20, 2)), rng.uniform(0.025, 0.03, 20),
+                             rng.uniform(-0.1, 0.1, (20, 2)), rng.uniform(-7, 7, 20)])
+    many = tbl.decouple_many(poses)
+    buf, ibuf = tbl.buffers()
+    for p, c, K, P, s in zip(poses, many["coils"], many["K"], many["K_pinv"], many["status"]):
+        d = tbl.decouple(p)
+        assert s == 0
+        np.testing.assert_array_equal(d.coils, c)
+        np.testing.assert_array_equal(d.K, K)
+        np.testing.assert_array_equal(d.K_pinv, P)
+        buf[:6] = p
+        assert tbl.decouple_into(buf, ibuf) == 0
+        np.testing.assert_array_equal(buf[6:6 + 96].reshape(6, 16), K)
+        np.testing.assert_array_equal(ibuf[2:18], c)
+
+
+def test_hot_path_is_compiled_at_load(tables):
+    assert lookup.decouple_packed.signatures and tables["four_disc"].compile_seconds >= 0
+
+
+@pytest.mark.parametrize("pose, status, match", [
+    ([0.25, 0.0, 0.025, 0, 0, 0], lookup.ERR_X_RANGE, "pose x = 0.25 m is beyond the outermost active array"),
+    ([0.0, -0.3, 0.025, 0, 0, 0], lookup.ERR_Y_RANGE, "pose y = -0.3 m is beyond the outermost"),
+    ([0.0, 0.0, 0.035, 0, 0, 0], lookup.ERR_Z_RANGE, r"pose z = 0.035 m is outside the table range \[0.02, 0.03\] m"),
+    ([0.0, 0.0, 0.025, 0.2, 0, 0], lookup.ERR_ROLL_RANGE, r"roll = 0.2 rad .*outside the table range \[-0.174533, 0.174533\]"),
+    ([0.01, 0.02, 0.025, 0, 0.2, 0], lookup.ERR_PITCH_RANGE, "pose pitch maps to pitch = 0.2 rad"),
+    ([0.01, -0.02, 0.025, 0, 0.2, 0], lookup.ERR_ROLL_RANGE, "pose roll maps to roll = -0.2 rad"),
+    ([0.0, 0.0, 0.021, 0.17, 0.17, 0.3], lookup.ERR_IMPOSSIBLE, "below the coil top"),
+    ([0.0, float("nan"), 0.025, 0, 0, 0], lookup.ERR_NONFINITE, "pose y = nan is not finite"),
+    ([0.0, 0.0, 0.025, 0, 0, float("inf")], lookup.ERR_NONFINITE, "pose yaw = inf is not finite"),
+])
+def test_bad_poses_give_a_status_and_an_error(tables, pose, status, match):
+    tbl = tables["four_disc"]
+    buf, ibuf = tbl.buffers()
+    buf[:6] = pose
+    assert tbl.decouple_into(buf, ibuf) == status
+    with pytest.raises(wrenchtab.PoseError, match=match):
+        tbl.decouple(pose)
+
+
+def test_wrong_shapes_and_clamping(tables):
+    tbl = tables["four_disc"]
+    with pytest.raises(wrenchtab.PoseError, match=r"shape \(5,\)"):
+        tbl.decouple([0, 0, 0.025, 0, 0])
+    with pytest.raises(wrenchtab.PoseError, match=r"expected \(n, 6\)"):
+        tbl.decouple_many([0, 0, 0.025, 0, 0, 0])
+    clamped = tbl.decouple([0.0, 0.0, 0.035, 0, 0, 0], clamp=True)
+    np.testing.assert_array_equal(clamped.K, tbl.decouple([0.0, 0.0, 0.030, 0, 0, 0]).K)
+    with pytest.raises(wrenchtab.PoseError, match="below the coil top"):  # never clamped away
+        tbl.decouple([0.0, 0.0, 0.021, 0.17, 0.17, 0.3], clamp=True)
+
+
+def test_default_table_and_corrupt_tables(tables, tmp_path, monkeypatch):
+    monkeypatch.setenv("WRENCHTAB_TABLE", tables["four_disc"].path)
+    d = wrenchtab.decouple([0.01, 0.01, 0.025, 0, 0, 0.2])
+    np.testing.assert_array_equal(d.K, tables["four_disc"].decouple([0.01, 0.01, 0.025, 0, 0, 0.2]).K)
+    monkeypatch.setenv("WRENCHTAB_TABLE", str(tmp_path / "missing.h5"))
+    with pytest.raises(wrenchtab.TableError, match="does not exist"):
+        wrenchtab.decouple([0.01, 0.01, 0.025, 0, 0, 0.2])
+    bad = tmp_path / "bad.h5"
+    data = bytearray(open(tables["four_disc"].path, "rb").read())
+    with h5py.File(tables["four_disc"].path) as f:
+        off = f["K"].id.get_offset()
+    data[off + 8000] ^= 0x40
+    bad.write_bytes(bytes(data))
+    with pytest.raises(wrenchtab.TableError, match="fails its checksum"):
+        wrenchtab.load(bad)
+
+
+def test_cli_decouple(tables):
+    path = tables["four_disc"].path
+    r = CliRunner().invoke(main, ["decouple", path, "--pose", "0.01,0.02,0.025,0.05,0,0.4",
+                                  "--wrench", "0,0,9.7,0,0,0", "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    d = tables["four_disc"].decouple([0.01, 0.02, 0.025, 0.05, 0, 0.4])
+    assert out["coils"] == d.coils.tolist() and out["rows"] == list(d.rows)
+    np.testing.assert_array_equal(out["K"], d.K)
+    np.testing.assert_allclose(d.K @ np.array(out["currents_A"]), [0, 0, 9.7, 0, 0, 0], atol=1e-9)
+    r = CliRunner().invoke(main, ["decouple", path, "--pose", "0,0,0.5,0,0,0"])
+    assert r.exit_code == 2 and "outside the table range" in r.output
