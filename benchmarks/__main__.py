@@ -9,10 +9,11 @@ import datetime
 import sys
 from pathlib import Path
 
-from . import bench_build, bench_wrench
+from . import bench_accuracy, bench_build, bench_decouple, bench_wrench
 from .common import machine, table
 
-SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run}
+SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run, "decouple": bench_decouple.run,
+            "accuracy": bench_accuracy.run}
 
 
 def main(argv=None):

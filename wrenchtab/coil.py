@@ -114,9 +114,9 @@ def coil_quadrature_rule(coil, order):
 
     Notes
     -----
-    Sections come in the order right straight, upper-right corner, top straight, upper-left
-    corner, ... (counter-clockwise). Straight sections of zero length (a circular coil) get zero
-    weight. The arrays are cached per (geometry, order) and returned read-only.
+    Points are ordered by depth, top layer first (within a layer: right straight section,
+    upper-right corner, top straight, ... counter-clockwise). Straight sections of zero length
+    (a circular coil) get zero weight. The arrays are cached per (geometry, order) and returned read-only.
     """
     na, nr, nh = (int(v) for v in order)
     a = coil.straight_half_length
@@ -159,8 +159,13 @@ def coil_quadrature_rule(coil, order):
         rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=float)
         pts.append(qp @ rot.T)
         cur.append(qc @ rot.T)
-    points = np.ascontiguousarray(np.concatenate(pts))
-    current = np.ascontiguousarray(np.concatenate(cur))
+    points = np.concatenate(pts)
+    current = np.concatenate(cur)
+    # order by depth (top layer first): points that the field kernels process together then lie
+    # at similar distances from a magnet above, which lets far-away blocks use short series
+    order = np.argsort(-points[:, 2], kind="stable")
+    points = np.ascontiguousarray(points[order])
+    current = np.ascontiguousarray(current[order])
     points.flags.writeable = False
     current.flags.writeable = False
     return points, current

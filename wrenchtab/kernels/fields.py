@@ -293,8 +293,8 @@ def disc_field_exact_block(x, y, z, n, radius, half_height, remanence, bx, by, b
             bx[i], by[i], bz[i] = disc_field_exact(x[i], y[i], z[i], radius, half_height, remanence)
 
 
-MULTIPOLE_TERMS = 15      # odd multipoles n = 1, 3, ..., 29
-MULTIPOLE_RADIUS = 3.0    # used beyond this many enclosing-sphere radii (error < 1e-13)
+MULTIPOLE_TERMS = 18      # at most: odd multipoles n = 1, 3, ..., 35
+MULTIPOLE_RADIUS = 2.5    # used beyond this many enclosing-sphere radii (error < 1e-13)
 DISC_SCRATCH_ROWS = BLOCK_SCRATCH_ROWS + 6
 _LEG_A = np.array([(2.0 * m + 1.0) / (m + 1.0) for m in range(2 * MULTIPOLE_TERMS + 2)])
 _LEG_B = np.array([m / (m + 1.0) for m in range(2 * MULTIPOLE_TERMS + 2)])

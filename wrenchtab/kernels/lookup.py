@@ -357,24 +357,67 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
 
 
 @kernel
-def _dot(K, ra, rb, nc):
-    """Row dot product with four interleaved partial sums (a fixed order: deterministic, and
-    four independent add chains instead of one)."""
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    c = 0
-    while c + 4 <= nc:
-        s0 += K[ra + c] * K[rb + c]
-        s1 += K[ra + c + 1] * K[rb + c + 1]
-        s2 += K[ra + c + 2] * K[rb + c + 2]
-        s3 += K[ra + c + 3] * K[rb + c + 3]
-        c += 4
-    while c < nc:
-        s0 += K[ra + c] * K[rb + c]
-        c += 1
-    return (s0 + s1) + (s2 + s3)
+def _gram6(K, nc, ti, G):
+    """G (6 x 6, lower triangle in G[a * 6 + b]) = A A^T of the controlled rows, in one pass over
+    the coils with 21 scalar accumulators; rows beyond the r controlled ones are zero."""
+    r = ti[I_NROWS]
+    o0 = ti[I_ROWS] * nc
+    o1 = ti[I_ROWS + 1] * nc if r > 1 else -1
+    o2 = ti[I_ROWS + 2] * nc if r > 2 else -1
+    o3 = ti[I_ROWS + 3] * nc if r > 3 else -1
+    o4 = ti[I_ROWS + 4] * nc if r > 4 else -1
+    o5 = ti[I_ROWS + 5] * nc if r > 5 else -1
+    g00 = g10 = g11 = g20 = g21 = g22 = g30 = g31 = g32 = g33 = 0.0
+    g40 = g41 = g42 = g43 = g44 = g50 = g51 = g52 = g53 = g54 = g55 = 0.0
+    for c in range(nc):
+        a0 = K[o0 + c]
+        a1 = K[o1 + c] if o1 >= 0 else 0.0
+        a2 = K[o2 + c] if o2 >= 0 else 0.0
+        a3 = K[o3 + c] if o3 >= 0 else 0.0
+        a4 = K[o4 + c] if o4 >= 0 else 0.0
+        a5 = K[o5 + c] if o5 >= 0 else 0.0
+        g00 += a0 * a0
+        g10 += a1 * a0
+        g11 += a1 * a1
+        g20 += a2 * a0
+        g21 += a2 * a1
+        g22 += a2 * a2
+        g30 += a3 * a0
+        g31 += a3 * a1
+        g32 += a3 * a2
+        g33 += a3 * a3
+        g40 += a4 * a0
+        g41 += a4 * a1
+        g42 += a4 * a2
+        g43 += a4 * a3
+        g44 += a4 * a4
+        g50 += a5 * a0
+        g51 += a5 * a1
+        g52 += a5 * a2
+        g53 += a5 * a3
+        g54 += a5 * a4
+        g55 += a5 * a5
+    G[0] = g00
+    G[6] = g10
+    G[7] = g11
+    G[12] = g20
+    G[13] = g21
+    G[14] = g22
+    G[18] = g30
+    G[19] = g31
+    G[20] = g32
+    G[21] = g33
+    G[24] = g40
+    G[25] = g41
+    G[26] = g42
+    G[27] = g43
+    G[28] = g44
+    G[30] = g50
+    G[31] = g51
+    G[32] = g52
+    G[33] = g53
+    G[34] = g54
+    G[35] = g55
 
 
 @kernel
@@ -392,16 +435,14 @@ def pinv_rows(K, nc, ti, Kp, g):
     Li = g[42:78]         # L^-1
     M = g[78:114]         # D G~^-1 D
     X = g[114:114 + 6 * nc]  # K+^T, (r, n)
+    _gram6(K, nc, ti, G)
     for a in range(r):
-        ra = ti[I_ROWS + a] * nc
-        s = _dot(K, ra, ra, nc)
-        if not s > 0.0:
+        if not G[a * 7] > 0.0:
             return ERR_SINGULAR
-        inv[a] = 1.0 / math.sqrt(s)
+        inv[a] = 1.0 / math.sqrt(G[a * 7])
     for a in range(r):
-        ra = ti[I_ROWS + a] * nc
         for b in range(a + 1):
-            G[a * 6 + b] = _dot(K, ra, ti[I_ROWS + b] * nc, nc) * inv[a] * inv[b]
+            G[a * 6 + b] *= inv[a] * inv[b]
     for a in range(r):  # Cholesky, in place
         s = G[a * 6 + a]
         for t in range(a):

@@ -35,7 +35,7 @@ def rotation_xyz(roll, pitch, yaw, out):
     out[2, 2] = cr * cp
 
 
-BLOCK = 128  # quadrature points processed together (scratch stays in L1/L2 cache)
+BLOCK = 192  # quadrature points processed together: one depth layer of the default rule
 SCRATCH_ROWS = 15 + DISC_SCRATCH_ROWS
 
 

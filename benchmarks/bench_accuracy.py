@@ -1,0 +1,52 @@
+"""Off-grid accuracy of the table runtime against the direct model over the whole workspace.
+
+For random valid poses over the stator (all active arrays and quadrants, the table's full z,
+roll, pitch and yaw ranges): relative error of K (Frobenius, per pose) and the decoupling error
+||K_direct K+_table - I||_2 on the controlled rows.
+"""
+import math
+
+import numpy as np
+
+from wrenchtab import WrenchModel
+from wrenchtab.mover import ROW_NAMES
+
+from .bench_decouple import random_poses
+from .tables import get_table
+
+
+def accuracy(tbl, poses):
+    wm = WrenchModel(tbl.mover, tbl.stator, _model(tbl))
+    rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
+    many = tbl.decouple_many(poses)
+    err_k, err_d = [], []
+    for p, coils, K, P in zip(poses, many["coils"], many["K"], many["K_pinv"]):
+        Kd = wm.wrench_matrix(p, coils)
+        err_k.append(np.linalg.norm(K - Kd) / np.linalg.norm(Kd))
+        err_d.append(np.linalg.norm(Kd[rows] @ P - np.eye(len(rows)), 2))
+    return np.array(err_k), np.array(err_d)
+
+
+def _model(tbl):
+    from wrenchtab.wrench import FieldModel
+    m = tbl.info["description"]["model"]
+    return FieldModel(m["field"], m["nodes_per_face"], tuple(m["quadrature_order"]))
+
+
+def run(quick=False):
+    rng = np.random.default_rng(11)
+    rows = []
+    for mover in ("four_disc", "single_disc"):
+        tbl, what = get_table(mover, quick)
+        poses = random_poses(tbl, 60 if quick else 2000, rng)
+        ek, ed = accuracy(tbl, poses)
+        rows.append([mover, what, len(poses), f"{np.median(ek):.2e}", f"{np.percentile(ek, 95):.2e}",
+                     f"{ek.max():.2e}", f"{np.median(ed):.2e}", f"{ed.max():.2e}"])
+    return {
+        "section": "accuracy",
+        "title": "off-grid accuracy over the whole workspace (random valid poses, x, y over +-190 mm)",
+        "rows": rows,
+        "header": ["mover", "table", "poses", "K rel. err. median", "p95", "max",
+                   "||K_direct K+ - I|| median", "max"],
+        "notes": "",
+    }

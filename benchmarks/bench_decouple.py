@@ -1,0 +1,171 @@
+"""Decouple latency: ``Table.decouple(pose)`` per call from Python, on a smooth 1 kHz trajectory
+and on random poses, for both movers.
+
+Baseline, side by side in the same run: the same four steps written plainly with
+scipy.interpolate.RegularGridInterpolator and numpy.linalg.pinv (exact quadrant transform
+included), checked to give the same K and K+.
+"""
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+from scipy.interpolate import RegularGridInterpolator
+
+from wrenchtab.errors import PoseError
+from wrenchtab.mover import ROW_NAMES
+
+from .tables import get_table
+
+
+class ScipyDecoupler:
+    """The straightforward implementation: numpy for Steps 1, 2 and 4, scipy for Step 3."""
+
+    def __init__(self, tbl):
+        self.tbl = tbl
+        names = list(tbl.axes)
+        self.axes = [tbl.axes[a] for a in names]
+        K = tbl.K.reshape(tbl.grid_shape + (6, tbl.n_coils))
+        pts = [a if len(a) > 1 else np.array([a[0], a[0] + 1.0]) for a in self.axes]
+        if any(len(a) == 1 for a in self.axes):
+            K = np.concatenate([K, K], axis=[i for i, a in enumerate(self.axes) if len(a) == 1][0])
+        self.rgi = RegularGridInterpolator(pts, K, method="linear", bounds_error=True)
+        self.xg, self.yg = tbl.stator.array_centers()
+        self.n = tbl.stator.array_size
+        self.ncol = tbl.stator.n_columns
+        self.rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
+        self.period = tbl.yaw_period if "yaw" in tbl.axes else None
+        with_local = tbl.K  # noqa: F841 (keeps the table alive)
+        import h5py
+        with h5py.File(tbl.path) as f:
+            local = f["coil_centers"][...]
+        self.perm = []
+        for k in range(4):
+            S = self._S(k)
+            rot = local[:, :2] @ S[:2, :2].T
+            self.perm.append([int(np.argmin(np.linalg.norm(local[:, :2] - r, axis=1))) for r in rot])
+
+    @staticmethod
+    def _S(k):
+        a = -k * math.pi / 2
+        return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+    def decouple(self, pose):
+        pose = np.asarray(pose, dtype=float)
+        ix = int(np.argmin(np.abs(self.xg - pose[0])))
+        iy = int(np.argmin(np.abs(self.yg - pose[1])))
+        d = pose[:2] - [self.xg[ix], self.yg[iy]]
+        k = 0 if d[0] >= 0 and d[1] >= 0 else 1 if d[0] < 0 <= d[1] else 2 if d[0] < 0 else 3
+        S = self._S(k)
+        cr, sr, cp, sp, cy, sy = (math.cos(pose[3]), math.sin(pose[3]), math.cos(pose[4]),
+                                  math.sin(pose[4]), math.cos(pose[5]), math.sin(pose[5]))
+        R = (np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]]) @ np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+             @ np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]))
+        Rq = S @ R
+        q = [*(S[:2, :2] @ d), pose[2], math.atan2(-Rq[1, 2], Rq[2, 2]), math.asin(Rq[0, 2])]
+        if self.period:
+            q.append(math.atan2(-Rq[0, 1], Rq[0, 0]) % self.period)
+        Kq = self.rgi(np.array(q))[0]
+        T = np.zeros((6, 6))
+        T[:3, :3] = S.T
+        T[3:, 3:] = S.T
+        K = T @ Kq[:, self.perm[k]]
+        coils = [(iy + m // self.n) * self.ncol + ix + m % self.n for m in range(self.n * self.n)]
+        return np.array(coils), K, np.linalg.pinv(K[self.rows])
+
+
+def trajectory(tbl, n, dt=1e-3):
+    """A smooth 1 kHz path across the workspace (Lissajous in x-y over the stator, breathing z,
+    gentle roll/pitch, turning yaw)."""
+    t = np.arange(n) * dt
+    xg, yg = tbl.stator.array_centers()
+    span = min(xg.max(), yg.max()) + 0.03
+    z = tbl.axes["z"]
+    zc, za = 0.5 * (z[0] + z[-1]), 0.35 * (z[-1] - z[0])
+    return np.column_stack([span * np.sin(2 * math.pi * 0.05 * t), span * np.sin(2 * math.pi * 0.07 * t + 0.3),
+                            zc + za * np.sin(2 * math.pi * 0.5 * t), 0.05 * np.sin(2 * math.pi * 0.3 * t),
+                            0.05 * np.cos(2 * math.pi * 0.23 * t), 0.8 * t])
+
+
+def random_poses(tbl, n, rng):
+    xg, yg = tbl.stator.array_centers()
+    span = min(xg.max(), yg.max()) + 0.035
+    z = tbl.axes["z"]
+    out = []
+    while len(out) < n:
+        p = np.array([rng.uniform(-span, span), rng.uniform(-span, span), rng.uniform(z[0], z[-1]),
+                      rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(-math.pi, math.pi)])
+        try:
+            tbl.decouple(p)
+        except PoseError:
+            continue
+        out.append(p)
+    return np.array(out)
+
+
+def _per_call(fn, poses, repeat=1):
+    ns = np.empty(len(poses) * repeat)
+    clock = time.perf_counter_ns
+    k = 0
+    for _ in range(repeat):
+        for p in poses:
+            t = clock()
+            fn(p)
+            ns[k] = clock() - t
+            k += 1
+    return ns / 1e3  # us
+
+
+def _cold_compile_seconds(path):
+    """Load time of a table in a fresh process with an empty Numba cache (includes compiling)."""
+    import tempfile
+    code = ("import time, wrenchtab; t = time.perf_counter(); tb = wrenchtab.load(%r); "
+            "print(time.perf_counter() - t, tb.compile_seconds)" % str(path))
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    total, comp = (float(v) for v in r.stdout.split())
+    return total, comp
+
+
+def run(quick=False):
+    rng = np.random.default_rng(7)
+    rows = []
+    notes = []
+    ratios = {}
+    for mover in ("four_disc", "single_disc"):
+        tbl, what = get_table(mover, quick)
+        base = ScipyDecoupler(tbl)
+        n_traj = 2000 if quick else 20000
+        n_rand = 500 if quick else 5000
+        traj = trajectory(tbl, n_traj)
+        rand = random_poses(tbl, n_rand, rng)
+        # agreement of the baseline with the fast path
+        diff = 0.0
+        for p in rand[:50]:
+            d = tbl.decouple(p)
+            c, K, P = base.decouple(p)
+            assert np.array_equal(c, d.coils)
+            diff = max(diff, np.abs(K - d.K).max() / np.abs(K).max(), np.abs(P - d.K_pinv).max() / np.abs(P).max())
+        for name, poses in (("trajectory", traj), ("random", rand)):
+            _per_call(tbl.decouple, poses[:200])
+            fast = _per_call(tbl.decouple, poses)
+            slow = _per_call(base.decouple, poses[:: (10 if not quick else 5)])
+            med_f, med_s = np.median(fast), np.median(slow)
+            rows.append([mover, name, f"{np.median(fast):.2f}", f"{np.percentile(fast, 99):.2f}",
+                         f"{fast.max():.1f}", f"{med_s:.0f}", f"{med_s / med_f:.0f}"])
+            ratios[(mover, name)] = med_s / med_f
+        cold_total, cold_comp = _cold_compile_seconds(tbl.path)
+        notes.append(f"{mover}: {what}; load {tbl.load_seconds * 1e3:.0f} ms (read + checksum), hot-path "
+                     f"warm-up {tbl.compile_seconds * 1e3:.0f} ms from the Numba cache, {cold_comp:.1f} s "
+                     f"with an empty cache (compile); scipy baseline agrees to {diff:.1e} (K, K+ max rel.)")
+    return {
+        "section": "decouple",
+        "title": "decouple latency per call from Python, `Table.decouple(pose)` -> coils, K, K+ (us)",
+        "rows": rows,
+        "header": ["mover", "poses", "median", "p99", "max", "scipy RGI + pinv median", "faster by"],
+        "notes": "\n".join(notes),
+        "ratio": ratios,
+    }
