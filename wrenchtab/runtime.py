@@ -149,6 +149,7 @@ class Table:
                 if len(j) != 1:
                     raise TableError(f"{self.path!r}: the active array is not four-fold symmetric")
                 ip.append(int(j[0]))
+        ip += [(m // n) * st.n_columns + m % n for m in range(n * n)]
         return np.array(fp, dtype=np.float64), np.array(ip, dtype=np.int64)
 
     def buffers(self):

@@ -219,5 +219,82 @@ def decouple(path, pose, wrench_, clamp, as_json):
         click.echo("currents A " + " ".join(f"{v:.4f}" for v in out["currents_A"]))
 
 
+def _fmt_stats(d, scale=1.0, fmt="{:.2e}"):
+    return " / ".join(fmt.format(d[k] * scale) for k in ("median", "p95", "max"))
+
+
+@main.command()
+@click.argument("path", type=click.Path(dir_okay=False))
+@click.option("--samples", default=1000, show_default=True, type=click.IntRange(min=1),
+              help="Random poses over the workspace.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the pose sample.")
+@click.option("--region", default=None, metavar="AXIS=LO:HI,...",
+              help="Narrow the sampled workspace, SI units (m, rad), e.g. x=-0.1:0.1,z=0.02:0.025.")
+@click.option("--plots", "plots", default=None, type=click.Path(file_okay=False), metavar="DIR",
+              help="Write PNG maps over x-y and an error histogram into DIR.")
+@click.option("--at", "at", default=None, metavar="z,roll,pitch,yaw",
+              help="Where the x-y maps are cut: z in m, angles in rad.  [default: mid z, level, yaw 0]")
+@click.option("--max-error", default=None, type=float, metavar="E",
+              help="Exit with status 1 when the maximum K relative error exceeds E (for CI gates).")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+def verify(path, samples, seed, region, plots, at, max_error, as_json, quiet):
+    """How good a table is, and where: its K against the direct model over the workspace.
+
+    Reports the relative error of K per row and overall (median / p95 / max), the decoupling
+    error ||K_direct K+ - I||, the condition number of K on the controlled rows and the
+    minimum-norm hover currents against the 9 A amplifier limit.
+    """
+    from ..runtime import load
+    from .. import verify as V
+    if max_error is not None and not max_error > 0:
+        raise click.BadParameter(f"--max-error = {max_error}; expected a number > 0")
+    tbl = load(path)
+    box = V.parse_region(region, tbl)
+    if at is not None:
+        vals = _floats(at, 4, "--at")
+        at_d = dict(zip(("z", "roll", "pitch", "yaw"), vals))
+    else:
+        z = tbl.axes["z"]
+        at_d = {"z": float(0.5 * (z[0] + z[-1])), "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
+    bar = None if quiet else _tqdm_progress(False)(samples, 0)
+    try:
+        poses, m, box = V.evaluate(tbl, samples, seed, box, bar)
+    finally:
+        if bar:
+            bar.close()
+    rep = V.summarize(tbl, poses, m, box, seed)
+    if plots:
+        rep["plots"] = V.write_plots(tbl, plots, at_d, m["error"])
+    failed = max_error is not None and rep["K_relative_error"]["overall"]["max"] > max_error
+    rep["max_error_threshold"] = max_error
+    rep["passed"] = not failed
+    if as_json:
+        click.echo(json.dumps(rep, indent=2))
+    else:
+        e = rep["K_relative_error"]
+        click.echo(f"{rep['table']}: {rep['samples']} random poses (seed {seed}) over the workspace of "
+                   f"{rep['mover']}; median / p95 / max")
+        click.echo(f"  K relative error, overall     {_fmt_stats(e['overall'])}")
+        for r, st in e["rows"].items():
+            click.echo(f"    row {r:<3}                   {_fmt_stats(st)}")
+        click.echo(f"  decoupling ||K K+ - I||       {_fmt_stats(rep['decoupling_error'])}")
+        click.echo(f"  condition number of K         {_fmt_stats(rep['condition_number'], fmt='{:.1f}')}")
+        h = rep["hover"]
+        click.echo(f"  hover max |i| (A)             {_fmt_stats(h['max_abs_current_A'], fmt='{:.2f}')}"
+                   f"  ({100 * h['fraction_over_limit']:.1f} % of poses over {h['current_limit_A']:g} A)")
+        click.echo(f"  hover total I^2 (A^2)         {_fmt_stats(h['total_I2_A2'], fmt='{:.1f}')}")
+        ni = rep["near_invalid_nodes"]
+        if ni["samples"]:
+            click.echo(f"  next to invalid grid nodes: {ni['samples']} samples, K error "
+                       f"{_fmt_stats(ni['K_relative_error'])}")
+        for f in rep.get("plots", []):
+            click.echo(f"  wrote {f}")
+        if failed:
+            click.echo(f"FAILED: max K relative error {e['overall']['max']:.3e} > --max-error {max_error}", err=True)
+    if failed:
+        sys.exit(1)
+
+
 if __name__ == "__main__":
     main()

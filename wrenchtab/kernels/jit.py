@@ -15,5 +15,16 @@ def kernel(fn):
     return numba.njit(**_OPTIONS)(fn)
 
 
+# The real-time lookup may reassociate sums and fuse multiply-adds (it is still deterministic
+# for a given machine code, and NaN / inf handling is untouched): its results differ from a
+# strict evaluation only in the last bits, and nothing compares them bit for bit with the table
+# builder.
+_RUNTIME_OPTIONS = dict(_OPTIONS, fastmath={"contract", "reassoc", "nsz", "arcp"})
+
+
+def runtime_kernel(fn):
+    return numba.njit(**_RUNTIME_OPTIONS)(fn)
+
+
 def parallel_kernel(fn):
     return numba.njit(parallel=True, **_OPTIONS)(fn)

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import runtime_kernel as kernel
 
 # status codes (shared with the C decoupler)
 OK = 0
@@ -49,7 +49,8 @@ I_SIZE = 8        # 6 axis sizes
 I_STRIDE = 14     # 6 strides (in poses)
 I_ROWS = 20       # 6 controlled row indices (first I_NROWS used)
 I_KOFF = 26       # offset of K in tf
-I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant k
+I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant k, then
+                  # n_coils stator index offsets of the active coils from the array's first coil
 
 # buf layout (n = n_coils): pose (6), K out (6 n), K+ out (n * 6), scratch
 B_POSE = 0
@@ -284,17 +285,36 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
             cw[n + c] = w * t
             co[n + c] = o + stride
         n *= 2
+    # keep the corners that carry weight, then accumulate four at a time (four loads per
+    # accumulator update instead of one)
+    koff = ti[I_KOFF]
+    m = 0
+    for c in range(n):
+        if cw[c] != 0.0:
+            cw[m] = cw[c]
+            co[m] = koff + co[c] * m96
+            m += 1
     for j in range(m96):
         acc[j] = 0.0
-    koff = ti[I_KOFF]
-    for c in range(n):
-        weight = cw[c]
-        if weight == 0.0:
-            continue
-        base = koff + int(co[c]) * m96
-        src = tf[base:base + m96]  # a slice: one bounds computation, then a vectorised loop
+    c = 0
+    while c + 4 <= m:
+        w0 = cw[c]
+        w1 = cw[c + 1]
+        w2 = cw[c + 2]
+        w3 = cw[c + 3]
+        s0 = tf[int(co[c]):int(co[c]) + m96]
+        s1 = tf[int(co[c + 1]):int(co[c + 1]) + m96]
+        s2 = tf[int(co[c + 2]):int(co[c + 2]) + m96]
+        s3 = tf[int(co[c + 3]):int(co[c + 3]) + m96]
         for j in range(m96):
-            acc[j] += weight * src[j]
+            acc[j] += (w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j])
+        c += 4
+    while c < m:
+        w0 = cw[c]
+        s0 = tf[int(co[c]):int(co[c]) + m96]
+        for j in range(m96):
+            acc[j] += w0 * s0[j]
+        c += 1
 
 
 @kernel
@@ -342,17 +362,21 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     else:
         c_, s_ = 0.0, 1.0
     pbase = I_PERM + k * nc
-    n = ti[I_ARRAY]
-    ncol = ti[I_NCOLUMNS]
+    obase = I_PERM + 4 * nc
+    first = iy * ti[I_NCOLUMNS] + ix
     for m in range(nc):
         j = ti[pbase + m]
-        coils[m] = (iy + m // n) * ncol + ix + m % n
-        for blk in range(2):
-            a = acc[(3 * blk) * nc + j]
-            b = acc[(3 * blk + 1) * nc + j]
-            Kout[(3 * blk) * nc + m] = c_ * a + s_ * b
-            Kout[(3 * blk + 1) * nc + m] = -s_ * a + c_ * b
-            Kout[(3 * blk + 2) * nc + m] = acc[(3 * blk + 2) * nc + j]
+        coils[m] = first + ti[obase + m]
+        a = acc[j]
+        b = acc[nc + j]
+        Kout[m] = c_ * a + s_ * b
+        Kout[nc + m] = -s_ * a + c_ * b
+        Kout[2 * nc + m] = acc[2 * nc + j]
+        a = acc[3 * nc + j]
+        b = acc[4 * nc + j]
+        Kout[3 * nc + m] = c_ * a + s_ * b
+        Kout[4 * nc + m] = -s_ * a + c_ * b
+        Kout[5 * nc + m] = acc[5 * nc + j]
     return pinv_rows(Kout, nc, ti, Kp, w[24:])
 
 
@@ -425,16 +449,15 @@ def pinv_rows(K, nc, ti, Kp, g):
     """Kp (n, 6) = A^T (A A^T)^-1 for A = the r controlled rows of K (6, n row-major).
 
     The rows are first scaled to unit norm (forces in N/A and torques in N m/A differ by ~30x,
-    which would square into the Gram matrix's conditioning); with D = diag(1 / row norms),
-    G~ = D A A^T D is inverted through its Cholesky factor and K+^T = (D G~^-1 D) A. Columns of
-    uncontrolled rows are zero. ``g`` scratch (>= 114 + 6 n). Returns OK or ERR_SINGULAR.
+    which would square into the Gram matrix's conditioning): with D = diag(1 / row norms) and
+    A~ = D A, G~ = A~ A~^T = L L^T (Cholesky) and K+^T = D G~^-1 A~, computed as two triangular
+    solves on whole rows. Columns of uncontrolled rows are zero. ``g`` scratch (>= 42 + 12 n).
+    Returns OK or ERR_SINGULAR.
     """
     r = ti[I_NROWS]
-    inv = g[0:6]          # 1 / row norms
+    inv = g[0:6]          # 1 / row norms, then 1 / diag(L)
     G = g[6:42]           # Gram matrix, then its Cholesky factor L (lower)
-    Li = g[42:78]         # L^-1
-    M = g[78:114]         # D G~^-1 D
-    X = g[114:114 + 6 * nc]  # K+^T, (r, n)
+    Y = g[42:42 + 6 * nc]  # A~, then L^-1 A~, then G~^-1 A~ (rows of n)
     _gram6(K, nc, ti, G)
     for a in range(r):
         if not G[a * 7] > 0.0:
@@ -443,48 +466,53 @@ def pinv_rows(K, nc, ti, Kp, g):
     for a in range(r):
         for b in range(a + 1):
             G[a * 6 + b] *= inv[a] * inv[b]
+        ra = ti[I_ROWS + a] * nc
+        sa = inv[a]
+        for c in range(nc):
+            Y[a * nc + c] = K[ra + c] * sa
+    d_inv = g[42 + 6 * nc:48 + 6 * nc]
     for a in range(r):  # Cholesky, in place
         s = G[a * 6 + a]
         for t in range(a):
             s -= G[a * 6 + t] * G[a * 6 + t]
         if not s > 1e-300:
             return ERR_SINGULAR
-        d = math.sqrt(s)
-        G[a * 6 + a] = d
+        dd = math.sqrt(s)
+        G[a * 6 + a] = dd
+        d_inv[a] = 1.0 / dd
         for b in range(a + 1, r):
             s = G[b * 6 + a]
             for t in range(a):
                 s -= G[b * 6 + t] * G[a * 6 + t]
-            G[b * 6 + a] = s / d
-    for a in range(r):  # L^-1 (lower triangular)
-        Li[a * 6 + a] = 1.0 / G[a * 6 + a]
-        for b in range(a):
-            s = 0.0
-            for t in range(b, a):
-                s += G[a * 6 + t] * Li[t * 6 + b]
-            Li[a * 6 + b] = -s * Li[a * 6 + a]
-    for a in range(r):  # M = D L^-T L^-1 D (symmetric)
-        for b in range(a + 1):
-            s = 0.0
-            for t in range(a, r):
-                s += Li[t * 6 + a] * Li[t * 6 + b]
-            M[a * 6 + b] = s * inv[a] * inv[b]
-            M[b * 6 + a] = M[a * 6 + b]
-    for b in range(r):  # X = M A, rows contiguous
-        xb = b * nc
-        for c in range(nc):
-            X[xb + c] = 0.0
-        for a in range(r):
-            m = M[b * 6 + a]
-            ra = ti[I_ROWS + a] * nc
+            G[b * 6 + a] = s * d_inv[a]
+    for a in range(r):  # forward: Y <- L^-1 Y, row by row
+        ya = a * nc
+        for t in range(a):
+            l = G[a * 6 + t]
+            yt = t * nc
             for c in range(nc):
-                X[xb + c] += m * K[ra + c]
+                Y[ya + c] -= l * Y[yt + c]
+        da = d_inv[a]
+        for c in range(nc):
+            Y[ya + c] *= da
+    for a in range(r - 1, -1, -1):  # backward: Y <- L^-T Y
+        ya = a * nc
+        for t in range(a + 1, r):
+            l = G[t * 6 + a]
+            yt = t * nc
+            for c in range(nc):
+                Y[ya + c] -= l * Y[yt + c]
+        da = d_inv[a]
+        for c in range(nc):
+            Y[ya + c] *= da
     for j in range(6 * nc):
         Kp[j] = 0.0
-    for b in range(r):
-        col = ti[I_ROWS + b]
+    for a in range(r):  # K+[:, row a] = D Y[a]
+        col = ti[I_ROWS + a]
+        sa = inv[a]
+        ya = a * nc
         for c in range(nc):
-            Kp[c * 6 + col] = X[b * nc + c]
+            Kp[c * 6 + col] = Y[ya + c] * sa
     return OK
 
 
