@@ -86,10 +86,17 @@ def test_entries_equal_wrench_matrix_at_grid_poses(tmp_path):
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 6)
     Kf = K.reshape(-1, 6, 16)
     central = wm.stator.active_coils(0.0, 0.0)  # the table's columns: the array centred at the origin
-    for i in range(0, len(grid), 7):
-        pose = grid[i]
-        if valid.ravel()[i]:  # the public function refuses impossible poses
-            np.testing.assert_array_equal(Kf[i], wm.wrench_matrix(pose, central))
+    last_yaw = axes[5][-1]
+    for i in range(0, len(grid), 5):
+        pose = grid[i].copy()
+        if not valid.ravel()[i]:  # the public function refuses impossible poses
+            continue
+        if pose[5] == last_yaw:
+            # yaw = one period is the yaw = 0 pose again: computed once, equal up to rounding
+            np.testing.assert_allclose(Kf[i], wm.wrench_matrix(pose, central), rtol=0,
+                                       atol=1e-13 * np.abs(Kf[i]).max())
+            pose[5] = 0.0
+        np.testing.assert_array_equal(Kf[i], wm.wrench_matrix(pose, central))
     # impossible poses are computed (finite, no NaN) and marked
     assert 0 < (valid == 0).sum() < valid.size and np.all(np.isfinite(K))
     clear = wm.mover.lowest_points(grid)
@@ -141,11 +148,11 @@ def test_interrupted_build_resumes_to_the_same_file(tmp_path, sig):
         assert proc.returncode == 130 and b"--resume" in err
     assert not out.exists()  # never a half-written file at the output path
     n_before = len(list(parts.glob("chunk_*.npy")))
-    assert 0 < n_before < 81
+    assert 0 < n_before < 54
     r = CliRunner().invoke(main, ["build", "--spec", str(path), "--out", str(out)])
     assert r.exit_code == 2 and "--resume" in r.output
     res = build(load_spec(path), out, resume=True)
-    assert res["computed_poses"] <= 1296 - 16 * (n_before - 1)
+    assert res["computed_poses"] <= 864 - 16 * (n_before - 1)  # 1296 poses, 864 computed
     assert out.read_bytes() == ref.read_bytes()
     assert not parts.exists()
 
@@ -180,7 +187,8 @@ def test_resume_recomputes_a_damaged_chunk(tmp_path):
     assert len(chunks) == 3
     chunks[1].write_bytes(chunks[1].read_bytes()[:100])  # truncated part
     res = build(spec, out, resume=True)
-    assert res["computed_poses"] == 162 - 40
+    assert spec.n_computed == 108  # 162 grid poses, the yaw = 90 deg third copied from yaw = 0
+    assert res["computed_poses"] == 108 - 40
     assert out.read_bytes() == ref.read_bytes()
 
 

@@ -52,8 +52,8 @@ def compute_chunk(job, k):
     if wm is None:
         wm = _MODELS[job.key] = WrenchModel(job.mover, job.stator, job.model)
     s = k * job.chunk_size
-    e = min(job.spec.n_poses, s + job.chunk_size)
-    poses = job.spec.poses(s, e)
+    e = min(job.spec.n_computed, s + job.chunk_size)
+    poses = job.spec.computed_poses(s, e)
     coils = job.spec.local_coil_centers()[None]
     if not job.serial:
         numba.set_num_threads(max(1, min(job.threads, numba.config.NUMBA_NUM_THREADS)))
@@ -81,7 +81,7 @@ class _Parts:
 
     def identity(self, spec, chunk_size):
         return {"spec": spec.canonical(), "description": describe_identity(spec), "chunk_size": chunk_size,
-                "n_poses": spec.n_poses}
+                "n_poses": spec.n_poses, "n_computed": spec.n_computed, "layout": "computed grid, flat C order"}
 
     def start(self, ident):
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -216,7 +216,7 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
         raise TableError(f"the interrupted build in {str(parts.dir)!r} was made from a different spec or "
                          "model; use --force to start over")
     parts.start(ident)
-    n = spec.n_poses
+    n = spec.n_computed
     n_chunks = -(-n // chunk_size)
     rows = lambda k: (min(n, (k + 1) * chunk_size) - k * chunk_size, 6, spec.n_coils)
     done = parts.done(n_chunks, rows) if resume else set()
@@ -238,14 +238,36 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
         if bar:
             bar.close()
     t_compute = time.perf_counter() - t0
-    clearance = spec.mover.lowest_points(spec.poses(0, n))
+    clearance = spec.mover.lowest_points(spec.poses(0, spec.n_poses))
     tmp = Path(str(out) + ".tmp")
-    write_table(tmp, spec, describe_identity(spec), parts.read, n_chunks, chunk_size, clearance)
+    blocks = full_grid_blocks(spec, (parts.read(k) for k in range(n_chunks)))
+    write_table(tmp, spec, describe_identity(spec), blocks, clearance)
     os.replace(tmp, out)
     parts.remove()
-    return {"path": str(out), "computed_poses": n_todo, "n_poses": n, "n_chunks": n_chunks,
+    return {"path": str(out), "computed_poses": n_todo, "n_poses": spec.n_poses, "n_chunks": n_chunks,
             "seconds": time.perf_counter() - t0, "compute_seconds": t_compute,
             "n_invalid": int((clearance < 0).sum())}
+
+
+def full_grid_blocks(spec, computed_blocks):
+    """Turn the computed grid's K, streamed in flat order, into the full grid's, in flat order:
+    when yaw wraps, every run of n_yaw - 1 poses gets its first pose appended again (yaw = one
+    period is the same pose as yaw = 0). Memory stays bounded by a block."""
+    if not spec.yaw_wraps:
+        yield from computed_blocks
+        return
+    g = spec.computed_shape[-1]
+    carry = None
+    for block in computed_blocks:
+        if carry is not None and len(carry):
+            block = np.concatenate([carry, block])
+        n_full = len(block) // g
+        carry = block[n_full * g:]
+        if n_full:
+            groups = block[:n_full * g].reshape((n_full, g) + block.shape[1:])
+            yield np.concatenate([groups, groups[:, :1]], axis=1).reshape((-1,) + block.shape[1:])
+    if carry is not None and len(carry):
+        raise TableError("internal error: the computed grid does not split into whole yaw runs")
 
 
 def _run(job, todo, jobs, backend, scheduler):

@@ -107,6 +107,25 @@ class TableSpec:
     def n_coils(self):
         return self.stator.array_size ** 2
 
+    @property
+    def yaw_wraps(self):
+        """True when the last yaw value is the first one again (the axis spans one period)."""
+        return len(self.axes) == 6 and self.axes[5].size > 1
+
+    @property
+    def computed_shape(self):
+        """The grid that is actually computed: without the last yaw slice when yaw wraps (it
+        holds the same physical poses as the first and is copied from it)."""
+        return self.shape[:-1] + (self.shape[-1] - 1,) if self.yaw_wraps else self.shape
+
+    @property
+    def n_computed(self):
+        return int(np.prod(self.computed_shape))
+
+    def computed_poses(self, start, stop):
+        """Poses of the computed grid, flat (C-order) indices start .. stop-1."""
+        return self._grid_poses(self.computed_shape, start, stop)
+
     def canonical(self):
         """The spec as canonical JSON text (sorted keys): what the file stores and hashes."""
         return json.dumps(self.source, sort_keys=True, separators=(",", ":"))
@@ -124,8 +143,11 @@ class TableSpec:
 
     def poses(self, start, stop):
         """Grid poses with flat (C-order) indices start .. stop-1, shape (stop - start, 6)."""
+        return self._grid_poses(self.shape, start, stop)
+
+    def _grid_poses(self, shape, start, stop):
         flat = np.arange(start, stop)
-        idx = np.unravel_index(flat, self.shape)
+        idx = np.unravel_index(flat, shape)
         out = np.zeros((len(flat), 6))
         for k, a in enumerate(self.axes):
             out[:, k] = a.values[idx[k]]

@@ -41,13 +41,13 @@ def sha256_of(dataset):
     return h.hexdigest()
 
 
-def write_table(path, spec, description, read_chunk, n_chunks, chunk_size, clearance):
+def write_table(path, spec, description, blocks, clearance):
     """Write a complete table file at ``path``.
 
-    ``read_chunk(k)`` returns chunk k's K (poses k * chunk_size ..., in flat C order over the grid
-    axes), shape (poses, 6, n_coils), float64. K is a contiguous little-endian dataset: its storage
-    is allocated up front and the chunks are written straight into it in order, one at a time, so
-    memory stays bounded by the chunk size whatever the table's size.
+    ``blocks`` yields K for consecutive grid poses in flat C order over the grid axes, arrays of
+    shape (poses, 6, n_coils), float64. K is a contiguous little-endian dataset: its storage is
+    allocated up front and the blocks are written straight into it in order, one at a time, so
+    memory stays bounded by the block size whatever the table's size.
     """
     shape = spec.shape
     dtype = np.dtype(spec.dtype).newbyteorder("<")
@@ -101,10 +101,14 @@ def write_table(path, spec, description, read_chunk, n_chunks, chunk_size, clear
     h = hashlib.sha256()
     with open(path, "r+b") as raw:
         raw.seek(offset)
-        for k in range(n_chunks):
-            block = np.ascontiguousarray(read_chunk(k), dtype=np.float64).astype(dtype).tobytes()
+        written = 0
+        for b in blocks:
+            written += len(b)
+            block = np.ascontiguousarray(b, dtype=np.float64).astype(dtype).tobytes()
             h.update(block)
             raw.write(block)
+        if written != spec.n_poses:
+            raise TableError(f"internal error: {written} poses written for a grid of {spec.n_poses}")
         raw.flush()
         os.fsync(raw.fileno())
     with h5py.File(path, "r+") as f:

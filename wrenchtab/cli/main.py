@@ -146,7 +146,9 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
     spec = resolve_spec(mover, spec_path, dtype)
     if not quiet:
         click.echo(f"building {spec.name}: {spec.n_poses:,} poses x {spec.n_coils} coils, axes "
-                   + " x ".join(f"{a.name}[{a.size}]" for a in spec.axes), err=True)
+                   + " x ".join(f"{a.name}[{a.size}]" for a in spec.axes)
+                   + (f" ({spec.n_computed:,} computed: yaw = one period copies yaw = 0)"
+                      if spec.yaw_wraps else ""), err=True)
     try:
         res = _build(spec, out, jobs=jobs, backend=backend, scheduler=scheduler, resume=resume,
                      force=force, chunk_size=chunk_size, threads=threads,

@@ -298,7 +298,7 @@ MULTIPOLE_RADIUS = 2.5    # used beyond this many enclosing-sphere radii (error 
 DISC_SCRATCH_ROWS = BLOCK_SCRATCH_ROWS + 6
 _LEG_A = np.array([(2.0 * m + 1.0) / (m + 1.0) for m in range(2 * MULTIPOLE_TERMS + 2)])
 _LEG_B = np.array([m / (m + 1.0) for m in range(2 * MULTIPOLE_TERMS + 2)])
-_LOG_MP_TOL = math.log(1e-14)
+_LOG_MP_TOL = math.log(1e-13)
 
 
 @kernel
@@ -376,7 +376,7 @@ def disc_field_multipole_block(x, y, z, n, coeffs, n_terms, bx, by, bz, st):
 def disc_field_block(x, y, z, n, radius, half_height, remanence, coeffs, bx, by, bz, work, idx):
     """Exact disc field at n points: multipole series far away, elliptic closed form near.
 
-    Points beyond MULTIPOLE_RADIUS enclosing-sphere radii use the series (truncation < 1e-14
+    Points beyond MULTIPOLE_RADIUS enclosing-sphere radii use the series (truncation < 1e-13
     relative), the others the closed form, so the result is the closed form to rounding.
     ``coeffs`` from ``disc_multipole_coefficients``; ``work`` (DISC_SCRATCH_ROWS, >= n) and
     ``idx`` (>= n,) int64 are scratch.
@@ -392,7 +392,7 @@ def disc_field_block(x, y, z, n, radius, half_height, remanence, coeffs, bx, by,
         n_near += near
         r2_min = min(r2_min, r2 if not near else np.inf)
     if n_near < n:
-        # terms for a truncation error below ~1e-14 at the nearest far point: (a/r)^(2N) < 1e-14
+        # terms for a truncation error below ~1e-13 at the nearest far point: (a/r)^(2N) < 1e-13
         n_terms = min(MULTIPOLE_TERMS, int(math.ceil(_LOG_MP_TOL / math.log(a2 / r2_min))))
         disc_field_multipole_block(x, y, z, n, coeffs, n_terms, bx, by, bz, work)
     if n_near == 0:
