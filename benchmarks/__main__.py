@@ -26,18 +26,21 @@ def main(argv=None):
     names = args.sections or sorted(SECTIONS)
     stamp = datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds")
     cmd = "python -m benchmarks " + " ".join(sys.argv[1:] if argv is None else argv)
-    lines = [f"## {stamp}", "", f"- machine: {machine()}", f"- command: `{cmd.strip()}`", ""]
+    path = Path(__file__).with_name("RESULTS.md")
+
+    def record(lines):  # each section is recorded as soon as it is done
+        if args.write:
+            head = path.read_text() if path.exists() else "# Benchmark results\n\n"
+            path.write_text(head.rstrip() + "\n\n" + "\n".join(lines) + "\n")
+
+    record([f"## {stamp}", "", f"- machine: {machine()}", f"- command: `{cmd.strip()}`"])
     for name in names:
         res = SECTIONS[name](quick=args.quick)
         block = [f"### {res['title']}", "", table(res["rows"], res["header"]), ""]
         if res.get("notes"):
             block += [res["notes"], ""]
         print("\n".join(block), flush=True)
-        lines += block
-    if args.write:
-        path = Path(__file__).with_name("RESULTS.md")
-        head = path.read_text() if path.exists() else "# Benchmark results\n\n"
-        path.write_text(head.rstrip() + "\n\n" + "\n".join(lines) + "\n")
+        record(block)
     return 0
 
 

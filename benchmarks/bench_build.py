@@ -20,7 +20,7 @@ spec = resolve_spec(spec=args.pop("spec"))
 t = time.perf_counter()
 res = build(spec, **args)
 res["wall"] = time.perf_counter() - t
-res["rss_self_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+res["rss_self_mb"] = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 res["rss_worker_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 print(json.dumps(res))
 """
@@ -100,6 +100,7 @@ def run(quick=False):
         "header": ["table", "workers", "poses", "wall time", "poses/s", "speed-up vs 1 x 1",
                    "peak RSS main / largest worker"],
         "notes": "Chunk size 256 poses; the numba cache is warm (a first run on a new machine adds "
-                 "~20 s of compilation).",
+                 "~20 s of compilation). Peak RSS: the build process's own high-water mark (VmHWM) and "
+                 "the largest worker's (ru_maxrss, which counts what a worker inherits at start).",
         "ratio": ratios,
     }

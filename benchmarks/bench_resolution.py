@@ -52,12 +52,13 @@ def run(quick=False):
     rows = []
     variants = QUICK if quick else VARIANTS
     with tempfile.TemporaryDirectory() as tmp:
-        for mover, z_mm in (("four_disc", 20.0), ("single_disc", 30.35)):
+        for mover, z_mm in (("four_disc", 24.0), ("single_disc", 30.35)):
             wm = WrenchModel(mover, "proto64")
             n_s = 40 if quick else 300
             poses = np.column_stack([rng.uniform(0, 0.038, (n_s, 2)), np.full(n_s, z_mm * 1e-3),
                                      rng.uniform(0, math.radians(10), (n_s, 2)),
                                      rng.uniform(0, math.pi / 2, n_s) if mover == "four_disc" else np.zeros(n_s)])
+            poses = poses[wm.mover.lowest_points(poses) >= 0]  # physically possible poses only
             central = wm.stator.active_coils(0.0, 0.0)
             direct = wm.wrench_matrix(poses, central)
             base = None

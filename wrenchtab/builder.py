@@ -238,15 +238,21 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
         if bar:
             bar.close()
     t_compute = time.perf_counter() - t0
-    clearance = spec.mover.lowest_points(spec.poses(0, spec.n_poses))
+    n_invalid = [0]
+
+    def clearance_of(start, stop):
+        c = spec.mover.lowest_points(spec.poses(start, stop))
+        n_invalid[0] += int((c < 0).sum())
+        return c
+
     tmp = Path(str(out) + ".tmp")
     blocks = full_grid_blocks(spec, (parts.read(k) for k in range(n_chunks)))
-    write_table(tmp, spec, describe_identity(spec), blocks, clearance)
+    write_table(tmp, spec, describe_identity(spec), blocks, clearance_of)
     os.replace(tmp, out)
     parts.remove()
     return {"path": str(out), "computed_poses": n_todo, "n_poses": spec.n_poses, "n_chunks": n_chunks,
             "seconds": time.perf_counter() - t0, "compute_seconds": t_compute,
-            "n_invalid": int((clearance < 0).sum())}
+            "n_invalid": n_invalid[0]}
 
 
 def full_grid_blocks(spec, computed_blocks):

@@ -166,25 +166,22 @@ def stator_from_dict(d, where="stator"):
         raise PresetError(f"{where}: {exc}") from None
 
 
+def _resolve(obj, cls, presets, from_dict, kind):
+    if isinstance(obj, cls):
+        return obj
+    if isinstance(obj, str) and obj in presets:
+        return presets[obj]()
+    if isinstance(obj, (str, Path)) and Path(obj).suffix.lower() in (".toml", ".json"):
+        d = _read_file(obj)
+        return from_dict(d[kind] if kind in d else d, f"{obj}: {kind}")
+    raise PresetError(f"unknown {kind} {obj!r}; expected one of {sorted(presets)} or a .toml/.json file")
+
+
 def get_mover(mover):
     """A Mover from a preset name, a TOML/JSON file path, or a Mover (returned as is)."""
-    if isinstance(mover, Mover):
-        return mover
-    if isinstance(mover, str) and mover in MOVERS:
-        return MOVERS[mover]()
-    if isinstance(mover, (str, Path)) and Path(mover).suffix.lower() in (".toml", ".json"):
-        d = _read_file(mover)
-        return mover_from_dict(d["mover"] if "mover" in d else d, f"{mover}: mover")
-    raise PresetError(f"unknown mover {mover!r}; expected one of {sorted(MOVERS)} or a .toml/.json file")
+    return _resolve(mover, Mover, MOVERS, mover_from_dict, "mover")
 
 
 def get_stator(stator):
     """A Stator from a preset name, a TOML/JSON file path, or a Stator (returned as is)."""
-    if isinstance(stator, Stator):
-        return stator
-    if isinstance(stator, str) and stator in STATORS:
-        return STATORS[stator]()
-    if isinstance(stator, (str, Path)) and Path(stator).suffix.lower() in (".toml", ".json"):
-        d = _read_file(stator)
-        return stator_from_dict(d["stator"] if "stator" in d else d, f"{stator}: stator")
-    raise PresetError(f"unknown stator {stator!r}; expected one of {sorted(STATORS)} or a .toml/.json file")
+    return _resolve(stator, Stator, STATORS, stator_from_dict, "stator")

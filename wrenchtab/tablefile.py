@@ -41,13 +41,15 @@ def sha256_of(dataset):
     return h.hexdigest()
 
 
-def write_table(path, spec, description, blocks, clearance):
+def write_table(path, spec, description, blocks, clearance_of):
     """Write a complete table file at ``path``.
 
     ``blocks`` yields K for consecutive grid poses in flat C order over the grid axes, arrays of
     shape (poses, 6, n_coils), float64. K is a contiguous little-endian dataset: its storage is
     allocated up front and the blocks are written straight into it in order, one at a time, so
-    memory stays bounded by the block size whatever the table's size.
+    memory stays bounded by the block size whatever the table's size. ``clearance_of(start,
+    stop)`` gives the mover's clearance (m) at grid poses start..stop-1; it fills ``clearance``
+    and ``valid`` one first-axis slab at a time.
     """
     shape = spec.shape
     dtype = np.dtype(spec.dtype).newbyteorder("<")
@@ -83,20 +85,26 @@ def write_table(path, spec, description, blocks, clearance):
                              "(relative to the active array centre), system frame, torque about the "
                              "mover origin")
         K.attrs["sha256"] = "0" * 64
-        valid = (clearance >= 0).astype(np.uint8).reshape(shape)
-        v = f.create_dataset("valid", data=valid, track_times=False)
+        v = f.create_dataset("valid", shape=shape, dtype=np.uint8, track_times=False)
         v.attrs["description"] = ("1 where the mover is physically possible (every magnet point at "
                                   "or above the coil top z = 0), 0 where a magnet would cut into "
                                   "the coils; K is computed there too (the field continues smoothly)")
-        c = f.create_dataset("clearance", data=clearance.reshape(shape), track_times=False)
+        c = f.create_dataset("clearance", shape=shape, dtype=np.float64, track_times=False)
         c.attrs["units"] = "m"
         c.attrs["description"] = "height of the mover's lowest magnet point above the coil top"
+        inner = int(np.prod(shape[1:]))
+        n_invalid = 0
+        for i in range(shape[0]):
+            cl = np.asarray(clearance_of(i * inner, (i + 1) * inner)).reshape(shape[1:])
+            c[i] = cl
+            v[i] = (cl >= 0).astype(np.uint8)
+            n_invalid += int((cl < 0).sum())
         for i, a in enumerate(spec.axes):
             K.dims[i].attach_scale(g[a.name])
             v.dims[i].attach_scale(g[a.name])
             c.dims[i].attach_scale(g[a.name])
         v.attrs["sha256"] = sha256_of(v)
-        f.attrs["n_invalid"] = int(valid.size - valid.sum())
+        f.attrs["n_invalid"] = n_invalid
         offset = K.id.get_offset()
     h = hashlib.sha256()
     with open(path, "r+b") as raw:

@@ -3,9 +3,11 @@
 ``verify_table`` samples valid poses over the whole workspace of a table (every active array and
 quadrant of the stator, the table's full z, roll, pitch and yaw ranges, off-grid), computes the
 direct ``wrench_matrix`` and the table's K and K+, and reports per wrench row and overall: the
-relative error of K, the decoupling error ||K_direct K+_table - I||_2, the condition number of K
-on the controlled rows, and the minimum-norm hover currents (the wrench that holds the mover's
-weight with zero torque) against the amplifiers' current limit.
+relative error of K, the decoupling error ||K_direct K+_table - I||_2 (SI, so force and torque
+rows mix: N and N m), the condition number of K on the controlled rows, the minimum-norm hover
+currents (the wrench that holds the mover's weight with zero torque) against the amplifiers'
+current limit, and the wrench error those currents really produce (K_direct i - w_hover), in N
+and N m: the decoupling error in units an engineer can judge.
 """
 import math
 
@@ -111,7 +113,10 @@ def pose_metrics(table, poses, progress=None):
     many = table.decouple_many(poses)
     n = len(poses)
     m = {"row_error": np.zeros((n, 6)), "error": np.zeros(n), "decoupling": np.zeros(n),
-         "cond": np.zeros(n), "hover_max_A": np.zeros(n), "hover_sum_I2": np.zeros(n)}
+         "cond": np.zeros(n), "hover_max_A": np.zeros(n), "hover_sum_I2": np.zeros(n),
+         "hover_force_error_N": np.zeros(n), "hover_torque_error_Nm": np.zeros(n)}
+    force_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("F")]
+    torque_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("T")]
     for k in range(n):
         coils = many["coils"][k]
         Kt, Pt = many["K"][k], many["K_pinv"][k]
@@ -123,6 +128,10 @@ def pose_metrics(table, poses, progress=None):
         i = Pt @ w_hover
         m["hover_max_A"][k] = np.abs(i).max()
         m["hover_sum_I2"][k] = float(i @ i)
+        # what the mover really feels when the table's currents ask for the hover wrench
+        e = Kd[rows] @ i - w_hover
+        m["hover_force_error_N"][k] = np.linalg.norm(e[force_rows])
+        m["hover_torque_error_Nm"][k] = np.linalg.norm(e[torque_rows])
         if progress:
             progress.update(1)
     return m
@@ -153,7 +162,9 @@ def summarize(table, poses, m, box, seed, limit=CURRENT_LIMIT):
                   "current_limit_A": limit,
                   "max_abs_current_A": _stats(m["hover_max_A"]),
                   "total_I2_A2": _stats(m["hover_sum_I2"]),
-                  "fraction_over_limit": float(np.mean(m["hover_max_A"] > limit))},
+                  "fraction_over_limit": float(np.mean(m["hover_max_A"] > limit)),
+                  "wrench_error": {"force_N": _stats(m["hover_force_error_N"]),
+                                   "torque_Nm": _stats(m["hover_torque_error_Nm"])}},
         "near_invalid_nodes": {"samples": int(near.sum()),
                                "K_relative_error": _stats(m["error"][near]) if near.any() else None},
     }

@@ -286,6 +286,9 @@ def verify(path, samples, seed, region, plots, at, max_error, as_json, quiet):
         click.echo(f"  hover max |i| (A)             {_fmt_stats(h['max_abs_current_A'], fmt='{:.2f}')}"
                    f"  ({100 * h['fraction_over_limit']:.1f} % of poses over {h['current_limit_A']:g} A)")
         click.echo(f"  hover total I^2 (A^2)         {_fmt_stats(h['total_I2_A2'], fmt='{:.1f}')}")
+        we = h["wrench_error"]
+        click.echo(f"  hover wrench error: force (N) {_fmt_stats(we['force_N'], fmt='{:.3f}')}, torque (N m) "
+                   f"{_fmt_stats(we['torque_Nm'], fmt='{:.4f}')} (weight {h['wrench'][2]:.2f} N)")
         ni = rep["near_invalid_nodes"]
         if ni["samples"]:
             click.echo(f"  next to invalid grid nodes: {ni['samples']} samples, K error "
