@@ -4,8 +4,6 @@ For random valid poses over the stator (all active arrays and quadrants, the tab
 roll, pitch and yaw ranges): relative error of K (Frobenius, per pose) and the decoupling error
 ||K_direct K+_table - I||_2 on the controlled rows.
 """
-import math
-
 import numpy as np
 
 from wrenchtab import WrenchModel

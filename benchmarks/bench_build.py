@@ -8,7 +8,6 @@ from pathlib import Path
 import subprocess
 import sys
 import tempfile
-import time
 
 from wrenchtab.spec import find_shipped_spec
 

@@ -37,7 +37,6 @@ class ScipyDecoupler:
         self.ncol = tbl.stator.n_columns
         self.rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
         self.period = tbl.yaw_period if "yaw" in tbl.axes else None
-        with_local = tbl.K  # noqa: F841 (keeps the table alive)
         import h5py
         with h5py.File(tbl.path) as f:
             local = f["coil_centers"][...]

@@ -14,7 +14,6 @@ import json
 import os
 from pathlib import Path
 import shutil
-import sys
 import time
 
 import numpy as np

@@ -4,7 +4,6 @@ This is the validating layer over ``wrenchtab.kernels.wrench``; it resolves pres
 coil quadrature rule once per geometry and checks poses and coil indices.
 """
 from dataclasses import dataclass
-import math
 from typing import Optional, Tuple
 
 import numpy as np

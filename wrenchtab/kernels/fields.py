@@ -12,6 +12,12 @@ along x or y, and flips discs magnetised along -z, so that this holds). Two kind
 
 Both return B = mu0 * H of the magnet's surface charges, which is the flux density everywhere
 outside the magnet (the only place a coil can be).
+
+Two paths evaluate the exact disc: ``disc_field_exact`` point by point (the reference), and
+``disc_field_block`` for the wrench kernel, which takes a block of points at once, uses the
+disc's exterior multipole series (``disc_multipole_coefficients``; truncation < 1e-13) for the
+points beyond ``MULTIPOLE_RADIUS`` enclosing-sphere radii and the closed form, written for
+SIMD, for the others. Both agree with magpylib to ~1e-13 (tests/test_fields.py).
 """
 import math
 
