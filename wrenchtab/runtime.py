@@ -5,6 +5,7 @@ for the kernel, compiles the kernel at load (or loads it from Numba's cache) and
 codes into exceptions that name the axis, the value and the range.
 """
 from dataclasses import dataclass
+import hashlib
 import json
 import math
 import os
@@ -67,7 +68,9 @@ class Table:
 
     def __init__(self, path, verify=True):
         t0 = time.perf_counter()
-        self.info = describe_file(path, verify=verify)
+        # metadata and format checks first; the checksums are verified on the arrays read below,
+        # so the 100+ MB of K are read once
+        self.info = describe_file(path, verify=False)
         self.path = str(path)
         desc = self.info["description"]
         self.mover = mover_from_dict(desc["mover"], "table mover")
@@ -82,6 +85,14 @@ class Table:
             local = f["coil_centers"][...]
             self.controlled_rows = tuple(json.loads(f.attrs["controlled_rows"]))
             self.yaw_period = json.loads(f.attrs["yaw_period_rad"])
+            if verify:
+                for name, arr in (("K", K), ("valid", f["valid"][...])):
+                    le = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
+                    digest = hashlib.sha256(memoryview(le).cast("B")).hexdigest()
+                    if digest != str(f[name].attrs["sha256"]):
+                        raise TableError(f"{str(path)!r} fails its checksum: the data are corrupt; "
+                                         "rebuild it with `wrenchtab build --force`")
+                self.info["checksum"] = "ok"
         self.grid_shape = K.shape[:-2]
         self.n_coils = K.shape[-1]
         fp, ip = self._pack(names, local)
