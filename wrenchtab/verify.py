@@ -213,7 +213,7 @@ def write_plots(table, outdir, at, report_errors, n=41, progress=None):
              f"pitch = {math.degrees(at['pitch']):.1f} deg, yaw = {math.degrees(at['yaw']):.1f} deg")
     files = []
     specs = [("error", "K relative error (Frobenius) vs direct model", "relative error", "viridis", True),
-             ("cond", "condition number of K (controlled rows)", "condition number", "magma", False),
+             ("cond", "condition number of K (controlled rows, SI)", "condition number", "magma", True),
              ("hover_max_A", "max |coil current| to hover (min-norm)", "current (A)", "inferno", False)]
     for key, title, label, cmap, log in specs:
         fig, ax = plt.subplots(figsize=(6.4, 5.4), dpi=110)
