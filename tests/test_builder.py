@@ -21,39 +21,17 @@ from wrenchtab.tablefile import describe_file
 REPO = Path(__file__).resolve().parent.parent
 
 
+def _axis(name, start, stop, step, units):
+    return f'[axes.{name}]\nstart = {start}\nstop = {stop}\nstep = {step}\nunits = "{units}"\n'
+
+
 def small_spec(tmp_path, name="small", mover="four_disc", z=(16.0, 20.0, 4.0), pitch=(0.0, 0.0, 1.0),
                xy_step=20.0, extra=""):
-    yaw = '[axes.yaw]\nstart = 0.0\nstop = 90.0\nstep = 45.0\nunits = "deg"\n' if mover == "four_disc" else ""
-    text = f'''name = "{name}"
-mover = "{mover}"
-stator = "proto64"
-{extra}
-[axes.x]
-start = 0.0
-stop = 40.0
-step = {xy_step}
-units = "mm"
-[axes.y]
-start = 0.0
-stop = 40.0
-step = {xy_step}
-units = "mm"
-[axes.z]
-start = {z[0]}
-stop = {z[1]}
-step = {z[2]}
-units = "mm"
-[axes.roll]
-start = -10.0
-stop = 10.0
-step = 10.0
-units = "deg"
-[axes.pitch]
-start = {pitch[0]}
-stop = {pitch[1]}
-step = {pitch[2]}
-units = "deg"
-{yaw}'''
+    axes = (_axis("x", 0.0, 40.0, xy_step, "mm") + _axis("y", 0.0, 40.0, xy_step, "mm")
+            + _axis("z", *z, "mm") + _axis("roll", -10.0, 10.0, 10.0, "deg") + _axis("pitch", *pitch, "deg"))
+    if mover == "four_disc":
+        axes += _axis("yaw", 0.0, 90.0, 45.0, "deg")
+    text = f'name = "{name}"\nmover = "{mover}"\nstator = "proto64"\n{extra}\n{axes}'
     p = tmp_path / f"{name}.toml"
     p.write_text(text)
     return p

@@ -81,12 +81,13 @@ class Table:
             names = json.loads(f.attrs["axes"])
             self.axes = {a: f["axes"][a][...] for a in names}
             K = f["K"][...]
-            self.valid = f["valid"][...].astype(bool)
+            valid_raw = f["valid"][...]
+            self.valid = valid_raw.astype(bool)
             local = f["coil_centers"][...]
             self.controlled_rows = tuple(json.loads(f.attrs["controlled_rows"]))
             self.yaw_period = json.loads(f.attrs["yaw_period_rad"])
             if verify:
-                for name, arr in (("K", K), ("valid", f["valid"][...])):
+                for name, arr in (("K", K), ("valid", valid_raw)):
                     le = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
                     digest = hashlib.sha256(memoryview(le).cast("B")).hexdigest()
                     if digest != str(f[name].attrs["sha256"]):
