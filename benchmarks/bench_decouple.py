@@ -129,8 +129,30 @@ def _cold_compile_seconds(path):
     return total, comp
 
 
+class CDecoupler:
+    """The exported C decoupler (``wrenchtab export --target c``), timed per call inside C."""
+
+    def __init__(self, tbl, workdir):
+        from wrenchtab.export import TABLE_FILE, compile_check_tool, export_c
+        export_c(tbl.path, workdir, table=tbl)
+        self.exe = compile_check_tool(workdir)
+        self.binary = os.path.join(workdir, TABLE_FILE)
+
+    def per_call(self, poses):
+        """Nanosecond clock around each wt_decouple call (after a warm-up pass), in us."""
+        d = os.path.dirname(self.exe)
+        pin, pout = os.path.join(d, "bench_poses.f64"), os.path.join(d, "bench_ns.f64")
+        np.ascontiguousarray(poses, dtype="<f8").tofile(pin)
+        subprocess.run([str(self.exe), "bench", self.binary, pin, pout, "1"], check=True)
+        return np.fromfile(pout, dtype="<f8") / 1e3
+
+
 def run(quick=False):
+    import shutil
+    import tempfile
     rng = np.random.default_rng(7)
+    tmp = tempfile.TemporaryDirectory()
+    have_cc = shutil.which("gcc") is not None
     rows = []
     notes = []
     ratios = {}
@@ -141,6 +163,7 @@ def run(quick=False):
         n_rand = 500 if quick else 5000
         traj = trajectory(tbl, n_traj)
         rand = random_poses(tbl, n_rand, rng)
+        cdec = CDecoupler(tbl, os.path.join(tmp.name, mover)) if have_cc else None
         # agreement of the baseline with the fast path
         diff = 0.0
         for p in rand[:50]:
@@ -153,8 +176,10 @@ def run(quick=False):
             fast = _per_call(tbl.decouple, poses)
             slow = _per_call(base.decouple, poses[:: (10 if not quick else 5)])
             med_f, med_s = np.median(fast), np.median(slow)
+            c = cdec.per_call(poses) if cdec else np.full(1, np.nan)
             rows.append([mover, name, f"{np.median(fast):.2f}", f"{np.percentile(fast, 99):.2f}",
-                         f"{fast.max():.1f}", f"{med_s:.0f}", f"{med_s / med_f:.0f}"])
+                         f"{fast.max():.1f}", f"{med_s:.0f}", f"{med_s / med_f:.0f}",
+                         f"{np.median(c):.2f}", f"{np.percentile(c, 99):.2f}"])
             ratios[(mover, name)] = med_s / med_f
         cold_total, cold_comp = _cold_compile_seconds(tbl.path)
         notes.append(f"{mover}: {what}; load {tbl.load_seconds * 1e3:.0f} ms (read + checksum), hot-path "
@@ -164,7 +189,10 @@ def run(quick=False):
         "section": "decouple",
         "title": "decouple latency per call from Python, `Table.decouple(pose)` -> coils, K, K+ (us)",
         "rows": rows,
-        "header": ["mover", "poses", "median", "p99", "max", "scipy RGI + pinv median", "faster by"],
-        "notes": "\n".join(notes),
+        "header": ["mover", "poses", "median", "p99", "max", "scipy RGI + pinv median", "faster by",
+                   "C median", "C p99"],
+        "notes": "\n".join(notes + ["C: the exported decoupler (`wrenchtab export --target c`, gcc -std=c99 -O2), "
+                                     "same poses, a nanosecond clock around each `wt_decouple` call"
+                                     + ("" if have_cc else " - not measured: no gcc on this machine")]),
         "ratio": ratios,
     }

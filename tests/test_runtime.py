@@ -9,35 +9,11 @@ from click.testing import CliRunner
 from hypothesis import given, settings, strategies as st
 
 import wrenchtab
-from wrenchtab.builder import build
 from wrenchtab.cli.main import main
 from wrenchtab.kernels import lookup
 from wrenchtab.rotation import euler_xyz, rotation_matrix
-from wrenchtab.spec import spec_from_dict
 
 DEG = math.pi / 180
-
-
-def _axes(z, yaw):
-    ax = {"x": dict(start=0.0, stop=40.0, step=10.0, units="mm"),
-          "y": dict(start=0.0, stop=40.0, step=10.0, units="mm"),
-          "z": dict(start=z[0], stop=z[1], step=z[2], units="mm"),
-          "roll": dict(start=-10.0, stop=10.0, step=10.0, units="deg"),
-          "pitch": dict(start=-10.0, stop=10.0, step=10.0, units="deg")}
-    if yaw:
-        ax["yaw"] = dict(start=0.0, stop=90.0, step=45.0, units="deg")
-    return ax
-
-
-@pytest.fixture(scope="session")
-def tables(tmp_path_factory):
-    d = tmp_path_factory.mktemp("tables")
-    out = {}
-    for mover, z, yaw in (("four_disc", (20.0, 30.0, 5.0), True), ("single_disc", (26.35, 36.35, 5.0), False)):
-        spec = spec_from_dict({"name": mover, "mover": mover, "stator": "proto64", "axes": _axes(z, yaw)})
-        build(spec, d / f"{mover}.h5")
-        out[mover] = wrenchtab.load(d / f"{mover}.h5")
-    return out
 
 
 def _nodes(tbl, rng, n):

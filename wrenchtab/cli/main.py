@@ -221,6 +221,49 @@ def decouple(path, pose, wrench_, clamp, as_json):
         click.echo("currents A " + " ".join(f"{v:.4f}" for v in out["currents_A"]))
 
 
+@main.command()
+@click.argument("path", type=click.Path(dir_okay=False))
+@click.option("--target", default="c", show_default=True, type=click.Choice(["c"]),
+              help="What to export for: c = binary table + C99 decoupler (wrenchtab.h/.c).")
+@click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False), metavar="DIR",
+              help="Output directory.  [default: PATH without .h5, plus _c]")
+@click.option("--dtype", default=None, type=click.Choice(["float64", "float32"]),
+              help="Type of the K values in the binary.  [default: the table's]")
+@click.option("--embed", is_flag=True, help="Also write the table as a C array (wrenchtab_table_data.h) "
+              "for targets without a file system.")
+@click.option("--check", "check_n", default=0, type=click.IntRange(min=0), metavar="N",
+              help="Compile the exported code (with $CC, default gcc) and compare it with the Python "
+              "runtime on N random poses; exit 1 if they differ.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+def export(path, target, out_dir, dtype, embed, check_n, as_json):
+    """Compile a table for a real-time controller: binary table, C decoupler, example, Makefile.
+
+    The C code (C99, libc + libm, no allocation after wt_load, reentrant) implements the same
+    four steps as `wrenchtab decouple`; `make` in the output directory builds and runs a demo.
+    """
+    import os
+    from pathlib import Path
+    from ..export import check_export, export_c
+    from ..runtime import load
+    tbl = load(path)
+    out_dir = out_dir or str(Path(path).with_suffix("")) + "_c"
+    res = export_c(path, out_dir, dtype=dtype, embed=embed, table=tbl)
+    if check_n:
+        res["check"] = check_export(tbl, out_dir, n=check_n, cc=os.environ.get("CC", "gcc"), dtype=res["dtype"])
+    if as_json:
+        click.echo(json.dumps(res, indent=2))
+    else:
+        click.echo(f"wrote {out_dir}: {', '.join(Path(f).name for f in res['files'])} "
+                   f"(table {res['binary_bytes'] / 2**20:.1f} MiB, K as {res['dtype']})")
+        if check_n:
+            c = res["check"]
+            click.echo(f"check on {c['poses']} poses: {'OK' if c['ok'] else 'MISMATCH'} - status mismatches "
+                       f"{c['status_mismatch']}, coil mismatches {c['coil_mismatch']}, max rel. difference "
+                       f"K {c['K_rel_max']:.1e}, K+ {c['K_pinv_rel_max']:.1e}")
+    if check_n and not res["check"]["ok"]:
+        sys.exit(1)
+
+
 def _fmt_stats(d, scale=1.0, fmt="{:.2e}"):
     return " / ".join(fmt.format(d[k] * scale) for k in ("median", "p95", "max"))
 

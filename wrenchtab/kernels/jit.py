@@ -1,10 +1,13 @@
 """The single jit policy every kernel uses.
 
 ``kernel`` compiles a scalar/serial function, ``parallel_kernel`` a function that uses
-``numba.prange``. Both cache their machine code on disk so a second process does not pay the
+``numba.prange``; the real-time lookup uses ``kernel`` too. Both cache their machine code on disk so a second process does not pay the
 compile time again. ``fastmath`` stays off (not even FMA contraction, which may differ between the serial and the
 parallel compile of one kernel): table files must be bit-for-bit reproducible whatever the
-backend, and NaN checks in the runtime must keep working.
+backend, NaN checks in the runtime must keep working, and the exported C decoupler (compiled
+strictly, as ISO C does by default) must reproduce the runtime's K+ to rounding: with
+reassociation the two differed by up to 5e-12 relative at ill-conditioned poses, strict they agree
+to ~1e-14, at no measured cost in speed.
 """
 import os
 import sys
@@ -38,17 +41,6 @@ _OPTIONS = dict(cache=True, fastmath=False, error_model="numpy", nogil=True)
 
 def kernel(fn):
     return numba.njit(**_OPTIONS)(fn)
-
-
-# The real-time lookup may reassociate sums and fuse multiply-adds (it is still deterministic
-# for a given machine code, and NaN / inf handling is untouched): its results differ from a
-# strict evaluation only in the last bits, and nothing compares them bit for bit with the table
-# builder.
-_RUNTIME_OPTIONS = dict(_OPTIONS, fastmath={"contract", "reassoc", "nsz", "arcp"})
-
-
-def runtime_kernel(fn):
-    return numba.njit(**_RUNTIME_OPTIONS)(fn)
 
 
 def parallel_kernel(fn):

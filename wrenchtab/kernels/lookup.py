@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .jit import runtime_kernel as kernel
+from .jit import kernel
 
 # status codes (shared with the C decoupler)
 OK = 0

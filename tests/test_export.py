@@ -1,0 +1,223 @@
+"""C export: the exported decoupler, compiled with gcc -std=c99 -Wall -Wextra -Werror, gives the
+same coils, K and K+ as the Python runtime; every status and load error is reachable."""
+import json
+import math
+import shutil
+import struct
+import subprocess
+import zlib
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from wrenchtab.cli.main import main
+from wrenchtab.export import (HEADER_BYTES, TABLE_FILE, compile_check_tool, export_c, run_check_tool,
+                              table_image_parts)
+from wrenchtab.kernels import lookup
+from wrenchtab.verify import sample_poses, workspace
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+
+@pytest.fixture(scope="module")
+def exported(tables, tmp_path_factory):
+    """Per mover: (table, export dir, compiled wt_check)."""
+    out = {}
+    for name, tbl in tables.items():
+        d = tmp_path_factory.mktemp(f"c_{name}")
+        export_c(tbl.path, d, table=tbl)
+        out[name] = (tbl, d, compile_check_tool(d))
+    return out
+
+
+def _rel(a, b):
+    return np.abs(a - b).max(axis=(1, 2)) / np.abs(b).max(axis=(1, 2))
+
+
+def _wide_poses(tbl, rng, n):
+    """Random poses over (and beyond) the workspace: valid ones and every kind of failure."""
+    box = workspace(tbl)
+    lo = np.array([box[a][0] for a in ("x", "y", "z", "roll", "pitch", "yaw")])
+    hi = np.array([box[a][1] for a in ("x", "y", "z", "roll", "pitch", "yaw")])
+    mid, half = (lo + hi) / 2, (hi - lo) / 2 * np.array([1.15, 1.15, 1.3, 1.6, 1.6, 3.0])
+    return rng.uniform(mid - half, mid + half, (n, 6))
+
+
+@pytest.mark.parametrize("mover", ["four_disc", "single_disc"])
+def test_c_equals_python_runtime(exported, rng, mover):
+    tbl, d, exe = exported[mover]
+    P = sample_poses(tbl, 1000, seed=7)  # valid poses over every array, quadrant and angle
+    c = run_check_tool(exe, d / TABLE_FILE, P)
+    py = tbl.decouple_many(P)
+    assert (c["status"] == 0).all()
+    np.testing.assert_array_equal(c["coils"], py["coils"])
+    assert _rel(c["K"], py["K"]).max() <= 1e-12
+    rows = list(tbl._rows)
+    assert _rel(c["K_pinv"][:, :, rows], py["K_pinv"]).max() <= 1e-12
+    others = [r for r in range(6) if r not in rows]
+    assert not c["K_pinv"][:, :, others].any()  # Tz column zero for the 5-DOF mover
+    # and the same status for poses anywhere, in range or not (clamped or not)
+    W = _wide_poses(tbl, rng, 3000)
+    for clamp in (False, True):
+        c = run_check_tool(exe, d / TABLE_FILE, W, clamp=clamp)
+        py = tbl.decouple_many(W, clamp=clamp)
+        np.testing.assert_array_equal(c["status"], py["status"])
+        ok = py["status"] == 0
+        np.testing.assert_array_equal(c["coils"][ok], py["coils"][ok])
+        assert _rel(c["K"][ok], py["K"][ok]).max() <= 1e-12
+        if not clamp:
+            assert 0.2 < ok.mean() < 0.9 and set(np.unique(py["status"])) >= {0, 2, 3, 4, 5, 6}
+
+
+def test_c_equals_python_on_nodes_and_quadrant_boundaries(exported):
+    tbl, d, exe = exported["four_disc"]
+    ax = tbl.axes
+    xg, yg = tbl.stator.array_centers()
+    poses = []
+    for cx in xg[:2]:
+        for x in (-ax["x"][2], -1e-12, 0.0, ax["x"][1], ax["x"][2]):
+            for y in (-ax["y"][1], 0.0, ax["y"][2]):
+                for roll in (-10.0, 0.0, 10.0):
+                    for yaw in (-90.0, -45.0, 0.0, 45.0, 90.0, 360.0):
+                        poses.append([cx + x, yg[1] + y, 0.025, math.radians(roll), math.radians(10.0),
+                                      math.radians(yaw)])
+    P = np.array(poses)
+    c = run_check_tool(exe, d / TABLE_FILE, P)
+    py = tbl.decouple_many(P)
+    np.testing.assert_array_equal(c["status"], py["status"])
+    ok = py["status"] == 0
+    assert ok.mean() > 0.5
+    np.testing.assert_array_equal(c["coils"][ok], py["coils"][ok])
+    assert _rel(c["K"][ok], py["K"][ok]).max() <= 1e-12
+
+
+@pytest.mark.parametrize("pose, status", [
+    ([0.0, float("nan"), 0.025, 0, 0, 0], lookup.ERR_NONFINITE),
+    ([0.0, 0.0, 0.025, 0, 0, float("-inf")], lookup.ERR_NONFINITE),
+    ([0.25, 0.0, 0.025, 0, 0, 0], lookup.ERR_X_RANGE),
+    ([0.0, -0.3, 0.025, 0, 0, 0], lookup.ERR_Y_RANGE),
+    ([0.0, 0.0, 0.035, 0, 0, 0], lookup.ERR_Z_RANGE),
+    ([0.0, 0.0, 0.025, 0.2, 0, 0], lookup.ERR_ROLL_RANGE),
+    ([0.01, 0.02, 0.025, 0, 0.2, 0], lookup.ERR_PITCH_RANGE),
+    ([0.0, 0.0, 0.021, 0.17, 0.17, 0.3], lookup.ERR_IMPOSSIBLE),
+])
+def test_c_pose_statuses(exported, pose, status):
+    tbl, d, exe = exported["four_disc"]
+    assert run_check_tool(exe, d / TABLE_FILE, np.array([pose]))["status"][0] == status
+
+
+def _load(exe, path, mode="load"):
+    out = subprocess.run([str(exe), mode, str(path)], check=True, capture_output=True, text=True).stdout
+    code, msg = out.split("\n")[0].split(" ", 1)
+    return int(code), msg
+
+
+def _image(tbl, dtype="float64", K=None, version=1):
+    parts = table_image_parts(tbl, dtype)
+    if K is not None:
+        parts[3] = np.ascontiguousarray(K, dtype="<f8").tobytes()
+    if version != 1:
+        parts[0] = parts[0][:8] + struct.pack("<I", version) + parts[0][12:]
+    data = b"".join(bytes(p) for p in parts)
+    return data + struct.pack("<I", zlib.crc32(data))
+
+
+def test_c_load_errors(exported, tmp_path):
+    tbl, d, exe = exported["four_disc"]
+    good = (d / TABLE_FILE).read_bytes()
+    assert good == _image(tbl)
+    assert _load(exe, d / TABLE_FILE) == (0, "ok")
+    assert _load(exe, d / TABLE_FILE, "loadmem") == (0, "ok")
+    cases = {
+        "missing": (None, 21, "cannot be opened"),
+        "empty": (b"", 24, "truncated"),
+        "magic": (b"WRENCHTX" + good[8:], 22, "wrong magic"),
+        "not_a_table": (b"\x89HDF\r\n\x1a\n" + good[8:], 22, "wrong magic"),
+        "version": (_image(tbl, version=2), 23, "format version"),
+        "short_header": (good[:30], 24, "truncated"),
+        "truncated": (good[:len(good) // 2], 24, "truncated"),
+        "trailing": (good + b"\0\0\0\0", 26, "inconsistent"),
+        "corrupt": (good[:5000] + bytes([good[5000] ^ 0x10]) + good[5001:], 25, "checksum"),
+        "crc": (good[:-1] + bytes([good[-1] ^ 1]), 25, "checksum"),
+    }
+    # a consistent file whose parameters are not (n_int one too small, sizes fixed up, CRC fixed)
+    hdr = bytearray(good[:HEADER_BYTES])
+    bad_ints = bytearray(good[HEADER_BYTES:])
+    struct.pack_into("<i", bad_ints, 4 * lookup.I_NDIM, 4)
+    body = bytes(hdr) + bytes(bad_ints[:-4])
+    cases["params"] = (body + struct.pack("<I", zlib.crc32(body)), 26, "inconsistent")
+    for name, (data, code, msg) in cases.items():
+        p = tmp_path / f"{name}.bin"
+        if data is not None:
+            p.write_bytes(data)
+        got = _load(exe, p)
+        assert got[0] == code and msg in got[1], (name, got)
+        if data is not None:
+            assert _load(exe, p, "loadmem")[0] == code, name
+
+
+def test_c_singular_status(exported, tmp_path):
+    tbl, d, exe = exported["four_disc"]
+    p = tmp_path / "zero.bin"
+    p.write_bytes(_image(tbl, K=np.zeros(tbl.K.size)))
+    r = run_check_tool(exe, p, np.array([[0.01, 0.01, 0.025, 0, 0, 0]]))
+    assert r["status"][0] == lookup.ERR_SINGULAR
+
+
+def test_float32_export(exported, tables, tmp_path):
+    tbl = tables["single_disc"]
+    d = tmp_path / "f32"
+    export_c(tbl.path, d, dtype="float32", table=tbl)
+    assert (d / TABLE_FILE).stat().st_size < 0.55 * (exported["single_disc"][1] / TABLE_FILE).stat().st_size
+    exe = compile_check_tool(d)
+    P = sample_poses(tbl, 300, seed=3)
+    c = run_check_tool(exe, d / TABLE_FILE, P)
+    py = tbl.decouple_many(P)
+    assert (c["status"] == 0).all()
+    np.testing.assert_array_equal(c["coils"], py["coils"])
+    err = _rel(c["K"], py["K"])
+    assert 1e-9 < err.max() < 1e-6  # float32 rounding of the values, nothing more
+
+
+def test_no_mutable_state_in_the_decoupler(exported):
+    """Reentrancy: wrenchtab.c has no writable static data (nm shows no .data / .bss symbols)."""
+    _, d, _ = exported["four_disc"]
+    obj = d / "wrenchtab.o"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-c", str(d / "wrenchtab.c"), "-o", str(obj)], check=True)
+    syms = subprocess.run(["nm", str(obj)], check=True, capture_output=True, text=True).stdout.split("\n")
+    kinds = {line.split()[-2] for line in syms if len(line.split()) >= 2}
+    assert not kinds & {"b", "B", "d", "D", "C"}, syms
+
+
+def test_makefile_demo_and_embedded_table(tables, tmp_path):
+    tbl = tables["single_disc"]
+    r = CliRunner().invoke(main, ["export", tbl.path, "--target", "c", "--out", str(tmp_path / "c"), "--embed",
+                                  "--check", "200", "--json"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
+    assert res["check"]["ok"] and res["check"]["poses"] == 200
+    names = {p.split("/")[-1] for p in res["files"]}
+    assert names >= {"wrenchtab.h", "wrenchtab.c", "example.c", "Makefile", "README.md", TABLE_FILE,
+                     "wrenchtab_table_data.h"}
+    env = {"CFLAGS": "-std=c99 -O2 -Wall -Wextra -Werror", "PATH": "/usr/bin:/bin"}
+    for target in ("run", "embedded"):
+        out = subprocess.run(["make", "-s", target], cwd=tmp_path / "c", env=env, check=True,
+                             capture_output=True, text=True).stdout
+        assert "active coils:" in out and "status 4" in out, out
+    # the demo's coils and K are the Python runtime's (the pose example.c uses: mid table height)
+    lines = out.split("\n")
+    coils = [int(v) for v in next(ln for ln in lines if ln.startswith("active coils:")).split(":")[1].split()]
+    z = tbl.axes["z"]
+    dec = tbl.decouple([0.010, 0.005, 0.5 * (z[0] + z[-1]), 0.02, -0.01, 0.3])
+    assert coils == dec.coils.tolist()
+    i = lines.index("K (columns in the order above):")
+    K = np.array([[float(v) for v in ln.split()[2:]] for ln in lines[i + 1:i + 7]])
+    np.testing.assert_allclose(K, dec.K, atol=5.1e-5)
+
+
+def test_cli_export_errors(tables, tmp_path):
+    r = CliRunner().invoke(main, ["export", str(tmp_path / "nope.h5"), "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "does not exist" in r.output
+    r = CliRunner().invoke(main, ["export", tables["four_disc"].path, "--target", "plc"])
+    assert r.exit_code == 2 and "Invalid value for '--target': 'plc'" in r.output

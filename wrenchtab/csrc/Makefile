@@ -1,0 +1,20 @@
+# Build and run the wrenchtab C decoupler demo: `make` (or `make run`).
+CC ?= cc
+CFLAGS ?= -std=c99 -O2 -Wall -Wextra
+LDLIBS = -lm
+
+run: example
+	./example wrenchtab_table.bin
+
+example: example.c wrenchtab.c wrenchtab.h
+	$(CC) $(CFLAGS) -o $@ example.c wrenchtab.c $(LDLIBS)
+
+# the table compiled in (needs `wrenchtab export --embed`)
+embedded: example.c wrenchtab.c wrenchtab.h wrenchtab_table_data.h
+	$(CC) $(CFLAGS) -DWT_EMBED -o example_embedded example.c wrenchtab.c $(LDLIBS)
+	./example_embedded
+
+clean:
+	rm -f example example_embedded
+
+.PHONY: run clean embedded

@@ -1,0 +1,714 @@
+/* wrenchtab.c - see wrenchtab.h. The four steps mirror the Python runtime
+ * (wrenchtab/kernels/lookup.py) operation for operation; the offsets I_* and F_* are the same. */
+#include "wrenchtab.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* integer parameters (int32, file section 1) */
+#define I_NDIM 0
+#define I_NCOIL 1
+#define I_ARRAY 2
+#define I_NCOLUMNS 3
+#define I_NXG 4
+#define I_NYG 5
+#define I_NROWS 6
+#define I_NMAG 7
+#define I_SIZE 8
+#define I_STRIDE 14
+#define I_ROWS 20
+#define I_PERM 27
+/* float parameters (float64, file section 2) */
+#define F_ORIGIN 0
+#define F_STEP 6
+#define F_YAW_PERIOD 12
+#define F_TOL 13
+#define F_GRIDS 16
+#define MAG_STRIDE 16
+
+#define HEADER_BYTES 48u
+
+struct wt_table {
+    const int32_t *ip;
+    const double *fp;
+    const double *k64;   /* K values when stored as float64, else NULL */
+    const float *k32;    /* K values when stored as float32, else NULL */
+    int nc;
+};
+
+/* ---- little-endian reading and CRC-32 (IEEE 802.3, as zlib.crc32) ----------------------- */
+
+static uint32_t rd32(const unsigned char *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+static uint64_t rd64(const unsigned char *p)
+{
+    return (uint64_t)rd32(p) | ((uint64_t)rd32(p + 4) << 32);
+}
+
+static uint32_t crc32_bytes(const unsigned char *p, size_t n)
+{
+    uint32_t table[256];
+    uint32_t c;
+    size_t i;
+    int k;
+    for (i = 0; i < 256; i++) {
+        c = (uint32_t)i;
+        for (k = 0; k < 8; k++)
+            c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+        table[i] = c;
+    }
+    c = 0xFFFFFFFFu;
+    for (i = 0; i < n; i++)
+        c = table[(c ^ p[i]) & 0xFFu] ^ (c >> 8);
+    return c ^ 0xFFFFFFFFu;
+}
+
+static int host_is_little_endian(void)
+{
+    const uint32_t one = 1u;
+    unsigned char b[4];
+    memcpy(b, &one, 4);
+    return b[0] == 1u;
+}
+
+/* ---- loading -------------------------------------------------------------------------------- */
+
+typedef struct {
+    uint32_t version, value_bytes, n_int, n_flt, header_bytes;
+    uint64_t n_values, file_bytes;
+    size_t int_off, flt_off, data_off, crc_off;
+} layout;
+
+/* the first n bytes of a file: a wrong magic, or too short for the header */
+static int check_magic(const unsigned char *h, size_t n)
+{
+    if (memcmp(h, "WRENCHTB", n < 8u ? n : 8u) != 0)
+        return WT_ERR_MAGIC;
+    return n < HEADER_BYTES ? WT_ERR_TRUNCATED : WT_OK;
+}
+
+static int parse_header(const unsigned char *h, layout *L)
+{
+    if (memcmp(h, "WRENCHTB", 8) != 0)
+        return WT_ERR_MAGIC;
+    L->version = rd32(h + 8);
+    if (L->version != WT_FORMAT_VERSION)
+        return WT_ERR_VERSION;
+    L->value_bytes = rd32(h + 12);
+    L->n_int = rd32(h + 16);
+    L->n_flt = rd32(h + 20);
+    L->n_values = rd64(h + 24);
+    L->file_bytes = rd64(h + 32);
+    L->header_bytes = rd32(h + 40);
+    if ((L->value_bytes != 8u && L->value_bytes != 4u) || L->header_bytes != HEADER_BYTES ||
+        L->n_int < I_PERM || L->n_int > 100000u || L->n_flt < F_GRIDS || L->n_flt > 100000u)
+        return WT_ERR_FORMAT;
+    L->int_off = HEADER_BYTES;
+    L->flt_off = (L->int_off + 4u * (size_t)L->n_int + 7u) & ~(size_t)7u;
+    L->data_off = L->flt_off + 8u * (size_t)L->n_flt;
+    if (L->n_values > (uint64_t)((SIZE_MAX - L->data_off - 4u) / L->value_bytes))
+        return WT_ERR_FORMAT;
+    L->crc_off = L->data_off + (size_t)L->n_values * L->value_bytes;
+    if (L->file_bytes != (uint64_t)L->crc_off + 4u)
+        return WT_ERR_FORMAT;
+    return WT_OK;
+}
+
+/* the parameters must describe a table the decoupler can index without going out of bounds */
+static int check_params(const int32_t *ip, const double *fp, const layout *L)
+{
+    int32_t nd = ip[I_NDIM], nc = ip[I_NCOIL], n = ip[I_ARRAY], d, j;
+    uint64_t poses = 1, stride = 1;
+    if (nd != 5 && nd != 6)
+        return WT_ERR_FORMAT;
+    if (n < 1 || nc != n * n || ip[I_NXG] < 1 || ip[I_NYG] < 1 || ip[I_NCOLUMNS] < n ||
+        ip[I_NROWS] < 1 || ip[I_NROWS] > 6 || ip[I_NMAG] < 0)
+        return WT_ERR_FORMAT;
+    if (nc > WT_MAX_COILS)
+        return WT_ERR_UNSUPPORTED;
+    if (L->n_int != (uint32_t)(I_PERM + 5 * nc) ||
+        L->n_flt != (uint32_t)(F_GRIDS + ip[I_NXG] + ip[I_NYG] + MAG_STRIDE * ip[I_NMAG]))
+        return WT_ERR_FORMAT;
+    for (d = nd - 1; d >= 0; d--) {
+        if (ip[I_SIZE + d] < 1 || (uint64_t)ip[I_STRIDE + d] != stride)
+            return WT_ERR_FORMAT;
+        if (ip[I_SIZE + d] > 1 && !(fp[F_STEP + d] > 0.0))
+            return WT_ERR_FORMAT;
+        stride *= (uint64_t)ip[I_SIZE + d];
+    }
+    poses = stride;
+    if (poses * 6u * (uint64_t)nc != L->n_values)
+        return WT_ERR_FORMAT;
+    for (j = 0; j < ip[I_NROWS]; j++)
+        if (ip[I_ROWS + j] < 0 || ip[I_ROWS + j] > 5)
+            return WT_ERR_FORMAT;
+    for (j = 0; j < 4 * nc; j++)
+        if (ip[I_PERM + j] < 0 || ip[I_PERM + j] >= nc)
+            return WT_ERR_FORMAT;
+    for (j = 0; j < F_GRIDS + ip[I_NXG] + ip[I_NYG] + MAG_STRIDE * ip[I_NMAG]; j++)
+        if (!isfinite(fp[j]))
+            return WT_ERR_FORMAT;
+    if (!(fp[F_TOL] >= 0.0) || (nd == 6 && !(fp[F_YAW_PERIOD] > 0.0)))
+        return WT_ERR_FORMAT;
+    return WT_OK;
+}
+
+/* one allocation: the struct, then the file image at a 16-byte aligned offset */
+static int alloc_table(size_t bytes, wt_table **out, unsigned char **image)
+{
+    size_t head = (sizeof(wt_table) + 15u) & ~(size_t)15u;
+    unsigned char *mem;
+    if (bytes > SIZE_MAX - head)
+        return WT_ERR_NOMEM;
+    mem = (unsigned char *)malloc(head + bytes);
+    if (mem == NULL)
+        return WT_ERR_NOMEM;
+    *out = (wt_table *)(void *)mem;
+    *image = mem + head;
+    return WT_OK;
+}
+
+static int finish_load(wt_table *t, const unsigned char *img, const layout *L)
+{
+    int st;
+    if (rd32(img + L->crc_off) != crc32_bytes(img, L->crc_off))
+        return WT_ERR_CHECKSUM;
+    t->ip = (const int32_t *)(const void *)(img + L->int_off);
+    t->fp = (const double *)(const void *)(img + L->flt_off);
+    t->k64 = L->value_bytes == 8u ? (const double *)(const void *)(img + L->data_off) : NULL;
+    t->k32 = L->value_bytes == 4u ? (const float *)(const void *)(img + L->data_off) : NULL;
+    st = check_params(t->ip, t->fp, L);
+    if (st != WT_OK)
+        return st;
+    t->nc = t->ip[I_NCOIL];
+    return WT_OK;
+}
+
+int wt_load_memory(const void *data, size_t size, wt_table **table)
+{
+    layout L;
+    wt_table *t;
+    unsigned char *img;
+    int st;
+    if (data == NULL || table == NULL)
+        return WT_ERR_ARGUMENT;
+    *table = NULL;
+    if (!host_is_little_endian())
+        return WT_ERR_UNSUPPORTED;
+    st = check_magic((const unsigned char *)data, size);
+    if (st == WT_OK)
+        st = parse_header((const unsigned char *)data, &L);
+    if (st != WT_OK)
+        return st;
+    if (size < L.file_bytes)
+        return WT_ERR_TRUNCATED;
+    if (size > L.file_bytes)
+        return WT_ERR_FORMAT;
+    st = alloc_table((size_t)L.file_bytes, &t, &img);
+    if (st != WT_OK)
+        return st;
+    memcpy(img, data, (size_t)L.file_bytes);
+    st = finish_load(t, img, &L);
+    if (st != WT_OK) {
+        free(t);
+        return st;
+    }
+    *table = t;
+    return WT_OK;
+}
+
+int wt_load(const char *path, wt_table **table)
+{
+    unsigned char head[HEADER_BYTES];
+    layout L;
+    wt_table *t;
+    unsigned char *img;
+    size_t got;
+    long end;
+    int st;
+    FILE *f;
+    if (path == NULL || table == NULL)
+        return WT_ERR_ARGUMENT;
+    *table = NULL;
+    if (!host_is_little_endian())
+        return WT_ERR_UNSUPPORTED;
+    f = fopen(path, "rb");
+    if (f == NULL)
+        return WT_ERR_IO;
+    got = fread(head, 1, HEADER_BYTES, f);
+    st = check_magic(head, got);
+    if (st == WT_OK)
+        st = parse_header(head, &L);
+    if (st == WT_OK && (fseek(f, 0, SEEK_END) != 0 || (end = ftell(f)) < 0))
+        st = WT_ERR_IO;
+    if (st == WT_OK && (uint64_t)end < L.file_bytes)
+        st = WT_ERR_TRUNCATED;
+    if (st == WT_OK && (uint64_t)end > L.file_bytes)
+        st = WT_ERR_FORMAT;
+    if (st == WT_OK)
+        st = alloc_table((size_t)L.file_bytes, &t, &img);
+    if (st != WT_OK) {
+        fclose(f);
+        return st;
+    }
+    if (fseek(f, 0, SEEK_SET) != 0 || fread(img, 1, (size_t)L.file_bytes, f) != (size_t)L.file_bytes) {
+        fclose(f);
+        free(t);
+        return WT_ERR_IO;
+    }
+    fclose(f);
+    st = finish_load(t, img, &L);
+    if (st != WT_OK) {
+        free(t);
+        return st;
+    }
+    *table = t;
+    return WT_OK;
+}
+
+void wt_free(wt_table *t)
+{
+    free(t);
+}
+
+const char *wt_strerror(int status)
+{
+    switch (status) {
+    case WT_OK: return "ok";
+    case WT_ERR_NONFINITE: return "the pose has a non-finite value";
+    case WT_ERR_X_RANGE: return "pose x is beyond the outermost active array";
+    case WT_ERR_Y_RANGE: return "pose y is beyond the outermost active array";
+    case WT_ERR_Z_RANGE: return "pose z is outside the table range";
+    case WT_ERR_ROLL_RANGE: return "the first-quadrant roll is outside the table range";
+    case WT_ERR_PITCH_RANGE: return "the first-quadrant pitch is outside the table range";
+    case WT_ERR_IMPOSSIBLE: return "at this pose a magnet would cut through the coil top";
+    case WT_ERR_SINGULAR: return "K K^T is singular on the controlled rows";
+    case WT_ERR_ARGUMENT: return "invalid argument (NULL pointer or unknown flag)";
+    case WT_ERR_IO: return "the table file cannot be opened or read";
+    case WT_ERR_MAGIC: return "not a wrenchtab table (wrong magic); export one with `wrenchtab export`";
+    case WT_ERR_VERSION: return "unsupported table format version; re-export it with a matching wrenchtab";
+    case WT_ERR_TRUNCATED: return "the table file is truncated; export it again";
+    case WT_ERR_CHECKSUM: return "the table fails its CRC-32 checksum: corrupt data; export it again";
+    case WT_ERR_FORMAT: return "the table header or parameters are inconsistent; export it again";
+    case WT_ERR_UNSUPPORTED: return "unsupported table or host (big-endian host, or too many coils)";
+    case WT_ERR_NOMEM: return "out of memory while loading the table";
+    default: return "unknown wrenchtab status";
+    }
+}
+
+int wt_n_coils(const wt_table *t) { return t ? t->nc : 0; }
+int wt_n_controlled(const wt_table *t) { return t ? t->ip[I_NROWS] : 0; }
+int wt_n_axes(const wt_table *t) { return t ? t->ip[I_NDIM] : 0; }
+double wt_yaw_period(const wt_table *t) { return t && t->ip[I_NDIM] == 6 ? t->fp[F_YAW_PERIOD] : 0.0; }
+
+int wt_controlled_row(const wt_table *t, int j)
+{
+    if (t == NULL || j < 0 || j >= t->ip[I_NROWS])
+        return -1;
+    return t->ip[I_ROWS + j];
+}
+
+int wt_axis(const wt_table *t, int a, double *start, double *step, int *count)
+{
+    if (t == NULL || a < 0 || a >= t->ip[I_NDIM])
+        return WT_ERR_ARGUMENT;
+    if (start) *start = t->fp[F_ORIGIN + a];
+    if (step) *step = t->fp[F_STEP + a];
+    if (count) *count = t->ip[I_SIZE + a];
+    return WT_OK;
+}
+
+/* ---- Steps 1-2: active array and the exact first-quadrant pose ------------------------------ */
+
+static int nearest(const double *grid, int n, double v)
+{
+    int best = 0, i;
+    double dist = fabs(grid[0] - v), d;
+    for (i = 1; i < n; i++) {
+        d = fabs(grid[i] - v);
+        if (d < dist) {
+            dist = d;
+            best = i;
+        }
+    }
+    return best;
+}
+
+static double mover_clearance(const double *pose, const double *fp, const int32_t *ip)
+{
+    double cr = cos(pose[3]), sr = sin(pose[3]), cp = cos(pose[4]), sp = sin(pose[4]);
+    double cy = cos(pose[5]), sy = sin(pose[5]);
+    double r20 = -cr * sp * cy + sr * sy, r21 = cr * sp * sy + sr * cy, r22 = cr * cp;
+    double low = INFINITY, cz, a0, a1, a2, depth, h;
+    const double *o;
+    int m;
+    for (m = 0; m < ip[I_NMAG]; m++) {
+        o = fp + F_GRIDS + ip[I_NXG] + ip[I_NYG] + m * MAG_STRIDE;
+        cz = r20 * o[0] + r21 * o[1] + r22 * o[2];
+        a0 = r20 * o[3] + r21 * o[6] + r22 * o[9];
+        a1 = r20 * o[4] + r21 * o[7] + r22 * o[10];
+        a2 = r20 * o[5] + r21 * o[8] + r22 * o[11];
+        if (o[15] > 0.5) {
+            h = 1.0 - a2 * a2;
+            depth = o[14] * fabs(a2) + o[12] * sqrt(h > 0.0 ? h : 0.0);
+        } else {
+            depth = o[12] * fabs(a0) + o[13] * fabs(a1) + o[14] * fabs(a2);
+        }
+        h = pose[2] + cz - depth;
+        if (h < low)
+            low = h;
+    }
+    return low;
+}
+
+/* on a quadrant boundary two rotations map the pose into Q1: the other one than k, or -1 */
+static int boundary_alternative(double dx, double dy, int k, double eps)
+{
+    int p0, p1;
+    if (fabs(dx) <= eps) {
+        p0 = dy >= 0.0 ? 0 : 3;
+        p1 = dy >= 0.0 ? 1 : 2;
+    } else if (fabs(dy) <= eps) {
+        p0 = dx >= 0.0 ? 0 : 1;
+        p1 = dx >= 0.0 ? 3 : 2;
+    } else {
+        return -1;
+    }
+    if (k == p0)
+        return p1;
+    if (k == p1)
+        return p0;
+    return -1;
+}
+
+/* q = Q1 pose; info = (first column, first row, k, alternative k); k_want >= 0 forces k */
+static int q1_pose(const double *pose, const double *fp, const int32_t *ip, double *q, int *info,
+                   int k_want, int clamp)
+{
+    int n_xg = ip[I_NXG], n_yg = ip[I_NYG], ix, iy, k, alt;
+    double dx, dy, qx, qy, reach, cr, sr, cp, sp, cy, sy;
+    double r00, r01, r02, r10, r11, r12, r22, s00, s01, s02, s12, yaw, period, s;
+    for (k = 0; k < 6; k++)
+        if (!isfinite(pose[k]))
+            return WT_ERR_NONFINITE;
+    ix = nearest(fp + F_GRIDS, n_xg, pose[0]);
+    iy = nearest(fp + F_GRIDS + n_xg, n_yg, pose[1]);
+    dx = pose[0] - fp[F_GRIDS + ix];
+    dy = pose[1] - fp[F_GRIDS + n_xg + iy];
+    if (!clamp) { /* x and y axes are identical (the rotations swap them) */
+        reach = fp[F_ORIGIN] + (ip[I_SIZE] - 1) * fp[F_STEP] * (1.0 + fp[F_TOL]);
+        if (fabs(dx) > reach)
+            return WT_ERR_X_RANGE;
+        if (fabs(dy) > reach)
+            return WT_ERR_Y_RANGE;
+    }
+    if (dx >= 0.0 && dy >= 0.0)
+        k = 0;
+    else if (dx < 0.0 && dy >= 0.0)
+        k = 1;
+    else if (dx < 0.0)
+        k = 2;
+    else
+        k = 3;
+    alt = boundary_alternative(dx, dy, k, fp[F_TOL] * (fp[F_STEP] > fp[F_STEP + 1] ? fp[F_STEP] : fp[F_STEP + 1]));
+    if (k_want >= 0) {
+        alt = k_want == alt ? k : alt;
+        k = k_want;
+    }
+    switch (k) {
+    case 0: qx = dx; qy = dy; break;
+    case 1: qx = dy; qy = -dx; break;
+    case 2: qx = -dx; qy = -dy; break;
+    default: qx = -dy; qy = dx; break;
+    }
+    /* orientation: R_Q1 = S R, S = Rz(-k 90 deg); re-extract x-y-z Euler angles */
+    cr = cos(pose[3]); sr = sin(pose[3]);
+    cp = cos(pose[4]); sp = sin(pose[4]);
+    cy = cos(pose[5]); sy = sin(pose[5]);
+    r00 = cp * cy;
+    r01 = -cp * sy;
+    r02 = sp;
+    r10 = sr * sp * cy + cr * sy;
+    r11 = -sr * sp * sy + cr * cy;
+    r12 = -sr * cp;
+    r22 = cr * cp;
+    switch (k) {
+    case 0: s00 = r00; s01 = r01; s02 = r02; s12 = r12; break;
+    case 1: s00 = r10; s01 = r11; s02 = r12; s12 = -r02; break;
+    case 2: s00 = -r00; s01 = -r01; s02 = -r02; s12 = -r12; break;
+    default: s00 = -r10; s01 = -r11; s02 = -r12; s12 = r02; break;
+    }
+    q[0] = qx;
+    q[1] = qy;
+    q[2] = pose[2];
+    q[3] = atan2(-s12, r22);
+    s = s02 < -1.0 ? -1.0 : (s02 > 1.0 ? 1.0 : s02);
+    q[4] = asin(s);
+    yaw = atan2(-s01, s00);
+    period = fp[F_YAW_PERIOD];
+    if (period > 0.0) {
+        yaw = fmod(yaw, period); /* Python's floored modulo */
+        if (yaw != 0.0 && yaw < 0.0)
+            yaw += period;
+        if (yaw >= period)
+            yaw -= period;
+    } else {
+        yaw = 0.0;
+    }
+    q[5] = yaw;
+    info[0] = ix;
+    info[1] = iy;
+    info[2] = k;
+    info[3] = alt;
+    return WT_OK;
+}
+
+/* lower index and weight of value v on axis d; -1 when out of range */
+static int axis_index(const double *fp, const int32_t *ip, int d, double v, int clamp, double *w)
+{
+    int n = ip[I_SIZE + d], i;
+    double v0 = fp[F_ORIGIN + d], t, tol, top, r;
+    *w = 0.0;
+    if (n == 1)
+        return (fabs(v - v0) <= 1e-12 || clamp) ? 0 : -1;
+    t = (v - v0) / fp[F_STEP + d];
+    tol = fp[F_TOL];
+    if (t < 0.0) {
+        if (t < -tol && !clamp)
+            return -1;
+        t = 0.0;
+    }
+    top = n - 1.0;
+    if (t > top) {
+        if (t > top + tol && !clamp)
+            return -1;
+        t = top;
+    }
+    r = floor(t + 0.5);
+    if (fabs(t - r) <= tol) /* on a node up to the rounding of the Euler round trip */
+        t = r;
+    i = (int)floor(t);
+    if (i > n - 2)
+        i = n - 2;
+    *w = t - i;
+    return i;
+}
+
+/* ---- Step 3: multilinear interpolation -------------------------------------------------------- */
+
+static void interpolate(const wt_table *t, const int *idx, const double *wts, double *acc)
+{
+    const int32_t *ip = t->ip;
+    int nd = ip[I_NDIM], m96 = 6 * t->nc, n = 1, m = 0, d, c, j;
+    double cw[64], tt, w;
+    long long co[64], stride, base, o;
+    cw[0] = 1.0;
+    co[0] = 0;
+    for (d = 0; d < nd; d++) {
+        tt = wts[d];
+        stride = ip[I_STRIDE + d];
+        base = (long long)idx[d] * stride;
+        for (c = 0; c < n; c++) {
+            w = cw[c];
+            o = co[c] + base;
+            cw[c] = w * (1.0 - tt);
+            co[c] = o;
+            cw[n + c] = w * tt;
+            co[n + c] = o + stride;
+        }
+        n *= 2;
+    }
+    for (c = 0; c < n; c++) {
+        if (cw[c] != 0.0) {
+            cw[m] = cw[c];
+            co[m] = co[c] * m96;
+            m++;
+        }
+    }
+    for (j = 0; j < m96; j++)
+        acc[j] = 0.0;
+    c = 0;
+    if (t->k64 != NULL) {
+        const double *s0, *s1, *s2, *s3;
+        for (; c + 4 <= m; c += 4) {
+            double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
+            s0 = t->k64 + co[c];
+            s1 = t->k64 + co[c + 1];
+            s2 = t->k64 + co[c + 2];
+            s3 = t->k64 + co[c + 3];
+            for (j = 0; j < m96; j++)
+                acc[j] += (w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]);
+        }
+        for (; c < m; c++) {
+            s0 = t->k64 + co[c];
+            for (j = 0; j < m96; j++)
+                acc[j] += cw[c] * s0[j];
+        }
+    } else {
+        const float *s0, *s1, *s2, *s3;
+        for (; c + 4 <= m; c += 4) {
+            double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
+            s0 = t->k32 + co[c];
+            s1 = t->k32 + co[c + 1];
+            s2 = t->k32 + co[c + 2];
+            s3 = t->k32 + co[c + 3];
+            for (j = 0; j < m96; j++)
+                acc[j] += (w0 * (double)s0[j] + w1 * (double)s1[j]) + (w2 * (double)s2[j] + w3 * (double)s3[j]);
+        }
+        for (; c < m; c++) {
+            s0 = t->k32 + co[c];
+            for (j = 0; j < m96; j++)
+                acc[j] += cw[c] * (double)s0[j];
+        }
+    }
+}
+
+/* ---- Step 4: K+ = A^T (A A^T)^-1 on the controlled rows A, row-equilibrated Cholesky --------- */
+
+static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
+{
+    int r = ip[I_NROWS], a, b, c, u;
+    double inv[6], d_inv[6], G[36], Y[6 * WT_MAX_COILS], s, l, sa;
+    for (a = 0; a < r; a++) {
+        const double *ka = K + ip[I_ROWS + a] * nc;
+        for (b = 0; b <= a; b++) {
+            const double *kb = K + ip[I_ROWS + b] * nc;
+            s = 0.0;
+            for (c = 0; c < nc; c++)
+                s += ka[c] * kb[c];
+            G[a * 6 + b] = s;
+        }
+    }
+    for (a = 0; a < r; a++) {
+        if (!(G[a * 7] > 0.0))
+            return WT_ERR_SINGULAR;
+        inv[a] = 1.0 / sqrt(G[a * 7]);
+    }
+    for (a = 0; a < r; a++) {
+        for (b = 0; b <= a; b++)
+            G[a * 6 + b] *= inv[a] * inv[b];
+        sa = inv[a];
+        for (c = 0; c < nc; c++)
+            Y[a * nc + c] = K[ip[I_ROWS + a] * nc + c] * sa;
+    }
+    for (a = 0; a < r; a++) { /* Cholesky, in place */
+        s = G[a * 6 + a];
+        for (u = 0; u < a; u++)
+            s -= G[a * 6 + u] * G[a * 6 + u];
+        if (!(s > 1e-300))
+            return WT_ERR_SINGULAR;
+        G[a * 6 + a] = sqrt(s);
+        d_inv[a] = 1.0 / G[a * 6 + a];
+        for (b = a + 1; b < r; b++) {
+            s = G[b * 6 + a];
+            for (u = 0; u < a; u++)
+                s -= G[b * 6 + u] * G[a * 6 + u];
+            G[b * 6 + a] = s * d_inv[a];
+        }
+    }
+    for (a = 0; a < r; a++) { /* forward: Y <- L^-1 Y */
+        for (u = 0; u < a; u++) {
+            l = G[a * 6 + u];
+            for (c = 0; c < nc; c++)
+                Y[a * nc + c] -= l * Y[u * nc + c];
+        }
+        for (c = 0; c < nc; c++)
+            Y[a * nc + c] *= d_inv[a];
+    }
+    for (a = r - 1; a >= 0; a--) { /* backward: Y <- L^-T Y */
+        for (u = a + 1; u < r; u++) {
+            l = G[u * 6 + a];
+            for (c = 0; c < nc; c++)
+                Y[a * nc + c] -= l * Y[u * nc + c];
+        }
+        for (c = 0; c < nc; c++)
+            Y[a * nc + c] *= d_inv[a];
+    }
+    for (c = 0; c < 6 * nc; c++)
+        Kp[c] = 0.0;
+    for (a = 0; a < r; a++)
+        for (c = 0; c < nc; c++)
+            Kp[c * 6 + ip[I_ROWS + a]] = Y[a * nc + c] * inv[a];
+    return WT_OK;
+}
+
+/* ---- the whole control cycle -------------------------------------------------------------------- */
+
+int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags,
+                   int coils[16], double K[6 * 16], double K_pinv[16 * 6])
+{
+    const int32_t *ip;
+    const double *fp;
+    double q[6], wts[6], acc[6 * WT_MAX_COILS], ca, sa, a, b;
+    int idx[6], info[4], status, first = WT_OK, attempt, d, nd, nc, k, m, j, pbase, obase, first_coil;
+    int clamp = (flags & WT_CLAMP) != 0u;
+    if (t == NULL || pose == NULL || coils == NULL || K == NULL || K_pinv == NULL || (flags & ~WT_CLAMP) != 0u)
+        return WT_ERR_ARGUMENT;
+    ip = t->ip;
+    fp = t->fp;
+    status = q1_pose(pose, fp, ip, q, info, -1, clamp);
+    if (status != WT_OK)
+        return status;
+    nd = ip[I_NDIM];
+    nc = t->nc;
+    for (attempt = 0; attempt < 2; attempt++) {
+        status = WT_OK;
+        for (d = 0; d < nd; d++) {
+            idx[d] = axis_index(fp, ip, d, q[d], clamp, &wts[d]);
+            if (idx[d] < 0) {
+                status = WT_ERR_X_RANGE + d;
+                break;
+            }
+        }
+        if (status == WT_OK)
+            break;
+        if (attempt == 1)
+            return first;
+        if (info[3] < 0)
+            return status;
+        /* on a quadrant boundary: the other rotation may land inside the table's angle box */
+        first = status;
+        q1_pose(pose, fp, ip, q, info, info[3], clamp);
+    }
+    if (mover_clearance(pose, fp, ip) < 0.0)
+        return WT_ERR_IMPOSSIBLE;
+    interpolate(t, idx, wts, acc);
+    /* rows back by S^T, columns remapped (paper eqs. 25-26) */
+    k = info[2];
+    switch (k) {
+    case 0: ca = 1.0; sa = 0.0; break;
+    case 1: ca = 0.0; sa = -1.0; break;
+    case 2: ca = -1.0; sa = 0.0; break;
+    default: ca = 0.0; sa = 1.0; break;
+    }
+    pbase = I_PERM + k * nc;
+    obase = I_PERM + 4 * nc;
+    first_coil = info[1] * ip[I_NCOLUMNS] + info[0];
+    for (m = 0; m < nc; m++) {
+        j = ip[pbase + m];
+        coils[m] = first_coil + ip[obase + m];
+        a = acc[j];
+        b = acc[nc + j];
+        K[m] = ca * a + sa * b;
+        K[nc + m] = -sa * a + ca * b;
+        K[2 * nc + m] = acc[2 * nc + j];
+        a = acc[3 * nc + j];
+        b = acc[4 * nc + j];
+        K[3 * nc + m] = ca * a + sa * b;
+        K[4 * nc + m] = -sa * a + ca * b;
+        K[5 * nc + m] = acc[5 * nc + j];
+    }
+    return pinv_rows(K, nc, ip, K_pinv);
+}
+
+int wt_decouple(const wt_table *t, const double pose[6],
+                int coils[16], double K[6 * 16], double K_pinv[16 * 6])
+{
+    return wt_decouple_ex(t, pose, 0u, coils, K, K_pinv);
+}

@@ -1,0 +1,127 @@
+/* wt_check: runs the exported decoupler for wrenchtab's tests and benchmarks.
+ *
+ *   wt_check load TABLE            print the load status code and message
+ *   wt_check loadmem TABLE         the same through wt_load_memory
+ *   wt_check run TABLE POSES OUT CLAMP
+ *        POSES: float64 (P, 6); OUT: per pose int32 status, int32 coils[16],
+ *        float64 K[6 * 16], float64 K_pinv[16 * 6] (packed, little-endian)
+ *   wt_check bench TABLE POSES OUT REPEAT
+ *        OUT: float64 nanoseconds per call, P * REPEAT values (in pose order, repeated)
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "wrenchtab.h"
+
+static double *read_poses(const char *path, long *n)
+{
+    FILE *f = fopen(path, "rb");
+    long bytes;
+    double *p;
+    if (f == NULL)
+        return NULL;
+    fseek(f, 0, SEEK_END);
+    bytes = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    *n = bytes / (long)(6 * sizeof(double));
+    p = (double *)malloc((size_t)(*n > 0 ? *n : 1) * 6 * sizeof(double));
+    if (p == NULL || fread(p, 6 * sizeof(double), (size_t)*n, f) != (size_t)*n) {
+        fclose(f);
+        free(p);
+        return NULL;
+    }
+    fclose(f);
+    return p;
+}
+
+static double now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
+}
+
+int main(int argc, char **argv)
+{
+    wt_table *t = NULL;
+    int st, coils[16];
+    double K[96], Kp[96];
+    long n, i, r, repeat;
+    double *poses;
+    FILE *out;
+    if (argc >= 3 && strcmp(argv[1], "loadmem") == 0) {
+        FILE *f = fopen(argv[2], "rb");
+        long bytes;
+        unsigned char *data;
+        if (f == NULL)
+            return 2;
+        fseek(f, 0, SEEK_END);
+        bytes = ftell(f);
+        fseek(f, 0, SEEK_SET);
+        data = (unsigned char *)malloc((size_t)bytes + 1);
+        if (data == NULL || fread(data, 1, (size_t)bytes, f) != (size_t)bytes)
+            return 2;
+        fclose(f);
+        st = wt_load_memory(data, (size_t)bytes, &t);
+        free(data);
+        printf("%d %s\n", st, wt_strerror(st));
+        wt_free(t);
+        return 0;
+    }
+    if (argc < 3)
+        return 2;
+    st = wt_load(argv[2], &t);
+    if (strcmp(argv[1], "load") == 0) {
+        printf("%d %s\n", st, wt_strerror(st));
+        if (st == WT_OK)
+            printf("coils %d rows %d axes %d yaw_period %.17g\n", wt_n_coils(t), wt_n_controlled(t),
+                   wt_n_axes(t), wt_yaw_period(t));
+        wt_free(t);
+        return 0;
+    }
+    if (st != WT_OK || argc < 6) {
+        fprintf(stderr, "%s\n", wt_strerror(st));
+        return 2;
+    }
+    poses = read_poses(argv[3], &n);
+    out = fopen(argv[4], "wb");
+    if (poses == NULL || out == NULL)
+        return 2;
+    if (strcmp(argv[1], "run") == 0) {
+        unsigned flags = atoi(argv[5]) ? WT_CLAMP : 0u;
+        for (i = 0; i < n; i++) {
+            int s32;
+            memset(coils, 0, sizeof coils);
+            memset(K, 0, sizeof K);
+            memset(Kp, 0, sizeof Kp);
+            s32 = wt_decouple_ex(t, poses + 6 * i, flags, coils, K, Kp);
+            fwrite(&s32, sizeof s32, 1, out);
+            fwrite(coils, sizeof coils, 1, out);
+            fwrite(K, sizeof K, 1, out);
+            fwrite(Kp, sizeof Kp, 1, out);
+        }
+    } else if (strcmp(argv[1], "bench") == 0) {
+        double *ns, t0;
+        repeat = atol(argv[5]);
+        ns = (double *)malloc((size_t)(n * repeat > 0 ? n * repeat : 1) * sizeof(double));
+        if (ns == NULL)
+            return 2;
+        for (i = 0; i < n && i < 1000; i++) /* warm the caches and the branch predictors */
+            wt_decouple(t, poses + 6 * i, coils, K, Kp);
+        for (r = 0; r < repeat; r++) {
+            for (i = 0; i < n; i++) {
+                t0 = now_ns();
+                wt_decouple(t, poses + 6 * i, coils, K, Kp);
+                ns[r * n + i] = now_ns() - t0;
+            }
+        }
+        fwrite(ns, sizeof(double), (size_t)(n * repeat), out);
+        free(ns);
+    }
+    fclose(out);
+    free(poses);
+    wt_free(t);
+    return 0;
+}
