@@ -45,14 +45,18 @@ _CSRC = Path(__file__).resolve().parent / "csrc"
 
 def table_image_parts(table, dtype):
     """(header, ints, floats, K) byte strings / arrays of the binary image of ``table``."""
-    ti = table._ti.copy()
+    nc = table.n_coils
+    if table.measured:
+        raise TableError("the C decoupler does not support measured coil positions yet; export the table "
+                         "without set_coil_positions")
+    ti = table._ti[:_fast.I_PERM + 5 * nc].copy()  # the last entry (measured offsets, none) stays out
     koff = int(ti[_fast.I_KOFF])
     ti[_fast.I_KOFF] = 0
     if np.abs(ti).max() >= 2 ** 31:
         raise TableError(f"{table.path!r} is too large for the C export (an index exceeds 2^31)")
     ints = ti.astype("<i4")
     floats = np.ascontiguousarray(table._tf[:koff], dtype="<f8")
-    K = np.ascontiguousarray(table._tf[koff:], dtype=np.dtype(dtype).newbyteorder("<"))
+    K = np.ascontiguousarray(table.K.ravel(), dtype=np.dtype(dtype).newbyteorder("<"))
     flt_off = (HEADER_BYTES + 4 * len(ints) + 7) // 8 * 8
     size = flt_off + 8 * len(floats) + K.nbytes + 4
     header = MAGIC + struct.pack("<IIIIQQII", BINARY_VERSION, K.itemsize, len(ints), len(floats),
@@ -184,7 +188,7 @@ def check_export(table, export_dir, n=1000, seed=0, cc="gcc", dtype="float64"):
         ref = copy.copy(table)
         koff = int(table._ti[_fast.I_KOFF])
         ref._tf = table._tf.copy()
-        ref._tf[koff:] = ref._tf[koff:].astype(np.float32)
+        ref._tf[koff:koff + table.K.size] = table.K.ravel().astype(np.float32)
     P = sample_poses(table, n, seed=seed)
     c = run_check_tool(exe, Path(export_dir) / TABLE_FILE, P)
     py = ref.decouple_many(P)

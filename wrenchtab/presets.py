@@ -152,13 +152,13 @@ def stator_from_dict(d, where="stator"):
         st = Stator(str(_field(d, "name", where)), _field(d, "n_columns", where),
                     _field(d, "n_rows", where), _field(d, "pitch_m", where), coil,
                     d.get("array_size", 4))
-        if "coil_centers_m" in d:
+        if "coil_centers_m" in d:  # measured coil locations (thesis Section 4.4.2) when not ideal
             given = np.asarray(d["coil_centers_m"], dtype=float)
-            ideal = st.coil_centers()
-            if given.shape != ideal.shape or not np.allclose(given, ideal, atol=1e-9):
-                raise PresetError(
-                    f"{where}.coil_centers_m does not match the ideal {st.n_columns} x {st.n_rows} "
-                    f"grid at pitch {st.pitch} m; measured coil locations are not supported yet")
+            if given.shape != (st.n_coils, 3):
+                raise PresetError(f"{where}.coil_centers_m has shape {given.shape}; expected "
+                                  f"({st.n_coils}, 3) for {st.n_columns} x {st.n_rows} coils")
+            if not np.allclose(given, st.ideal_coil_centers(), rtol=0, atol=1e-12):
+                st = st.with_coil_positions(given)
         return st
     except PresetError:
         raise

@@ -15,7 +15,7 @@ import time
 import h5py
 import numpy as np
 
-from .errors import OutOfTableError, PoseError, TableError
+from .errors import GeometryError, OutOfTableError, PoseError, TableError
 from .kernels import lookup as _fast
 from .mover import ROW_NAMES
 from .presets import mover_from_dict, stator_from_dict
@@ -162,7 +162,60 @@ class Table:
                     raise TableError(f"{self.path!r}: the active array is not four-fold symmetric")
                 ip.append(int(j[0]))
         ip += [(m // n) * st.n_columns + m % n for m in range(n * n)]
+        ip.append(0)  # measured coil offsets: none (see set_coil_positions)
         return np.array(fp, dtype=np.float64), np.array(ip, dtype=np.int64)
+
+    # ---- measured coil locations ----------------------------------------------------------------
+
+    def coil_offset_limits(self):
+        """(xy, z) (m): the largest measured coil offsets the table can serve. In x and y the
+        table reaches beyond the active array's half pitch by ``xy``; in z an offset shifts the
+        usable height range, and must stay below half the table's z span."""
+        xy = float(self.axes["x"][-1]) - 0.5 * self.stator.pitch
+        z = 0.5 * float(self.axes["z"][-1] - self.axes["z"][0])
+        return xy, z
+
+    def set_coil_positions(self, positions):
+        """Decouple with measured coil positions (thesis Section 4.4.2) from this ideal-array table.
+
+        ``positions``: an (n_coils, 3) array of coil top-centre positions (m) in stator index
+        order, a dict {coil index: (x, y, z)} (unlisted coils stay ideal), a CSV/TOML file (see
+        ``wrenchtab.calibration``), a Stator with measured positions, or None to go back to the
+        ideal array. Each column of K is then the table's column at the pose relative to that
+        coil. Offsets beyond ``coil_offset_limits()`` are refused.
+        """
+        from .calibration import read_coil_positions
+        from .stator import Stator
+        ideal = self.stator.with_coil_positions(None)
+        if isinstance(positions, Stator):
+            positions = positions.coil_centers()
+        elif isinstance(positions, (str, os.PathLike)):
+            positions = read_coil_positions(positions)
+        st = ideal.with_coil_positions(positions)
+        off = st.coil_offsets()
+        lim_xy, lim_z = self.coil_offset_limits()
+        for d, lim in ((0, lim_xy), (1, lim_xy), (2, lim_z)):
+            worst = int(np.argmax(np.abs(off[:, d])))
+            if abs(off[worst, d]) > lim * (1 + 1e-9):
+                raise GeometryError(
+                    f"coil {worst} is measured {off[worst, d] * 1e3:+.3f} mm from its ideal {'xyz'[d]}; this "
+                    f"table serves offsets up to {lim * 1e3:.3f} mm in {'x and y' if d < 2 else 'z'} "
+                    + ("(its x, y axes reach that far beyond the active array's half pitch)" if d < 2 else
+                       "(half its z range)") + "; build a table with wider axes")
+        koff = int(self._ti[_fast.I_KOFF])
+        nc = self.n_coils
+        base = self._tf[:koff + self.K.size]
+        measured = bool(np.any(off != 0.0))
+        self._tf = np.concatenate([base, off.ravel()]) if measured else base
+        self._ti[_fast.I_PERM + 5 * nc] = len(base) if measured else 0
+        self.K = self._tf[koff:koff + self.K.size].reshape(-1, 6, nc)
+        self.stator = st
+        self._decouple_warm()
+
+    @property
+    def measured(self):
+        """True when decoupling uses measured coil positions."""
+        return bool(self._ti[_fast.I_PERM + 5 * self.n_coils])
 
     def buffers(self):
         """Fresh (buf, ibuf) for ``decouple_into``: float64 and int64 scratch of the right size."""
@@ -170,6 +223,9 @@ class Table:
 
     def _warm_up(self):
         """Compile (or load from cache) the hot path now, not in the first control cycle."""
+        self._decouple_warm()
+
+    def _decouple_warm(self):
         xg, yg = self.stator.array_centers()
         pose = np.array([xg[0], yg[0], float(self.axes["z"][-1]), 0.0, 0.0, 0.0])
         buf, ibuf = self.buffers()
@@ -271,6 +327,11 @@ class Table:
                 f"pose {name} = {pose[d]:.6g} m is beyond the outermost active array: it is "
                 f"{abs(pose[d] - c):.6g} m from the nearest array centre ({c:.6g} m) and the table covers "
                 f"{v[-1]:.6g} m from a centre")
+        if d == 2 and self.measured:
+            dz = self.stator.coil_offsets()[self.stator.active_coils(pose[0], pose[1]), 2]
+            return OutOfTableError(f"pose z = {pose[2]:.6g} m is outside the range the table covers for the "
+                                   f"active coils at their measured heights, [{v[0] + dz.max():.6g}, "
+                                   f"{v[-1] + dz.min():.6g}] m (table z range [{v[0]:.6g}, {v[-1]:.6g}] m)")
         if d == 2:
             return OutOfTableError(f"pose z = {pose[2]:.6g} m is outside the table range "
                                    f"[{v[0]:.6g}, {v[-1]:.6g}] m")

@@ -2,9 +2,11 @@
 
 Coil index order: row-major in reading order seen from above -- row 0 is the largest y, column 0
 the smallest x; ``index = row * n_columns + column``. Coil centres are the centres of the coils'
-top surfaces, which lie in the system plane z = 0 for an ideal stator.
+top surfaces, which lie in the system plane z = 0 for an ideal stator. A real stator may carry
+measured coil positions (thesis Section 4.4.2): ``coil_centers()`` then returns them, while the
+choice of the active array and the lookup tables keep the ideal grid.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 
 import numpy as np
@@ -27,6 +29,8 @@ class Stator:
     coil : CoilGeometry
     array_size : int
         Side of the square active array used for decoupling (4 in the paper).
+    measured_centers : ndarray (n_coils, 3) or None
+        Measured coil top-centre positions (m) in stator index order; None = the ideal grid.
     """
 
     name: str
@@ -35,6 +39,7 @@ class Stator:
     pitch: float
     coil: CoilGeometry
     array_size: int = 4
+    measured_centers: object = None
 
     def __post_init__(self):
         for k in ("n_columns", "n_rows", "array_size"):
@@ -51,6 +56,13 @@ class Stator:
             raise GeometryError(
                 f"stator pitch = {self.pitch} m is smaller than the coil outer width "
                 f"{self.coil.outer_width} m; coils would overlap")
+        if self.measured_centers is not None:
+            c = np.array(self.measured_centers, dtype=float)
+            if c.shape != (self.n_coils, 3) or not np.all(np.isfinite(c)):
+                raise GeometryError(f"measured coil centres have shape {c.shape}; expected ({self.n_coils}, 3) "
+                                    "finite positions (m), one per coil in stator index order")
+            c.setflags(write=False)
+            object.__setattr__(self, "measured_centers", c)
 
     @property
     def n_coils(self):
@@ -63,7 +75,34 @@ class Stator:
         return (0.5 * (self.n_rows - 1) - np.arange(self.n_rows)) * self.pitch
 
     def coil_centers(self):
-        """(n_coils, 3) coil top-centre positions (m) in stator index order."""
+        """(n_coils, 3) coil top-centre positions (m) in stator index order: the measured ones
+        when the stator has them, else the ideal grid."""
+        if self.measured_centers is not None:
+            return self.measured_centers.copy()
+        return self.ideal_coil_centers()
+
+    def coil_offsets(self):
+        """(n_coils, 3) measured minus ideal coil positions (m); zeros for an ideal stator."""
+        return self.coil_centers() - self.ideal_coil_centers()
+
+    def with_coil_positions(self, positions):
+        """This stator with measured coil positions: an (n_coils, 3) array (m), or a dict
+        {coil index: (x, y, z)} whose unlisted coils keep their ideal place; None = ideal."""
+        if positions is None:
+            return replace(self, measured_centers=None)
+        if isinstance(positions, dict):
+            c = self.coil_centers()
+            for k, v in positions.items():
+                i = int(self.check_coils([k])[0])
+                v = np.asarray(v, dtype=float)
+                if v.shape != (3,):
+                    raise GeometryError(f"position of coil {k} = {v.tolist()}; expected (x, y, z) in m")
+                c[i] = v
+            positions = c
+        return replace(self, measured_centers=positions)
+
+    def ideal_coil_centers(self):
+        """(n_coils, 3) coil top-centre positions (m) of the ideal grid."""
         xx, yy = np.meshgrid(self.column_x(), self.row_y())
         return np.column_stack([xx.ravel(), yy.ravel(), np.zeros(self.n_coils)])
 

@@ -53,6 +53,12 @@ _stator_opt = click.option("--stator", default="proto64", show_default=True, met
                            help="Stator preset (proto64, magfloor) or a TOML/JSON file.")
 
 
+_positions_opt = click.option(
+    "--coil-positions", default=None, type=click.Path(dir_okay=False), metavar="FILE",
+    help="Measured coil positions (CSV with a header coil,x_mm,y_mm,z_mm or coil,x_m,y_m,z_m, or TOML "
+    "with units and a [coils] table); unlisted coils stay ideal.")
+
+
 @main.command()
 @_mover_opt
 @_stator_opt
@@ -84,12 +90,17 @@ def describe(mover, stator, as_json):
               help="Mover pose: x, y, z in m and roll, pitch, yaw in rad.")
 @click.option("--coils", default=None, metavar="i,j,...",
               help="Stator coil indices (default: the active array for the pose).")
+@_positions_opt
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def wrench(mover, stator, pose, coils, as_json):
+def wrench(mover, stator, pose, coils, coil_positions, as_json):
     """Direct wrench matrix K (6 x n): force (N/A) and torque (N m/A) per coil."""
     import numpy as np
+    from ..calibration import read_coil_positions
+    from ..presets import get_stator
     from ..wrench import WrenchModel
     p = _floats(pose, 6, "--pose")
+    if coil_positions:
+        stator = get_stator(stator).with_coil_positions(read_coil_positions(coil_positions))
     wm = WrenchModel(mover, stator)
     idx = (wm.stator.check_coils(np.array(_ints(coils, "--coils"))) if coils
            else wm.stator.active_coils(p[0], p[1]))
@@ -197,12 +208,15 @@ def info(path, as_json, no_verify):
 @click.option("--wrench", "wrench_", default=None, metavar="Fx,Fy,...",
               help="Desired wrench (N, N m) on the controlled rows (or all six): also print the currents.")
 @click.option("--clamp", is_flag=True, help="Clamp x, y, z, roll, pitch into the table instead of failing.")
+@_positions_opt
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def decouple(path, pose, wrench_, clamp, as_json):
+def decouple(path, pose, wrench_, clamp, coil_positions, as_json):
     """Active coils, K and K+ at a pose from a table file (and the currents for a wrench)."""
     from ..runtime import load
     p = _floats(pose, 6, "--pose")
     tbl = load(path)
+    if coil_positions:
+        tbl.set_coil_positions(coil_positions)
     d = tbl.decouple(p, clamp=clamp)
     out = {"pose": p, "coils": d.coils.tolist(), "rows": list(d.rows), "K": d.K.tolist(),
            "K_pinv": d.K_pinv.tolist()}

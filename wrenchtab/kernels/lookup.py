@@ -50,7 +50,8 @@ I_STRIDE = 14     # 6 strides (in poses)
 I_ROWS = 20       # 6 controlled row indices (first I_NROWS used)
 I_KOFF = 26       # offset of K in tf
 I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant k, then
-                  # n_coils stator index offsets of the active coils from the array's first coil
+                  # n_coils stator index offsets of the active coils from the array's first coil,
+                  # then the offset in tf of measured coil offsets (n_stator_coils, 3), 0 = none
 
 # buf layout (n = n_coils): pose (6), K out (6 n), K+ out (n * 6), scratch
 B_POSE = 0
@@ -136,10 +137,15 @@ def q1_pose(pose, fp, ip, q, info, k_want=-1, clamp=True):
     for k in range(6):
         if not math.isfinite(pose[k]):
             return ERR_NONFINITE
+    ix = _nearest(fp[F_GRIDS:], ip[I_NXG], pose[0])
+    iy = _nearest(fp[F_GRIDS + ip[I_NXG]:], ip[I_NYG], pose[1])
+    return q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp)
+
+
+@kernel
+def q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp):
+    """``q1_pose`` relative to the given active array (first column ix, first row iy)."""
     n_xg = ip[I_NXG]
-    n_yg = ip[I_NYG]
-    ix = _nearest(fp[F_GRIDS:], n_xg, pose[0])
-    iy = _nearest(fp[F_GRIDS + n_xg:], n_yg, pose[1])
     dx = pose[0] - fp[F_GRIDS + ix]
     dy = pose[1] - fp[F_GRIDS + n_xg + iy]
     if not clamp:  # x and y axes are identical (the rotations swap them)
@@ -318,16 +324,11 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
 
 
 @kernel
-def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
-    q = w[0:6]
-    info = w[6:10]
-    idx = w[10:16]
-    wts = w[16:22]
-    status = q1_pose(pose, tf, ti, q, info, -1, clamp)
-    if status != OK:
-        return status
+def _indices(tf, ti, pose, clamp, q, info, idx, wts):
+    """Step 3's lower indices ``idx`` and weights ``wts`` per axis for the Q1 pose ``q`` (from
+    ``q1_pose``, with ``info``); on a quadrant boundary, when the first rotation lands outside
+    the table's angle box, the other one is tried. Returns a status."""
     nd = ti[I_NDIM]
-    nc = ti[I_NCOIL]
     first = OK
     for attempt in range(2):
         status = OK
@@ -339,12 +340,31 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
             idx[d] = i
             wts[d] = wd
         if status == OK:
-            break
-        if attempt == 1 or info[3] < 0.0:
-            return first if attempt == 1 else status
-        # on a quadrant boundary: the other rotation may land inside the table's angle box
+            return OK
+        if attempt == 1:
+            return first
+        if info[3] < 0.0:
+            return status
         first = status
-        q1_pose(pose, tf, ti, q, info, int(info[3]), clamp)
+        q1_pose_at(pose, tf, ti, int(info[0]), int(info[1]), q, info, int(info[3]), clamp)
+    return first
+
+
+@kernel
+def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
+    q = w[0:6]
+    info = w[6:10]
+    idx = w[10:16]
+    wts = w[16:22]
+    nc = ti[I_NCOIL]
+    status = q1_pose(pose, tf, ti, q, info, -1, clamp)
+    if status != OK:
+        return status
+    if ti[I_PERM + 5 * nc] > 0:
+        return _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w)
+    status = _indices(tf, ti, pose, clamp, q, info, idx, wts)
+    if status != OK:
+        return status
     ix = int(info[0])
     iy = int(info[1])
     k = int(info[2])
@@ -377,6 +397,92 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
         Kout[3 * nc + m] = c_ * a + s_ * b
         Kout[4 * nc + m] = -s_ * a + c_ * b
         Kout[5 * nc + m] = acc[5 * nc + j]
+    return pinv_rows(Kout, nc, ti, Kp, w[24:])
+
+
+@kernel
+def interpolate_column(tf, ti, idx, wts, j, col, cw, co):
+    """Step 3 for one table column j: col[0:6] = the interpolated (Fx .. Tz) of coil j."""
+    nd = ti[I_NDIM]
+    nc = ti[I_NCOIL]
+    cw[0] = 1.0
+    co[0] = 0.0
+    n = 1
+    for d in range(nd):
+        t = wts[d]
+        stride = ti[I_STRIDE + d]
+        base = int(idx[d]) * stride
+        for c in range(n):
+            wc = cw[c]
+            o = co[c] + base
+            cw[c] = wc * (1.0 - t)
+            co[c] = o
+            cw[n + c] = wc * t
+            co[n + c] = o + stride
+        n *= 2
+    for r in range(6):
+        col[r] = 0.0
+    base = ti[I_KOFF] + j
+    for c in range(n):
+        wc = cw[c]
+        if wc != 0.0:
+            o = base + int(co[c]) * 6 * nc
+            for r in range(6):
+                col[r] += wc * tf[o + r * nc]
+
+
+@kernel
+def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
+    """Steps 2-4 for a stator with measured coil positions: column m is the ideal table's
+    column of coil m at the pose relative to that coil, i.e. at the pose shifted by minus the
+    coil's offset from its ideal place (the wrench of a coil on the mover only depends on
+    their relative placement). Each column gets its own quadrant rotation and interpolation.
+    The offsets (n_stator_coils, 3) sit in tf from ti[I_PERM + 5 n]."""
+    q = w[0:6]
+    info = w[6:10]
+    idx = w[10:16]
+    wts = w[16:22]
+    nc = ti[I_NCOIL]
+    ix = int(info[0])
+    iy = int(info[1])
+    if mover_clearance(pose, tf, ti) < 0.0:
+        return ERR_IMPOSSIBLE
+    ps = acc[0:6]
+    col = acc[6:12]
+    cw = w[24 + 114 + 6 * nc:]
+    co = w[24 + 114 + 6 * nc + 64:]
+    cal = ti[I_PERM + 5 * nc]
+    first = iy * ti[I_NCOLUMNS] + ix
+    for k in range(3, 6):
+        ps[k] = pose[k]
+    for m in range(nc):
+        s = first + ti[I_PERM + 4 * nc + m]
+        coils[m] = s
+        o = cal + 3 * s
+        ps[0] = pose[0] - tf[o]
+        ps[1] = pose[1] - tf[o + 1]
+        ps[2] = pose[2] - tf[o + 2]
+        status = q1_pose_at(ps, tf, ti, ix, iy, q, info, -1, clamp)
+        if status == OK:
+            status = _indices(tf, ti, ps, clamp, q, info, idx, wts)
+        if status != OK:
+            return status
+        k = int(info[2])
+        interpolate_column(tf, ti, idx, wts, ti[I_PERM + k * nc + m], col, cw, co)
+        if k == 0:
+            c_, s_ = 1.0, 0.0
+        elif k == 1:
+            c_, s_ = 0.0, -1.0
+        elif k == 2:
+            c_, s_ = -1.0, 0.0
+        else:
+            c_, s_ = 0.0, 1.0
+        Kout[m] = c_ * col[0] + s_ * col[1]
+        Kout[nc + m] = -s_ * col[0] + c_ * col[1]
+        Kout[2 * nc + m] = col[2]
+        Kout[3 * nc + m] = c_ * col[3] + s_ * col[4]
+        Kout[4 * nc + m] = -s_ * col[3] + c_ * col[4]
+        Kout[5 * nc + m] = col[5]
     return pinv_rows(Kout, nc, ti, Kp, w[24:])
 
 

@@ -1,0 +1,192 @@
+"""Measured coil locations (thesis Section 4.4.2): wrench_matrix on a displaced stator, and the
+runtime serving it from the ideal-array table by looking each column up at its coil-relative pose."""
+import math
+
+import numpy as np
+import pytest
+
+import wrenchtab
+from wrenchtab.calibration import read_coil_positions
+from wrenchtab.export import export_c
+from wrenchtab.kernels import lookup
+from wrenchtab.rotation import euler_xyz, rotation_matrix
+from wrenchtab.verify import sample_poses
+
+
+def _rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+def _node_pose(tbl, rng, center, k):
+    """A physical pose whose exact Q1 equivalent about array centre ``center`` is a random valid
+    grid node, reached through quadrant rotation k."""
+    ax = [tbl.axes[a] for a in tbl.axes]
+    while True:
+        node = np.zeros(6)
+        node[:len(ax)] = [a[rng.integers(len(a) - (1 if i == 5 else 0))] for i, a in enumerate(ax)]
+        if node[0] <= 0.0381 and node[1] <= 0.0381 and tbl.mover.lowest_points(node[None])[0] > 0.001:
+            break
+    T = rotation_matrix(0, 0, k * math.pi / 2)
+    pos = T[:2, :2] @ node[:2] + center
+    return np.array([*pos, node[2], *euler_xyz(T @ rotation_matrix(*node[3:]))])
+
+
+def test_wrench_matrix_uses_measured_positions(tables):
+    """Shifting every coil by d is shifting the mover by -d (an independent physical identity)."""
+    tbl = tables["four_disc"]
+    ideal = tbl.stator
+    d = np.array([0.0007, -0.0004, 0.0015])
+    moved = ideal.with_coil_positions(ideal.coil_centers() + d)
+    np.testing.assert_allclose(moved.coil_offsets()[5], d, rtol=0, atol=1e-16)
+    pose = np.array([0.012, -0.03, 0.024, 0.05, -0.02, 0.7])
+    K_moved = wrenchtab.wrench_matrix(tbl.mover, moved, pose)
+    K_ref = wrenchtab.wrench_matrix(tbl.mover, ideal, pose - np.r_[d, 0, 0, 0])
+    assert _rel(K_moved, K_ref) < 1e-12
+    assert _rel(K_moved, wrenchtab.wrench_matrix(tbl.mover, ideal, pose)) > 1e-3
+
+
+@pytest.mark.parametrize("mover", ["four_disc", "single_disc"])
+def test_measured_runtime_exact_when_coil_relative_poses_are_nodes(tables, rng, mover):
+    tbl = tables[mover]
+    ideal = tbl.stator
+    xg, yg = ideal.array_centers()
+    # (a) every coil shifted alike: all columns sit on nodes at once
+    d = np.array([0.0011, -0.0013, -0.0018])
+    moved = ideal.with_coil_positions(ideal.coil_centers() + d)
+    tbl.set_coil_positions(moved)
+    try:
+        assert tbl.measured
+        for k in range(4):
+            for center in ((xg[1], yg[2]), (xg[-1], yg[0])):
+                p = _node_pose(tbl, rng, np.array(center), k) + np.r_[d, 0, 0, 0]
+                direct = wrenchtab.wrench_matrix(tbl.mover, moved, p)
+                assert _rel(tbl.decouple(p).K, direct) < 1e-9
+        # (b) random offsets per coil (+-1 mm in x, y, +-2 mm in z): column m is exact when
+        # the pose relative to coil m is a node
+        off = np.column_stack([rng.uniform(-1e-3, 1e-3, (ideal.n_coils, 2)), rng.uniform(-2e-3, 2e-3, ideal.n_coils)])
+        moved = ideal.with_coil_positions(ideal.coil_centers() + off)
+        tbl.set_coil_positions(moved.coil_centers())
+        for _ in range(12):
+            k = int(rng.integers(4))
+            center = np.array([xg[rng.integers(len(xg))], yg[rng.integers(len(yg))]])
+            node = _node_pose(tbl, rng, center, k)
+            coils = ideal.active_coils(*center)
+            m = int(rng.integers(len(coils)))
+            p = node + np.r_[off[coils[m]], 0, 0, 0]
+            if ideal.active_array(p[0], p[1])[2:] != tuple(center):
+                continue
+            try:
+                dec = tbl.decouple(p)
+            except wrenchtab.OutOfTableError:  # another coil's relative z is outside the table
+                continue
+            direct = wrenchtab.wrench_matrix(tbl.mover, moved, p, coils=[coils[m]])[:, 0]
+            assert dec.coils[m] == coils[m]
+            assert np.abs(dec.K[:, m] - direct).max() <= 1e-9 * np.abs(direct).max()
+    finally:
+        tbl.set_coil_positions(None)
+    assert not tbl.measured
+
+
+def test_measured_runtime_off_grid_is_as_good_as_the_table(tables, rng):
+    tbl = tables["four_disc"]
+    ideal = tbl.stator
+    off = np.column_stack([rng.uniform(-1e-3, 1e-3, (ideal.n_coils, 2)), rng.uniform(-2e-3, 2e-3, ideal.n_coils)])
+    moved = ideal.with_coil_positions(ideal.coil_centers() + off)
+    P = sample_poses(tbl, 60, seed=5, box={"x": (-0.11, 0.11), "y": (-0.11, 0.11), "z": (0.0225, 0.0275),
+                                          "roll": (-0.1, 0.1), "pitch": (-0.1, 0.1), "yaw": (-3.1, 3.1)})
+    plain = tbl.decouple_many(P)["K"]
+    tbl.set_coil_positions(moved)
+    try:
+        cal = tbl.decouple_many(P)
+    finally:
+        tbl.set_coil_positions(None)
+    assert (cal["status"] == 0).all()
+    direct_moved = wrenchtab.wrench_matrix(tbl.mover, moved, P)
+    direct_ideal = wrenchtab.wrench_matrix(tbl.mover, ideal, P)
+    e_table = [_rel(a, b) for a, b in zip(plain, direct_ideal)]           # interpolation error
+    e_cal = [_rel(a, b) for a, b in zip(cal["K"], direct_moved)]
+    e_uncal = [_rel(a, b) for a, b in zip(plain, direct_moved)]
+    assert np.median(e_cal) < 1.3 * np.median(e_table)
+    assert np.median(e_cal) < np.median(e_uncal)
+
+
+def test_measured_positions_errors_and_limits(tables, tmp_path):
+    tbl = tables["four_disc"]
+    n = tbl.stator.n_coils
+    with pytest.raises(wrenchtab.GeometryError, match=r"coil 9 is measured \+2.500 mm from its ideal x; this "
+                                                      r"table serves offsets up to 1.900 mm in x and y"):
+        tbl.set_coil_positions({9: tbl.stator.coil_centers()[9] + [0.0025, 0, 0]})
+    with pytest.raises(wrenchtab.GeometryError, match=r"ideal z; this table serves offsets up to 5.000 mm in z"):
+        tbl.set_coil_positions({3: tbl.stator.coil_centers()[3] + [0, 0, -0.006]})
+    with pytest.raises(wrenchtab.GeometryError, match=r"shape \(3, 3\); expected \(64, 3\)"):
+        tbl.set_coil_positions(np.zeros((3, 3)))
+    with pytest.raises(wrenchtab.CoilIndexError, match="coil index 64 is outside"):
+        tbl.set_coil_positions({n: (0, 0, 0)})
+    assert not tbl.measured
+    # the height range shrinks by the measured heights, and the error says so
+    tbl.set_coil_positions({0: tbl.stator.coil_centers()[0] + [0, 0, 0.002]})
+    try:
+        p = [tbl.stator.array_centers()[0][0], tbl.stator.array_centers()[1][0], 0.0205, 0, 0, 0]
+        buf, ibuf = tbl.buffers()
+        buf[:6] = p
+        assert tbl.decouple_into(buf, ibuf) == lookup.ERR_Z_RANGE
+        with pytest.raises(wrenchtab.OutOfTableError, match=r"measured heights, \[0.022, 0.03\] m"):
+            tbl.decouple(p)
+        with pytest.raises(wrenchtab.TableError, match="does not support measured coil positions"):
+            export_c(tbl.path, tmp_path / "c", table=tbl)
+    finally:
+        tbl.set_coil_positions(None)
+
+
+def test_coil_position_files(tables, tmp_path):
+    st = tables["four_disc"].stator
+    c = st.coil_centers()
+    (tmp_path / "m.csv").write_text("coil,x_mm,y_mm,z_mm\n# measured 2026-12-01\n"
+                                    f"3,{c[3, 0] * 1e3 + 0.5},{c[3, 1] * 1e3},0.25\n")
+    (tmp_path / "m.toml").write_text(f'units = "m"\n[coils]\n3 = [{c[3, 0] + 0.0005}, {c[3, 1]}, 0.00025]\n')
+    a = read_coil_positions(tmp_path / "m.csv")
+    b = read_coil_positions(tmp_path / "m.toml")
+    assert a.keys() == b.keys() == {3}
+    np.testing.assert_allclose(a[3], b[3], atol=1e-15)
+    off = st.with_coil_positions(a).coil_offsets()
+    np.testing.assert_allclose(off[3], [0.0005, 0, 0.00025], atol=1e-15)
+    assert not off[np.arange(st.n_coils) != 3].any()
+    (tmp_path / "bad.csv").write_text("coil,x,y,z\n1,2,3,4\n")
+    with pytest.raises(wrenchtab.GeometryError, match="expected coil,x_mm,y_mm,z_mm"):
+        read_coil_positions(tmp_path / "bad.csv")
+    (tmp_path / "bad.toml").write_text('units = "inch"\n[coils]\n1 = [0, 0, 0]\n')
+    with pytest.raises(wrenchtab.GeometryError, match="units = 'inch'; expected 'm' or 'mm'"):
+        read_coil_positions(tmp_path / "bad.toml")
+    with pytest.raises(wrenchtab.GeometryError, match="does not exist"):
+        read_coil_positions(tmp_path / "none.csv")
+    # a measured stator round-trips through describe / from_dict
+    from wrenchtab.presets import stator_from_dict
+    moved = st.with_coil_positions(a)
+    again = stator_from_dict(moved.describe())
+    np.testing.assert_array_equal(again.coil_centers(), moved.coil_centers())
+
+
+def test_cli_coil_positions(tables, tmp_path):
+    import json
+    from click.testing import CliRunner
+    from wrenchtab.cli.main import main
+    tbl = tables["four_disc"]
+    c = tbl.stator.coil_centers()[27]
+    f = tmp_path / "m.csv"
+    f.write_text(f"coil,x_m,y_m,z_m\n27,{c[0] - 0.0005},{c[1]},0.001\n")
+    pose = "0.001,0.002,0.024,0,0,0.1"
+    r = CliRunner().invoke(main, ["decouple", tbl.path, "--pose", pose, "--coil-positions", str(f), "--json"])
+    assert r.exit_code == 0, r.output
+    tbl.set_coil_positions(f)
+    try:
+        np.testing.assert_array_equal(json.loads(r.output)["K"], tbl.decouple([0.001, 0.002, 0.024, 0, 0, 0.1]).K)
+    finally:
+        tbl.set_coil_positions(None)
+    r = CliRunner().invoke(main, ["wrench", "--mover", "four_disc", "--pose", pose, "--coil-positions", str(f),
+                                  "--coils", "27", "--json"])
+    assert r.exit_code == 0, r.output
+    moved = tbl.stator.with_coil_positions(read_coil_positions(f))
+    np.testing.assert_allclose(json.loads(r.output)["K"], wrenchtab.wrench_matrix(
+        "four_disc", moved, [0.001, 0.002, 0.024, 0, 0, 0.1], coils=[27]), rtol=1e-14)
+    r = CliRunner().invoke(main, ["decouple", tbl.path, "--pose", pose, "--coil-positions", str(tmp_path / "x.csv")])
+    assert r.exit_code == 2 and "does not exist" in r.output
