@@ -207,3 +207,28 @@ def test_cli_decouple(tables):
     np.testing.assert_allclose(d.K @ np.array(out["currents_A"]), [0, 0, 9.7, 0, 0, 0], atol=1e-9)
     r = CliRunner().invoke(main, ["decouple", path, "--pose", "0,0,0.5,0,0,0"])
     assert r.exit_code == 2 and "outside the table range" in r.output
+
+
+def test_currents_under_limits_and_unlimited_yaw(tables):
+    tbl = tables["four_disc"]
+    d = tbl.decouple([0.01, 0.02, 0.025, 0.02, -0.03, 0.4])
+    w = np.array([1.0, -0.5, 9.71, 0.05, 0.02, 0.01])
+    np.testing.assert_array_equal(d.currents(w), d.K_pinv @ w)
+    for method in ("pinv", "recalc", "optimal"):
+        i = d.currents(w, limit=0.8, method=method)
+        assert np.abs(i).max() <= 0.8 + 1e-12
+    a = d.allocate(w, limit=0.8)
+    assert a.method == "optimal" and a.status in ("saturated", "infeasible")
+    if a.met:
+        np.testing.assert_allclose(d.K @ a.currents, w, atol=1e-9)
+    with pytest.raises(wrenchtab.PoseError, match="method = 'best'"):
+        d.currents(w, limit=9.0, method="best")
+    # a measured yaw wrapped into (-pi, pi], unwrapped over two turns, decouples like the truth
+    u = wrenchtab.YawUnwrapper()
+    truth = np.linspace(0.0, 4 * math.pi, 200)
+    wrapped = np.angle(np.exp(1j * truth))
+    unwrapped = np.array([u(y) for y in wrapped])
+    np.testing.assert_allclose(unwrapped, truth, atol=1e-12)
+    for y, yt in zip(unwrapped[::37], truth[::37]):
+        np.testing.assert_allclose(tbl.decouple([0.01, 0.02, 0.025, 0.0, 0.0, y]).K,
+                                   tbl.decouple([0.01, 0.02, 0.025, 0.0, 0.0, yt]).K, rtol=0, atol=1e-12)

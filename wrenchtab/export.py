@@ -49,7 +49,7 @@ def table_image_parts(table, dtype):
     if table.measured:
         raise TableError("the C decoupler does not support measured coil positions yet; export the table "
                          "without set_coil_positions")
-    ti = table._ti[:_fast.I_PERM + 5 * nc].copy()  # the last entry (measured offsets, none) stays out
+    ti = table._ti[:_fast.I_PERM + 5 * nc].copy()  # the measured-position slots stay out
     koff = int(ti[_fast.I_KOFF])
     ti[_fast.I_KOFF] = 0
     if np.abs(ti).max() >= 2 ** 31:

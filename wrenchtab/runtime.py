@@ -48,12 +48,17 @@ class Decoupling:
     K_pinv: np.ndarray
     rows: tuple
 
-    def currents(self, wrench):
-        """Minimum-norm coil currents (A) giving ``wrench`` on the controlled rows.
+    def currents(self, wrench, limit=None, method="pinv"):
+        """Coil currents (A) giving ``wrench`` on the controlled rows.
 
         ``wrench`` has one value per controlled row (N, N m), or all six (uncontrolled rows are
-        then ignored).
+        then ignored). Without ``limit``: the minimum-norm currents K+ w. With ``limit`` (A, a
+        scalar or one per coil): currents within |i_k| <= limit_k by ``method`` -- "pinv"
+        (K+ w clipped), "recalc" (the thesis' recalculation when coils saturate) or "optimal"
+        (exact minimum norm within the limits); ``allocate`` also says whether the wrench is met.
         """
+        if limit is not None:
+            return self.allocate(wrench, limit, method).currents
         w = np.asarray(wrench, dtype=float).reshape(-1)
         if w.size == 6 and len(self.rows) != 6:
             w = w[[ROW_NAMES.index(r) for r in self.rows]]
@@ -61,6 +66,13 @@ class Decoupling:
             raise PoseError(f"wrench = {np.asarray(wrench).tolist()}; expected {len(self.rows)} finite "
                             f"values ({', '.join(self.rows)}) or 6")
         return self.K_pinv @ w
+
+    def allocate(self, wrench, limit, method="optimal"):
+        """``wrenchtab.allocate_currents`` for this K: an Allocation with the currents within
+        ``limit`` (A), their status ("ok", "saturated", "clipped", "infeasible") and the
+        remaining wrench error."""
+        from .allocation import allocate_currents
+        return allocate_currents(self.K, wrench, self.rows, limit, method)
 
 
 class Table:

@@ -125,6 +125,30 @@ def boundary_alternative(dx, dy, k, eps):
 
 
 @kernel
+def _quadrant(dx, dy):
+    """k such that S = Rz(-k 90 deg) maps (dx, dy) into x >= 0, y >= 0."""
+    if dx >= 0.0 and dy >= 0.0:
+        return 0
+    if dx < 0.0 and dy >= 0.0:
+        return 1
+    if dx < 0.0:
+        return 2
+    return 3
+
+
+@kernel
+def _rotate_xy(dx, dy, k):
+    """S (dx, dy) for S = Rz(-k 90 deg)."""
+    if k == 0:
+        return dx, dy
+    if k == 1:
+        return dy, -dx
+    if k == 2:
+        return -dx, -dy
+    return -dy, dx
+
+
+@kernel
 def q1_pose(pose, fp, ip, q, info, k_want=-1, clamp=True):
     """Step 1-2: active array and the exact equivalent pose in Q1.
 
@@ -154,27 +178,25 @@ def q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp):
             return ERR_X_RANGE
         if abs(dy) > reach:
             return ERR_Y_RANGE
-    if dx >= 0.0 and dy >= 0.0:
-        k = 0
-    elif dx < 0.0 and dy >= 0.0:
-        k = 1
-    elif dx < 0.0:
-        k = 2
-    else:
-        k = 3
+    k = _quadrant(dx, dy)
     alt = boundary_alternative(dx, dy, k, fp[F_TOL] * max(fp[F_STEP], fp[F_STEP + 1]))
     if k_want >= 0:
         alt = k if k_want == alt else alt
         k = k_want
-    if k == 0:
-        qx, qy = dx, dy
-    elif k == 1:
-        qx, qy = dy, -dx
-    elif k == 2:
-        qx, qy = -dx, -dy
-    else:
-        qx, qy = -dy, dx
-    # orientation: R_Q1 = S R, S = Rz(-k 90 deg); re-extract x-y-z Euler angles
+    q[0], q[1] = _rotate_xy(dx, dy, k)
+    q[2] = pose[2]
+    q1_angles(pose, fp, k, q[3:6])
+    info[0] = ix
+    info[1] = iy
+    info[2] = k
+    info[3] = alt
+    return OK
+
+
+@kernel
+def q1_angles(pose, fp, k, out):
+    """Roll, pitch, yaw (out[0:3]) of the orientation S R in the first quadrant, S = Rz(-k 90 deg):
+    x-y-z Euler angles re-extracted (exact), yaw reduced modulo the mover's period."""
     cr = math.cos(pose[3])
     sr = math.sin(pose[3])
     cp = math.cos(pose[4])
@@ -196,11 +218,8 @@ def q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp):
         s00, s01, s02, s12 = -r00, -r01, -r02, -r12
     else:          # S = [[0, -1], [1, 0]]: rows (-r1, r0)
         s00, s01, s02, s12 = -r10, -r11, -r12, r02
-    q[0] = qx
-    q[1] = qy
-    q[2] = pose[2]
-    q[3] = math.atan2(-s12, r22)
-    q[4] = math.asin(min(1.0, max(-1.0, s02)))
+    out[0] = math.atan2(-s12, r22)
+    out[1] = math.asin(min(1.0, max(-1.0, s02)))
     yaw = math.atan2(-s01, s00)
     period = fp[F_YAW_PERIOD]
     if period > 0.0:
@@ -209,12 +228,7 @@ def q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp):
             yaw -= period
     else:
         yaw = 0.0
-    q[5] = yaw
-    info[0] = ix
-    info[1] = iy
-    info[2] = k
-    info[3] = alt
-    return OK
+    out[2] = yaw
 
 
 @kernel
@@ -420,15 +434,25 @@ def interpolate_column(tf, ti, idx, wts, j, col, cw, co):
             cw[n + c] = wc * t
             co[n + c] = o + stride
         n *= 2
-    for r in range(6):
-        col[r] = 0.0
+    a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
     base = ti[I_KOFF] + j
+    m6 = 6 * nc
     for c in range(n):
         wc = cw[c]
         if wc != 0.0:
-            o = base + int(co[c]) * 6 * nc
-            for r in range(6):
-                col[r] += wc * tf[o + r * nc]
+            o = base + int(co[c]) * m6
+            a0 += wc * tf[o]
+            a1 += wc * tf[o + nc]
+            a2 += wc * tf[o + 2 * nc]
+            a3 += wc * tf[o + 3 * nc]
+            a4 += wc * tf[o + 4 * nc]
+            a5 += wc * tf[o + 5 * nc]
+    col[0] = a0
+    col[1] = a1
+    col[2] = a2
+    col[3] = a3
+    col[4] = a4
+    col[5] = a5
 
 
 @kernel
@@ -455,6 +479,15 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     first = iy * ti[I_NCOLUMNS] + ix
     for k in range(3, 6):
         ps[k] = pose[k]
+    ang = acc[12:24]     # first-quadrant angles per rotation k, computed once per call
+    have = acc[24:28]
+    for k in range(4):
+        have[k] = 0.0
+    n_xg = ti[I_NXG]
+    xc = tf[F_GRIDS + ix]
+    yc = tf[F_GRIDS + n_xg + iy]
+    reach = tf[F_ORIGIN] + (ti[I_SIZE] - 1) * tf[F_STEP] * (1.0 + tf[F_TOL])
+    eps = tf[F_TOL] * max(tf[F_STEP], tf[F_STEP + 1])
     for m in range(nc):
         s = first + ti[I_PERM + 4 * nc + m]
         coils[m] = s
@@ -462,9 +495,26 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
         ps[0] = pose[0] - tf[o]
         ps[1] = pose[1] - tf[o + 1]
         ps[2] = pose[2] - tf[o + 2]
-        status = q1_pose_at(ps, tf, ti, ix, iy, q, info, -1, clamp)
-        if status == OK:
-            status = _indices(tf, ti, ps, clamp, q, info, idx, wts)
+        # q1_pose_at(ps, ...) with the angles of each rotation computed only once
+        dx = ps[0] - xc
+        dy = ps[1] - yc
+        if not clamp:
+            if abs(dx) > reach:
+                return ERR_X_RANGE
+            if abs(dy) > reach:
+                return ERR_Y_RANGE
+        k = _quadrant(dx, dy)
+        q[0], q[1] = _rotate_xy(dx, dy, k)
+        q[2] = ps[2]
+        if have[k] == 0.0:
+            q1_angles(ps, tf, k, ang[3 * k:3 * k + 3])
+            have[k] = 1.0
+        q[3] = ang[3 * k]
+        q[4] = ang[3 * k + 1]
+        q[5] = ang[3 * k + 2]
+        info[2] = k
+        info[3] = boundary_alternative(dx, dy, k, eps)
+        status = _indices(tf, ti, ps, clamp, q, info, idx, wts)
         if status != OK:
             return status
         k = int(info[2])

@@ -1,0 +1,69 @@
+"""Measured coil locations: what ideal-array decoupling costs on a real (displaced) stator, what
+the calibrated runtime recovers, and the latency of calibration.
+
+The four_disc table on a proto64 stator whose coils are displaced at random by up to +-1 mm in
+x, y and +-2 mm in z (seeded). For random valid poses over the workspace: K relative error
+(Frobenius) and the hover wrench error in N against the direct model of the displaced stator,
+for the plain (ideal-array) and the calibrated runtime, next to the table's own interpolation
+error on the ideal stator. Latency of ``Table.decouple`` from Python, plain vs calibrated, side
+by side on the same poses.
+"""
+import numpy as np
+
+from wrenchtab import WrenchModel
+from wrenchtab.mover import ROW_NAMES
+from wrenchtab.verify import hover_wrench
+
+from .bench_accuracy import _model
+from .bench_decouple import _per_call, random_poses, trajectory
+from .tables import get_table
+
+
+def _errors(tbl, stator, poses, dec):
+    wm = WrenchModel(tbl.mover, stator, _model(tbl))
+    rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
+    w = hover_wrench(tbl.mover, tbl.controlled_rows)
+    fr = [i for i, r in enumerate(tbl.controlled_rows) if r.startswith("F")]
+    ek, ef = [], []
+    for p, coils, K, P in zip(poses, dec["coils"], dec["K"], dec["K_pinv"]):
+        Kd = wm.wrench_matrix(p, coils)
+        ek.append(np.linalg.norm(K - Kd) / np.linalg.norm(Kd))
+        ef.append(np.linalg.norm((Kd[rows] @ (P @ w) - w)[fr]))
+    return np.array(ek), np.array(ef)
+
+
+def run(quick=False):
+    rng = np.random.default_rng(13)
+    tbl, what = get_table("four_disc", quick)
+    ideal = tbl.stator
+    n = ideal.n_coils
+    off = np.column_stack([rng.uniform(-1e-3, 1e-3, (n, 2)), rng.uniform(-2e-3, 2e-3, n)])
+    moved = ideal.with_coil_positions(ideal.coil_centers() + off)
+    tbl.set_coil_positions(moved)
+    try:
+        poses = random_poses(tbl, 60 if quick else 1000, rng)
+        traj = trajectory(tbl, 2000 if quick else 20000)
+        traj = traj[tbl.decouple_many(traj)["status"] == 0]
+        cal = tbl.decouple_many(poses)
+        _per_call(tbl.decouple, traj[:200])
+        lat_cal = {"trajectory": _per_call(tbl.decouple, traj), "random": _per_call(tbl.decouple, poses)}
+    finally:
+        tbl.set_coil_positions(None)
+    plain = tbl.decouple_many(poses)
+    _per_call(tbl.decouple, traj[:200])
+    lat_plain = {"trajectory": _per_call(tbl.decouple, traj), "random": _per_call(tbl.decouple, poses)}
+    cases = [("ideal stator, ideal-array runtime (interpolation error)", _errors(tbl, ideal, poses, plain)),
+             ("displaced stator, ideal-array runtime", _errors(tbl, moved, poses, plain)),
+             ("displaced stator, calibrated runtime", _errors(tbl, moved, poses, cal))]
+    rows = [[name, len(poses), f"{np.median(ek):.2e}", f"{ek.max():.2e}", f"{np.median(ef):.3f}", f"{ef.max():.3f}"]
+            for name, (ek, ef) in cases]
+    lat = "; ".join(f"{k}: plain {np.median(lat_plain[k]):.2f} / p99 {np.percentile(lat_plain[k], 99):.2f} us, "
+                    f"calibrated {np.median(lat_cal[k]):.2f} / p99 {np.percentile(lat_cal[k], 99):.2f} us "
+                    f"({np.median(lat_cal[k]) / np.median(lat_plain[k]):.2f}x)" for k in lat_plain)
+    return {
+        "section": "calibration",
+        "title": "measured coil locations: four_disc, coils displaced by up to +-1 mm (x, y), +-2 mm (z)",
+        "rows": rows,
+        "header": ["case", "poses", "K rel. err. median", "max", "hover force error N median", "max"],
+        "notes": f"{what}. Latency of `Table.decouple` from Python, same poses, per call (median / p99): {lat}.",
+    }
