@@ -135,7 +135,7 @@ class CDecoupler:
     def __init__(self, tbl, workdir):
         from wrenchtab.export import TABLE_FILE, compile_check_tool, export_c
         export_c(tbl.path, workdir, table=tbl)
-        self.exe = compile_check_tool(workdir)
+        self.exe = compile_check_tool(workdir, flags=("-std=c99", "-O3", "-Wall", "-Wextra", "-Werror"))
         self.binary = os.path.join(workdir, TABLE_FILE)
 
     def per_call(self, poses):
@@ -191,7 +191,7 @@ def run(quick=False):
         "rows": rows,
         "header": ["mover", "poses", "median", "p99", "max", "scipy RGI + pinv median", "faster by",
                    "C median", "C p99"],
-        "notes": "\n".join(notes + ["C: the exported decoupler (`wrenchtab export --target c`, gcc -std=c99 -O2), "
+        "notes": "\n".join(notes + ["C: the exported decoupler (`wrenchtab export --target c`, gcc -std=c99 -O3, the Makefile's default, no -march), "
                                      "same poses, a nanosecond clock around each `wt_decouple` call"
                                      + ("" if have_cc else " - not measured: no gcc on this machine")]),
         "ratio": ratios,

@@ -138,7 +138,8 @@ def test_batched_and_buffer_paths_agree(tables, rng):
         np.testing.assert_array_equal(d.K_pinv, P)
         buf[:6] = p
         assert tbl.decouple_into(buf, ibuf) == 0
-        np.testing.assert_array_equal(buf[6:6 + 96].reshape(6, 16), K)
+        np.testing.assert_array_equal(buf[tbl.layout["K"]].reshape(6, 16), K)
+        np.testing.assert_array_equal(buf[tbl.layout["K_pinv_T"]].reshape(6, 16).T, P)
         np.testing.assert_array_equal(ibuf[2:18], c)
 
 

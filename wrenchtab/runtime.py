@@ -27,7 +27,7 @@ _STATUS_AXIS = {_fast.ERR_X_RANGE: 0, _fast.ERR_Y_RANGE: 1, _fast.ERR_Z_RANGE: 2
                 _fast.ERR_ROLL_RANGE: 3, _fast.ERR_PITCH_RANGE: 4}
 
 
-@dataclass
+@dataclass(slots=True)
 class Decoupling:
     """The result of one decoupling.
 
@@ -38,7 +38,8 @@ class Decoupling:
     K : ndarray (6, n)
         Wrench matrix: Fx, Fy, Fz (N/A), Tx, Ty, Tz (N m/A) about the mover origin.
     K_pinv : ndarray (n, r)
-        Right pseudoinverse K_c^T (K_c K_c^T)^-1 of the r controlled rows K_c.
+        Right pseudoinverse K_c^T (K_c K_c^T)^-1 of the r controlled rows K_c (a transposed
+        view: Fortran-ordered; ``np.ascontiguousarray`` it if C order matters).
     rows : tuple of str
         The controlled rows, e.g. ("Fx", "Fy", "Fz", "Tx", "Ty").
     """
@@ -116,12 +117,15 @@ class Table:
         self.K = self._tf[len(fp):].reshape(-1, 6, self.n_coils)
         self._rows = np.array([ROW_NAMES.index(r) for r in self.controlled_rows])
         r = len(self._rows)
-        self._kp_cols = slice(0, r) if list(self._rows) == list(range(r)) else self._rows
         n = self.n_coils
         self._nbuf = _fast.buf_size(n)
         self._nibuf = _fast.ibuf_size(n)
-        self._kslice = slice(_fast.B_K, _fast.B_K + 6 * n)
-        self._pslice = slice(_fast.B_K + 6 * n, _fast.B_K + 12 * n)
+        self._brows = _fast.buf_rows(n)
+        p = _fast.pose_rows(n)
+        self._krows = slice(p, p + 6)  # rows of the (rows, n) view of buf: K, then K+^T
+        self._prows = slice(p + 6, p + 6 + r) if list(self._rows) == list(range(r)) else self._rows + p + 6
+        #: flat offsets in ``buf`` for ``decouple_into``: pose, K (6, n), K+ transposed (6, n)
+        self.layout = {"pose": slice(0, 6), "K": slice(p * n, (p + 6) * n), "K_pinv_T": slice((p + 6) * n, (p + 12) * n)}
         self.load_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
         self._warm_up()
@@ -230,7 +234,8 @@ class Table:
         return bool(self._ti[_fast.I_PERM + 5 * self.n_coils])
 
     def buffers(self):
-        """Fresh (buf, ibuf) for ``decouple_into``: float64 and int64 scratch of the right size."""
+        """Fresh (buf, ibuf) for ``decouple_into``: float64 and int64 scratch of the right size
+        (offsets of the results in ``buf``: ``layout``)."""
         return np.zeros(self._nbuf), np.zeros(self._nibuf, dtype=np.int64)
 
     def _warm_up(self):
@@ -244,6 +249,10 @@ class Table:
         buf[:6] = pose
         _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
         self.decouple_many(pose[None])
+        try:
+            self.decouple(pose)
+        except PoseError:
+            pass
 
     # ---- the hot path -------------------------------------------------------------------------
 
@@ -253,8 +262,9 @@ class Table:
         explains it).
 
         Write the pose (m, rad) into ``buf[0:6]`` and the clamp flag into ``ibuf[0]``; read the
-        coil indices from ``ibuf[2:2+n]``, K (6, n) from ``buf[6:6+6n]`` and K+ (n, 6, zero
-        columns for uncontrolled rows) from ``buf[6+6n:6+12n]``, both row-major.
+        coil indices from ``ibuf[2:2+n]``, K (6, n) from ``buf[table.layout["K"]]`` and K+
+        transposed (6, n: row r is K+'s column for wrench row r, zero for uncontrolled rows)
+        from ``buf[table.layout["K_pinv_T"]]``, both row-major.
         """
         return _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
 
@@ -265,20 +275,20 @@ class Table:
         outside the table, PoseError for a non-finite pose or one where the mover would cut
         into the coils. ``clamp=True`` clamps x, y, z, roll and pitch into the table instead.
         """
-        buf = np.empty(self._nbuf)
-        ibuf = np.empty(self._nibuf, dtype=np.int64)
-        try:
-            buf[:6] = pose
+        try:  # six Python floats: the cheapest way into the kernel from a list or an array
+            if type(pose) is np.ndarray and pose.dtype == np.float64 and pose.ndim == 1:
+                x, y, z, roll, pitch, yaw = pose.tolist()
+            else:
+                x, y, z, roll, pitch, yaw = map(float, pose)
         except (ValueError, TypeError):
             raise PoseError(f"pose has shape {np.shape(pose)}; expected 6 numbers: x, y, z (m), "
                             "roll, pitch, yaw (rad)") from None
-        ibuf[0] = clamp
-        st = _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
+        buf = np.empty((self._brows, self.n_coils))
+        ibuf = np.empty(self._nibuf, dtype=np.int64)
+        st = _fast.decouple_pose(self._tf, self._ti, buf, ibuf, x, y, z, roll, pitch, yaw, clamp)
         if st:
-            raise self._error(st, buf[:6].copy())
-        n = self.n_coils
-        return Decoupling(ibuf[2:], buf[self._kslice].reshape(6, n),
-                          buf[self._pslice].reshape(n, 6)[:, self._kp_cols], self.controlled_rows)
+            raise self._error(st, np.array([x, y, z, roll, pitch, yaw]))
+        return Decoupling(ibuf[2:], buf[self._krows], buf[self._prows].T, self.controlled_rows)
 
     def decouple_many(self, poses, clamp=False):
         """Batched ``decouple`` for offline analysis.
@@ -296,7 +306,9 @@ class Table:
         status = np.zeros(n, np.int64)
         buf, ibuf = self.buffers()
         _fast.decouple_batch(P, clamp, self._tf, self._ti, buf, ibuf, coils, K, Kp, status)
-        return {"coils": coils, "K": K, "K_pinv": Kp[:, :, self._kp_cols], "status": status}
+        r = len(self._rows)
+        cols = slice(0, r) if list(self._rows) == list(range(r)) else self._rows
+        return {"coils": coils, "K": K, "K_pinv": Kp[:, :, cols], "status": status}
 
     def q1_pose(self, pose):
         """(Q1-equivalent pose (6,), active array first column, first row, quadrant k)."""

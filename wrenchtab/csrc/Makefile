@@ -1,6 +1,6 @@
 # Build and run the wrenchtab C decoupler demo: `make` (or `make run`).
 CC ?= cc
-CFLAGS ?= -std=c99 -O2 -Wall -Wextra
+CFLAGS ?= -std=c99 -O3 -Wall -Wextra   # add -march=<your CPU> for its vector units
 LDLIBS = -lm
 
 run: example

@@ -533,36 +533,36 @@ static void interpolate(const wt_table *t, const int *idx, const double *wts, do
     }
     for (j = 0; j < m96; j++)
         acc[j] = 0.0;
-    c = 0;
+    c = 0; /* eight corners per pass, summed in the same order as the Python runtime */
     if (t->k64 != NULL) {
-        const double *s0, *s1, *s2, *s3;
-        for (; c + 4 <= m; c += 4) {
+        const double *k = t->k64;
+        for (; c + 8 <= m; c += 8) {
+            const double *s0 = k + co[c], *s1 = k + co[c + 1], *s2 = k + co[c + 2], *s3 = k + co[c + 3];
+            const double *s4 = k + co[c + 4], *s5 = k + co[c + 5], *s6 = k + co[c + 6], *s7 = k + co[c + 7];
             double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
-            s0 = t->k64 + co[c];
-            s1 = t->k64 + co[c + 1];
-            s2 = t->k64 + co[c + 2];
-            s3 = t->k64 + co[c + 3];
+            double w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
             for (j = 0; j < m96; j++)
-                acc[j] += (w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]);
+                acc[j] += ((w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]))
+                          + ((w4 * s4[j] + w5 * s5[j]) + (w6 * s6[j] + w7 * s7[j]));
         }
         for (; c < m; c++) {
-            s0 = t->k64 + co[c];
+            const double *s0 = k + co[c];
             for (j = 0; j < m96; j++)
                 acc[j] += cw[c] * s0[j];
         }
     } else {
-        const float *s0, *s1, *s2, *s3;
-        for (; c + 4 <= m; c += 4) {
+        const float *k = t->k32;
+        for (; c + 8 <= m; c += 8) {
+            const float *s0 = k + co[c], *s1 = k + co[c + 1], *s2 = k + co[c + 2], *s3 = k + co[c + 3];
+            const float *s4 = k + co[c + 4], *s5 = k + co[c + 5], *s6 = k + co[c + 6], *s7 = k + co[c + 7];
             double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
-            s0 = t->k32 + co[c];
-            s1 = t->k32 + co[c + 1];
-            s2 = t->k32 + co[c + 2];
-            s3 = t->k32 + co[c + 3];
+            double w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
             for (j = 0; j < m96; j++)
-                acc[j] += (w0 * (double)s0[j] + w1 * (double)s1[j]) + (w2 * (double)s2[j] + w3 * (double)s3[j]);
+                acc[j] += ((w0 * (double)s0[j] + w1 * (double)s1[j]) + (w2 * (double)s2[j] + w3 * (double)s3[j]))
+                          + ((w4 * (double)s4[j] + w5 * (double)s5[j]) + (w6 * (double)s6[j] + w7 * (double)s7[j]));
         }
         for (; c < m; c++) {
-            s0 = t->k32 + co[c];
+            const float *s0 = k + co[c];
             for (j = 0; j < m96; j++)
                 acc[j] += cw[c] * (double)s0[j];
         }

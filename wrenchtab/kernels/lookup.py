@@ -53,14 +53,26 @@ I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant 
                   # n_coils stator index offsets of the active coils from the array's first coil,
                   # then the offset in tf of measured coil offsets (n_stator_coils, 3), 0 = none
 
-# buf layout (n = n_coils): pose (6), K out (6 n), K+ out (n * 6), scratch
+# buf layout (n = n_coils), in rows of n so that a (rows, n) view shows K and K+^T as blocks:
+# pose (6, padded to whole rows), K out (6 n), K+^T out (6 n: row r = the K+ column of wrench row
+# r, zero for uncontrolled rows), scratch
 B_POSE = 0
-B_K = 6
+
+
+@kernel
+def pose_rows(n):
+    """Rows of n taken by the pose at the start of ``buf``."""
+    return (6 + n - 1) // n
+
+
+def buf_rows(n):
+    """Rows of n in ``buf``."""
+    return pose_rows(n) + 18 + (24 + 114 + 6 * n + 128 + n - 1) // n
 
 
 def buf_size(n):
     """Length of ``buf`` for n coils."""
-    return 6 + 18 * n + 24 + 114 + 6 * n + 128
+    return buf_rows(n) * n
 
 
 def ibuf_size(n):
@@ -264,19 +276,35 @@ def _axis_index(fp, ip, d, v, clamp):
 def decouple_packed(tf, ti, buf, ibuf):
     """The whole control-cycle computation; returns (and stores in ibuf[1]) a status code.
 
-    In: buf[0:6] pose (m, rad), ibuf[0] clamp (0/1). Out: ibuf[2:2+n] stator indices of the
-    active coils; buf[6:6+6n] K (6, n) row-major; buf[6+6n:6+12n] K+ (n, 6) row-major with zero
-    columns for uncontrolled rows.
+    In: buf[0:6] pose (m, rad), ibuf[0] clamp (0/1). Out, with n coils and b = n *
+    pose_rows(n): ibuf[2:2+n] stator indices of the active coils; buf[b:b+6n] K (6, n)
+    row-major; buf[b+6n:b+12n] K+ transposed (6, n) row-major, zero rows for uncontrolled rows.
     """
     nc = ti[I_NCOIL]
+    bk = pose_rows(nc) * nc
     pose = buf[0:6]
-    Kout = buf[B_K:B_K + 6 * nc]
-    Kp = buf[B_K + 6 * nc:B_K + 12 * nc]
-    acc = buf[B_K + 12 * nc:B_K + 18 * nc]
-    w = buf[B_K + 18 * nc:]
+    Kout = buf[bk:bk + 6 * nc]
+    Kp = buf[bk + 6 * nc:bk + 12 * nc]
+    acc = buf[bk + 12 * nc:bk + 18 * nc]
+    w = buf[bk + 18 * nc:]
     status = _decouple(tf, ti, pose, ibuf[0] != 0, ibuf[2:2 + nc], Kout, Kp, acc, w)
     ibuf[1] = status
     return status
+
+
+@kernel
+def decouple_pose(tf, ti, buf2, ibuf, x, y, z, roll, pitch, yaw, clamp):
+    """``decouple_packed`` with the pose and clamp flag as arguments and ``buf`` as its
+    (buf_rows(n), n) view: the cheapest call from Python (no pose copy on the Python side)."""
+    buf = buf2.reshape(buf2.size)
+    buf[0] = x
+    buf[1] = y
+    buf[2] = z
+    buf[3] = roll
+    buf[4] = pitch
+    buf[5] = yaw
+    ibuf[0] = 1 if clamp else 0
+    return decouple_packed(tf, ti, buf, ibuf)
 
 
 @kernel
@@ -305,8 +333,8 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
             cw[n + c] = w * t
             co[n + c] = o + stride
         n *= 2
-    # keep the corners that carry weight, then accumulate four at a time (four loads per
-    # accumulator update instead of one)
+    # keep the corners that carry weight, then accumulate eight at a time (eight loads per
+    # accumulator update instead of one; the C decoupler sums in the same order)
     koff = ti[I_KOFF]
     m = 0
     for c in range(n):
@@ -317,18 +345,27 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
     for j in range(m96):
         acc[j] = 0.0
     c = 0
-    while c + 4 <= m:
+    while c + 8 <= m:
         w0 = cw[c]
         w1 = cw[c + 1]
         w2 = cw[c + 2]
         w3 = cw[c + 3]
+        w4 = cw[c + 4]
+        w5 = cw[c + 5]
+        w6 = cw[c + 6]
+        w7 = cw[c + 7]
         s0 = tf[int(co[c]):int(co[c]) + m96]
         s1 = tf[int(co[c + 1]):int(co[c + 1]) + m96]
         s2 = tf[int(co[c + 2]):int(co[c + 2]) + m96]
         s3 = tf[int(co[c + 3]):int(co[c + 3]) + m96]
+        s4 = tf[int(co[c + 4]):int(co[c + 4]) + m96]
+        s5 = tf[int(co[c + 5]):int(co[c + 5]) + m96]
+        s6 = tf[int(co[c + 6]):int(co[c + 6]) + m96]
+        s7 = tf[int(co[c + 7]):int(co[c + 7]) + m96]
         for j in range(m96):
-            acc[j] += (w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j])
-        c += 4
+            acc[j] += (((w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]))
+                       + ((w4 * s4[j] + w5 * s5[j]) + (w6 * s6[j] + w7 * s7[j])))
+        c += 8
     while c < m:
         w0 = cw[c]
         s0 = tf[int(co[c]):int(co[c]) + m96]
@@ -602,12 +639,12 @@ def _gram6(K, nc, ti, G):
 
 @kernel
 def pinv_rows(K, nc, ti, Kp, g):
-    """Kp (n, 6) = A^T (A A^T)^-1 for A = the r controlled rows of K (6, n row-major).
+    """Kp (6, n) = (A^T (A A^T)^-1)^T for A = the r controlled rows of K (6, n row-major).
 
     The rows are first scaled to unit norm (forces in N/A and torques in N m/A differ by ~30x,
     which would square into the Gram matrix's conditioning): with D = diag(1 / row norms) and
     A~ = D A, G~ = A~ A~^T = L L^T (Cholesky) and K+^T = D G~^-1 A~, computed as two triangular
-    solves on whole rows. Columns of uncontrolled rows are zero. ``g`` scratch (>= 42 + 12 n).
+    solves on whole rows. Rows of Kp for uncontrolled wrench rows are zero. ``g`` scratch (>= 42 + 12 n).
     Returns OK or ERR_SINGULAR.
     """
     r = ti[I_NROWS]
@@ -663,12 +700,12 @@ def pinv_rows(K, nc, ti, Kp, g):
             Y[ya + c] *= da
     for j in range(6 * nc):
         Kp[j] = 0.0
-    for a in range(r):  # K+[:, row a] = D Y[a]
-        col = ti[I_ROWS + a]
+    for a in range(r):  # K+[:, row a] = D Y[a], stored as row ``row a`` of K+^T
+        ko = ti[I_ROWS + a] * nc
         sa = inv[a]
         ya = a * nc
         for c in range(nc):
-            Kp[c * 6 + col] = Y[ya + c] * sa
+            Kp[ko + c] = Y[ya + c] * sa
     return OK
 
 
@@ -677,6 +714,7 @@ def decouple_batch(poses, clamp, tf, ti, buf, ibuf, coils, K_out, Kp_out, status
     """``decouple_packed`` for many poses (offline analysis): coils (P, n), K_out (P, 6, n),
     Kp_out (P, n, 6), status (P,)."""
     nc = ti[I_NCOIL]
+    bk = pose_rows(nc) * nc
     ibuf[0] = 1 if clamp else 0
     for p in range(poses.shape[0]):
         for k in range(6):
@@ -685,5 +723,5 @@ def decouple_batch(poses, clamp, tf, ti, buf, ibuf, coils, K_out, Kp_out, status
         for m in range(nc):
             coils[p, m] = ibuf[2 + m]
             for r in range(6):
-                K_out[p, r, m] = buf[B_K + r * nc + m]
-                Kp_out[p, m, r] = buf[B_K + 6 * nc + m * 6 + r]
+                K_out[p, r, m] = buf[bk + r * nc + m]
+                Kp_out[p, m, r] = buf[bk + 6 * nc + r * nc + m]
