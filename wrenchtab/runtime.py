@@ -226,7 +226,6 @@ class Table:
         self._ti[_fast.I_PERM + 5 * nc] = len(base) if measured else 0
         self.K = self._tf[koff:koff + self.K.size].reshape(-1, 6, nc)
         self.stator = st
-        self._decouple_warm()
 
     @property
     def measured(self):
@@ -240,9 +239,6 @@ class Table:
 
     def _warm_up(self):
         """Compile (or load from cache) the hot path now, not in the first control cycle."""
-        self._decouple_warm()
-
-    def _decouple_warm(self):
         xg, yg = self.stator.array_centers()
         pose = np.array([xg[0], yg[0], float(self.axes["z"][-1]), 0.0, 0.0, 0.0])
         buf, ibuf = self.buffers()

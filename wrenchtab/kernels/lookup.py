@@ -308,20 +308,13 @@ def decouple_pose(tf, ti, buf2, ibuf, x, y, z, roll, pitch, yaw, clamp):
 
 
 @kernel
-def interpolate(tf, ti, idx, wts, acc, cw, co):
-    """Step 3: multilinear interpolation of the table at lower indices ``idx`` and weights
-    ``wts`` (per axis) into ``acc`` (6 n_coils).
-
-    Corner weights and offsets are built by doubling, one axis at a time (``cw``, ``co``:
-    scratch of 2^ndim); corners of zero weight are skipped, so a grid node returns its table
-    entry exactly.
-    """
-    nd = ti[I_NDIM]
-    m96 = 6 * ti[I_NCOIL]
+def _corners(ti, idx, wts, cw, co):
+    """Weights ``cw`` and pose offsets ``co`` of the 2^ndim cell corners at lower indices
+    ``idx`` and weights ``wts``, built by doubling one axis at a time; returns 2^ndim."""
     cw[0] = 1.0
     co[0] = 0.0
     n = 1
-    for d in range(nd):
+    for d in range(ti[I_NDIM]):
         t = wts[d]
         stride = ti[I_STRIDE + d]
         base = int(idx[d]) * stride
@@ -333,6 +326,32 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
             cw[n + c] = w * t
             co[n + c] = o + stride
         n *= 2
+    return n
+
+
+@kernel
+def _back_rotation(k):
+    """(c, s) of S^T = [[c, s], [-s, c]] for S = Rz(-k 90 deg): Step 4 rotates rows back by it."""
+    if k == 0:
+        return 1.0, 0.0
+    if k == 1:
+        return 0.0, -1.0
+    if k == 2:
+        return -1.0, 0.0
+    return 0.0, 1.0
+
+
+@kernel
+def interpolate(tf, ti, idx, wts, acc, cw, co):
+    """Step 3: multilinear interpolation of the table at lower indices ``idx`` and weights
+    ``wts`` (per axis) into ``acc`` (6 n_coils).
+
+    Corner weights and offsets are built by doubling, one axis at a time (``cw``, ``co``:
+    scratch of 2^ndim); corners of zero weight are skipped, so a grid node returns its table
+    entry exactly.
+    """
+    m96 = 6 * ti[I_NCOIL]
+    n = _corners(ti, idx, wts, cw, co)
     # keep the corners that carry weight, then accumulate eight at a time (eight loads per
     # accumulator update instead of one; the C decoupler sums in the same order)
     koff = ti[I_KOFF]
@@ -422,16 +441,8 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     if mover_clearance(pose, tf, ti) < 0.0:
         return ERR_IMPOSSIBLE
     interpolate(tf, ti, idx, wts, acc, w[24 + 114 + 6 * nc:], w[24 + 114 + 6 * nc + 64:])
-    # Step 4: rows back by S^T, columns remapped (paper eqs. 25-26); S = Rz(-k 90 deg) =
-    # [[c, -s], [s, c]], so S^T = [[c, s], [-s, c]]
-    if k == 0:
-        c_, s_ = 1.0, 0.0
-    elif k == 1:
-        c_, s_ = 0.0, -1.0
-    elif k == 2:
-        c_, s_ = -1.0, 0.0
-    else:
-        c_, s_ = 0.0, 1.0
+    # Step 4: rows back by S^T, columns remapped (paper eqs. 25-26)
+    c_, s_ = _back_rotation(k)
     pbase = I_PERM + k * nc
     obase = I_PERM + 4 * nc
     first = iy * ti[I_NCOLUMNS] + ix
@@ -454,23 +465,8 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
 @kernel
 def interpolate_column(tf, ti, idx, wts, j, col, cw, co):
     """Step 3 for one table column j: col[0:6] = the interpolated (Fx .. Tz) of coil j."""
-    nd = ti[I_NDIM]
     nc = ti[I_NCOIL]
-    cw[0] = 1.0
-    co[0] = 0.0
-    n = 1
-    for d in range(nd):
-        t = wts[d]
-        stride = ti[I_STRIDE + d]
-        base = int(idx[d]) * stride
-        for c in range(n):
-            wc = cw[c]
-            o = co[c] + base
-            cw[c] = wc * (1.0 - t)
-            co[c] = o
-            cw[n + c] = wc * t
-            co[n + c] = o + stride
-        n *= 2
+    n = _corners(ti, idx, wts, cw, co)
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
     base = ti[I_KOFF] + j
     m6 = 6 * nc
@@ -556,14 +552,7 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
             return status
         k = int(info[2])
         interpolate_column(tf, ti, idx, wts, ti[I_PERM + k * nc + m], col, cw, co)
-        if k == 0:
-            c_, s_ = 1.0, 0.0
-        elif k == 1:
-            c_, s_ = 0.0, -1.0
-        elif k == 2:
-            c_, s_ = -1.0, 0.0
-        else:
-            c_, s_ = 0.0, 1.0
+        c_, s_ = _back_rotation(k)
         Kout[m] = c_ * col[0] + s_ * col[1]
         Kout[nc + m] = -s_ * col[0] + c_ * col[1]
         Kout[2 * nc + m] = col[2]
