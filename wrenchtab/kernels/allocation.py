@@ -71,6 +71,18 @@ def iwork_size(n):
 
 
 @kernel
+def _left_for_free(M, r, n, state, x, c, b):
+    """b = c - M_W x_W: the (scaled) wrench left for the free coils once the coils at a bound
+    (state != 0) give theirs."""
+    for a in range(r):
+        acc = c[a]
+        for k in range(n):
+            if state[k] != 0:
+                acc -= M[a * n + k] * x[k]
+        b[a] = acc
+
+
+@kernel
 def _solve_free(M, r, n, state, b, xs, small):
     """Minimum-norm least-squares currents of the free coils (state 0): xs_F = M_F^T lam with
     lam = G^+ b, G = M_F M_F^T, refined once. Writes xs[k] for free k and lam.
@@ -296,12 +308,7 @@ def allocate(A, W, lim, out, info, work, iwork):
             nsat += new
             if nsat >= stop:
                 break
-            for a in range(r):  # b = c - M_W x_W: the scaled wrench left for the free coils
-                acc = c[a]
-                for k in range(n):
-                    if state[k] != 0:
-                        acc -= M[a * n + k] * x[k]
-                b[a] = acc
+            _left_for_free(M, r, n, state, x, c, b)
             _solve_free(M, r, n, state, b, xs, small)
             its += 1
             for k in range(n):
@@ -327,12 +334,7 @@ def allocate(A, W, lim, out, info, work, iwork):
             its = 0
             while its < max_iter:
                 its += 1
-                for a in range(r):
-                    acc = c[a]
-                    for k in range(n):
-                        if state[k] != 0:
-                            acc -= M[a * n + k] * x[k]
-                    b[a] = acc
+                _left_for_free(M, r, n, state, x, c, b)
                 _solve_free(M, r, n, state, b, xs, small)
                 alpha = 1.0
                 blk = -1
