@@ -342,6 +342,22 @@ def _back_rotation(k):
 
 
 @kernel
+def _column_back(Kout, nc, m, c_, s_, src, o, stride):
+    """Step 4 for one column: K[:, m] = the six rows src[o + r * stride] (Q1 frame) with the
+    force and torque rows rotated back by S^T = [[c, s], [-s, c]]."""
+    a = src[o]
+    b = src[o + stride]
+    Kout[m] = c_ * a + s_ * b
+    Kout[nc + m] = -s_ * a + c_ * b
+    Kout[2 * nc + m] = src[o + 2 * stride]
+    a = src[o + 3 * stride]
+    b = src[o + 4 * stride]
+    Kout[3 * nc + m] = c_ * a + s_ * b
+    Kout[4 * nc + m] = -s_ * a + c_ * b
+    Kout[5 * nc + m] = src[o + 5 * stride]
+
+
+@kernel
 def interpolate(tf, ti, idx, wts, acc, cw, co):
     """Step 3: multilinear interpolation of the table at lower indices ``idx`` and weights
     ``wts`` (per axis) into ``acc`` (6 n_coils).
@@ -449,16 +465,7 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     for m in range(nc):
         j = ti[pbase + m]
         coils[m] = first + ti[obase + m]
-        a = acc[j]
-        b = acc[nc + j]
-        Kout[m] = c_ * a + s_ * b
-        Kout[nc + m] = -s_ * a + c_ * b
-        Kout[2 * nc + m] = acc[2 * nc + j]
-        a = acc[3 * nc + j]
-        b = acc[4 * nc + j]
-        Kout[3 * nc + m] = c_ * a + s_ * b
-        Kout[4 * nc + m] = -s_ * a + c_ * b
-        Kout[5 * nc + m] = acc[5 * nc + j]
+        _column_back(Kout, nc, m, c_, s_, acc, j, nc)
     return pinv_rows(Kout, nc, ti, Kp, w[24:])
 
 
@@ -553,12 +560,7 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
         k = int(info[2])
         interpolate_column(tf, ti, idx, wts, ti[I_PERM + k * nc + m], col, cw, co)
         c_, s_ = _back_rotation(k)
-        Kout[m] = c_ * col[0] + s_ * col[1]
-        Kout[nc + m] = -s_ * col[0] + c_ * col[1]
-        Kout[2 * nc + m] = col[2]
-        Kout[3 * nc + m] = c_ * col[3] + s_ * col[4]
-        Kout[4 * nc + m] = -s_ * col[3] + c_ * col[4]
-        Kout[5 * nc + m] = col[5]
+        _column_back(Kout, nc, m, c_, s_, col, 0, 1)
     return pinv_rows(Kout, nc, ti, Kp, w[24:])
 
 
