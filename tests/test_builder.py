@@ -53,7 +53,9 @@ def test_shipped_specs_are_the_papers_table_3():
 
 
 def test_entries_equal_wrench_matrix_at_grid_poses(tmp_path):
-    spec = load_spec(small_spec(tmp_path))
+    spec = load_spec(small_spec(tmp_path, pitch=(-10.0, 10.0, 10.0)))  # roll = pitch axes: mirror
+    src = spec.grid_sources
+    assert src.mirror and src.n_mirrored > 0 and src.n_yaw_copies > 0
     out = tmp_path / "t.h5"
     build(spec, out)
     wm = wrenchtab.WrenchModel("four_disc", "proto64")
@@ -61,20 +63,27 @@ def test_entries_equal_wrench_matrix_at_grid_poses(tmp_path):
         K = f["K"][...]
         valid = f["valid"][...]
         axes = [f["axes"][a][...] for a in json.loads(f.attrs["axes"])]
+        assert json.loads(f.attrs["computed_poses"]) == spec.n_computed
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 6)
     Kf = K.reshape(-1, 6, 16)
     central = wm.stator.active_coils(0.0, 0.0)  # the table's columns: the array centred at the origin
-    last_yaw = axes[5][-1]
-    for i in range(0, len(grid), 5):
+    computed = src.computed
+    checked = [0, 0]
+    for i in range(len(grid)):
         pose = grid[i].copy()
         if not valid.ravel()[i]:  # the public function refuses impossible poses
             continue
-        if pose[5] == last_yaw:
-            # yaw = one period is the yaw = 0 pose again: computed once, equal up to rounding
+        if computed[i]:
+            if i % 3 == 0:
+                np.testing.assert_array_equal(Kf[i], wm.wrench_matrix(pose, central))
+                checked[0] += 1
+        else:
+            # copied from the yaw = 0 slice (yaw = one period) or from the x <-> y mirror image:
+            # the same physical configuration, equal to the direct computation up to rounding
             np.testing.assert_allclose(Kf[i], wm.wrench_matrix(pose, central), rtol=0,
                                        atol=1e-13 * np.abs(Kf[i]).max())
-            pose[5] = 0.0
-        np.testing.assert_array_equal(Kf[i], wm.wrench_matrix(pose, central))
+            checked[1] += 1
+    assert checked[0] > 30 and checked[1] > 100
     # impossible poses are computed (finite, no NaN) and marked
     assert 0 < (valid == 0).sum() < valid.size and np.all(np.isfinite(K))
     clear = wm.mover.lowest_points(grid)
@@ -126,11 +135,12 @@ def test_interrupted_build_resumes_to_the_same_file(tmp_path, sig):
         assert proc.returncode == 130 and b"--resume" in err
     assert not out.exists()  # never a half-written file at the output path
     n_before = len(list(parts.glob("chunk_*.npy")))
-    assert 0 < n_before < 54
+    n_chunks = -(-load_spec(path).n_computed // 16)
+    assert 0 < n_before < n_chunks
     r = CliRunner().invoke(main, ["build", "--spec", str(path), "--out", str(out)])
     assert r.exit_code == 2 and "--resume" in r.output
     res = build(load_spec(path), out, resume=True)
-    assert res["computed_poses"] <= 864 - 16 * (n_before - 1)  # 1296 poses, 864 computed
+    assert res["computed_poses"] <= load_spec(path).n_computed - 16 * (n_before - 1)
     assert out.read_bytes() == ref.read_bytes()
     assert not parts.exists()
 

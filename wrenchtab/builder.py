@@ -20,6 +20,7 @@ import numpy as np
 
 from .errors import TableError
 from .spec import find_shipped_spec, load_spec
+from .symmetry import mirror_K
 from .tablefile import describe_file, write_table
 from .wrench import WrenchModel, describe
 
@@ -80,7 +81,7 @@ class _Parts:
 
     def identity(self, spec, chunk_size):
         return {"spec": spec.canonical(), "description": describe_identity(spec), "chunk_size": chunk_size,
-                "n_poses": spec.n_poses, "n_computed": spec.n_computed, "layout": "computed grid, flat C order"}
+                "n_poses": spec.n_poses, "n_computed": spec.n_computed, "layout": "computed nodes (yaw period, x-y mirror), flat C order"}
 
     def start(self, ident):
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -245,7 +246,7 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
         return c
 
     tmp = Path(str(out) + ".tmp")
-    blocks = full_grid_blocks(spec, (parts.read(k) for k in range(n_chunks)))
+    blocks = full_grid_blocks(spec, parts.read, chunk_size)
     write_table(tmp, spec, describe_identity(spec), blocks, clearance_of)
     os.replace(tmp, out)
     parts.remove()
@@ -254,25 +255,31 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
             "n_invalid": n_invalid[0]}
 
 
-def full_grid_blocks(spec, computed_blocks):
-    """Turn the computed grid's K, streamed in flat order, into the full grid's, in flat order:
-    when yaw wraps, every run of n_yaw - 1 poses gets its first pose appended again (yaw = one
-    period is the same pose as yaw = 0). Memory stays bounded by a block."""
-    if not spec.yaw_wraps:
-        yield from computed_blocks
-        return
-    g = spec.computed_shape[-1]
-    carry = None
-    for block in computed_blocks:
-        if carry is not None and len(carry):
-            block = np.concatenate([carry, block])
-        n_full = len(block) // g
-        carry = block[n_full * g:]
-        if n_full:
-            groups = block[:n_full * g].reshape((n_full, g) + block.shape[1:])
-            yield np.concatenate([groups, groups[:, :1]], axis=1).reshape((-1,) + block.shape[1:])
-    if carry is not None and len(carry):
-        raise TableError("internal error: the computed grid does not split into whole yaw runs")
+def full_grid_blocks(spec, read_chunk, chunk_size, block_poses=4096, cache_chunks=32):
+    """The full grid's K in flat order, in blocks, from the computed nodes' chunks
+    (``read_chunk(k)`` -> (poses, 6, n)): computed nodes are taken as they are, the others
+    copied from their source node, mirrored where ``spec.grid_sources`` says so. At most
+    ``cache_chunks`` chunks are held at a time, so memory stays bounded by the chunk and
+    block sizes, not by the table."""
+    src = spec.grid_sources
+    cache = {}
+    for start in range(0, spec.n_poses, block_poses):
+        stop = min(spec.n_poses, start + block_poses)
+        rank, mirrored = src.sources(start, stop)
+        out = np.empty((stop - start, 6, spec.n_coils))
+        chunk = rank // chunk_size
+        for k in np.unique(chunk):
+            data = cache.pop(k, None)
+            if data is None:
+                data = read_chunk(int(k))
+                if len(cache) >= cache_chunks:
+                    cache.pop(next(iter(cache)))
+            cache[k] = data  # most recently used last
+            sel = np.flatnonzero(chunk == k)
+            out[sel] = data[rank[sel] - k * chunk_size]
+        if mirrored.any():
+            out[mirrored] = mirror_K(out[mirrored], src.sigma)
+        yield out
 
 
 def _run(job, todo, jobs, backend, scheduler):

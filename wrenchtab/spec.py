@@ -113,18 +113,23 @@ class TableSpec:
         return len(self.axes) == 6 and self.axes[5].size > 1
 
     @property
-    def computed_shape(self):
-        """The grid that is actually computed: without the last yaw slice when yaw wraps (it
-        holds the same physical poses as the first and is copied from it)."""
-        return self.shape[:-1] + (self.shape[-1] - 1,) if self.yaw_wraps else self.shape
+    def grid_sources(self):
+        """Which grid nodes a build computes and where the others are copied from
+        (``wrenchtab.symmetry.GridSources``: yaw period and x <-> y mirror)."""
+        cached = self.__dict__.get("_grid_sources")
+        if cached is None:
+            from .symmetry import GridSources
+            cached = GridSources(self)
+            object.__setattr__(self, "_grid_sources", cached)
+        return cached
 
     @property
     def n_computed(self):
-        return int(np.prod(self.computed_shape))
+        return self.grid_sources.n_computed
 
     def computed_poses(self, start, stop):
-        """Poses of the computed grid, flat (C-order) indices start .. stop-1."""
-        return self._grid_poses(self.computed_shape, start, stop)
+        """Poses of the computed nodes start .. stop-1 (in flat C order of the grid)."""
+        return self._poses_at(self.grid_sources.computed_nodes(start, stop))
 
     def canonical(self):
         """The spec as canonical JSON text (sorted keys): what the file stores and hashes."""
@@ -143,11 +148,10 @@ class TableSpec:
 
     def poses(self, start, stop):
         """Grid poses with flat (C-order) indices start .. stop-1, shape (stop - start, 6)."""
-        return self._grid_poses(self.shape, start, stop)
+        return self._poses_at(np.arange(start, stop))
 
-    def _grid_poses(self, shape, start, stop):
-        flat = np.arange(start, stop)
-        idx = np.unravel_index(flat, shape)
+    def _poses_at(self, flat):
+        idx = np.unravel_index(flat, self.shape)
         out = np.zeros((len(flat), 6))
         for k, a in enumerate(self.axes):
             out[:, k] = a.values[idx[k]]

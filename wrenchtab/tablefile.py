@@ -105,6 +105,9 @@ def write_table(path, spec, description, blocks, clearance_of):
             c.dims[i].attach_scale(g[a.name])
         v.attrs["sha256"] = sha256_of(v)
         f.attrs["n_invalid"] = n_invalid
+        src = spec.grid_sources
+        f.attrs["computed_poses"] = json.dumps(src.n_computed)
+        f.attrs["copied_poses"] = json.dumps({"yaw_period": src.n_yaw_copies, "mirror_x_y": src.n_mirrored})
         offset = K.id.get_offset()
     h = hashlib.sha256()
     with open(path, "r+b") as raw:
@@ -167,6 +170,8 @@ def describe_file(path, verify=True):
                 "file_bytes": p.stat().st_size,
                 "n_poses": int(np.prod(K.shape[:-2])),
                 "n_invalid": int(f.attrs["n_invalid"]),
+                "computed_poses": json.loads(f.attrs.get("computed_poses", "null")),
+                "copied_poses": json.loads(f.attrs.get("copied_poses", "null")),
                 "complete": True,
                 "K_sha256": str(K.attrs["sha256"]),
             }

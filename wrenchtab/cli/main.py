@@ -158,8 +158,10 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
     if not quiet:
         click.echo(f"building {spec.name}: {spec.n_poses:,} poses x {spec.n_coils} coils, axes "
                    + " x ".join(f"{a.name}[{a.size}]" for a in spec.axes)
-                   + (f" ({spec.n_computed:,} computed: yaw = one period copies yaw = 0)"
-                      if spec.yaw_wraps else ""), err=True)
+                   + (f" ({spec.n_computed:,} computed, the rest copied by symmetry"
+                      + (": yaw period" if spec.yaw_wraps else "")
+                      + (", x-y mirror" if spec.grid_sources.mirror else "") + ")"
+                      if spec.n_computed < spec.n_poses else ""), err=True)
     try:
         res = _build(spec, out, jobs=jobs, backend=backend, scheduler=scheduler, resume=resume,
                      force=force, chunk_size=chunk_size, threads=threads,
@@ -199,6 +201,10 @@ def info(path, as_json, no_verify):
                f"(file {d['file_bytes'] / 2**20:.1f} MiB)")
     click.echo(f"  {d['n_invalid']:,} poses physically impossible (a magnet below the coil top), marked "
                "0 in 'valid'")
+    if d.get("copied_poses"):
+        c = d["copied_poses"]
+        click.echo(f"  {d['computed_poses']:,} poses computed; copied by exact symmetry: {c['yaw_period']:,} "
+                   f"(yaw = one period), {c['mirror_x_y']:,} (x <-> y mirror)")
 
 
 @main.command()
