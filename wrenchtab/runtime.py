@@ -23,6 +23,7 @@ from .tablefile import describe_file
 
 DEFAULT_TABLE_ENV = "WRENCHTAB_TABLE"
 AXIS_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
+_F64 = np.dtype(np.float64)  # the native float64 dtype is a singleton: an `is` test suffices
 _STATUS_AXIS = {_fast.ERR_X_RANGE: 0, _fast.ERR_Y_RANGE: 1, _fast.ERR_Z_RANGE: 2,
                 _fast.ERR_ROLL_RANGE: 3, _fast.ERR_PITCH_RANGE: 4}
 
@@ -120,10 +121,20 @@ class Table:
         n = self.n_coils
         self._nbuf = _fast.buf_size(n)
         self._nibuf = _fast.ibuf_size(n)
-        self._brows = _fast.buf_rows(n)
         p = _fast.pose_rows(n)
-        self._krows = slice(p, p + 6)  # rows of the (rows, n) view of buf: K, then K+^T
-        self._prows = slice(p + 6, p + 6 + r) if list(self._rows) == list(range(r)) else self._rows + p + 6
+        self._bshape = (_fast.buf_rows(n) // 6, 6, n)  # decouple's buffer: blocks of (6, n)
+        self._kblock = p // 6                           # K, then K+^T in the next block
+        self._prows = slice(0, r) if list(self._rows) == list(range(r)) else self._rows
+        self._all_rows = r == 6 and list(self._rows) == list(range(6))
+        # the active coils of each array (decouple_pose returns the array's number)
+        offs = ip[_fast.I_PERM + 4 * n:_fast.I_PERM + 5 * n]
+        ids = np.arange(ip[_fast.I_NXG] * ip[_fast.I_NYG])
+        first = (ids // ip[_fast.I_NXG]) * ip[_fast.I_NCOLUMNS] + ids % ip[_fast.I_NXG]
+        self._coil_sets = []
+        for f0 in first:
+            c = (f0 + offs).astype(np.int64)
+            c.setflags(write=False)
+            self._coil_sets.append(c)
         #: flat offsets in ``buf`` for ``decouple_into``: pose, K (6, n), K+ transposed (6, n)
         self.layout = {"pose": slice(0, 6), "K": slice(p * n, (p + 6) * n), "K_pinv_T": slice((p + 6) * n, (p + 12) * n)}
         self.load_seconds = time.perf_counter() - t0
@@ -272,19 +283,20 @@ class Table:
         into the coils. ``clamp=True`` clamps x, y, z, roll and pitch into the table instead.
         """
         try:  # six Python floats: the cheapest way into the kernel from a list or an array
-            if type(pose) is np.ndarray and pose.dtype == np.float64 and pose.ndim == 1:
+            if type(pose) is np.ndarray and pose.dtype is _F64 and pose.ndim == 1:
                 x, y, z, roll, pitch, yaw = pose.tolist()
             else:
                 x, y, z, roll, pitch, yaw = map(float, pose)
         except (ValueError, TypeError):
             raise PoseError(f"pose has shape {np.shape(pose)}; expected 6 numbers: x, y, z (m), "
                             "roll, pitch, yaw (rad)") from None
-        buf = np.empty((self._brows, self.n_coils))
-        ibuf = np.empty(self._nibuf, dtype=np.int64)
-        st = _fast.decouple_pose(self._tf, self._ti, buf, ibuf, x, y, z, roll, pitch, yaw, clamp)
-        if st:
-            raise self._error(st, np.array([x, y, z, roll, pitch, yaw]))
-        return Decoupling(ibuf[2:], buf[self._krows], buf[self._prows].T, self.controlled_rows)
+        buf = np.empty(self._bshape)
+        code = _fast.decouple_pose(self._tf, self._ti, buf, x, y, z, roll, pitch, yaw, clamp)
+        if code & 15:
+            raise self._error(code & 15, np.array([x, y, z, roll, pitch, yaw]))
+        kb = self._kblock
+        return Decoupling(self._coil_sets[code >> 4], buf[kb],
+                          buf[kb + 1].T if self._all_rows else buf[kb + 1][self._prows].T, self.controlled_rows)
 
     def decouple_many(self, poses, clamp=False):
         """Batched ``decouple`` for offline analysis.

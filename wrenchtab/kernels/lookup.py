@@ -54,20 +54,24 @@ I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant 
                   # then the offset in tf of measured coil offsets (n_stator_coils, 3), 0 = none
 
 # buf layout (n = n_coils), in rows of n so that a (rows, n) view shows K and K+^T as blocks:
-# pose (6, padded to whole rows), K out (6 n), K+^T out (6 n: row r = the K+ column of wrench row
-# r, zero for uncontrolled rows), scratch
+# pose and coil indices (one (6, n) block), K out (6 n), K+^T out (6 n: row r = the K+ column of
+# wrench row r, zero for uncontrolled rows), scratch
 B_POSE = 0
+M_SCRATCH = 112   # scratch of the measured-coil path (after the corner scratch)
 
 
 @kernel
 def pose_rows(n):
-    """Rows of n taken by the pose at the start of ``buf``."""
-    return (6 + n - 1) // n
+    """Rows of n taken by the block at the start of ``buf``: a whole (6, n) block (more for n = 1),
+    holding the pose (6 values) and then the active coils' stator indices (n values, as floats)."""
+    return 6 * ((6 + n + 6 * n - 1) // (6 * n))
 
 
 def buf_rows(n):
-    """Rows of n in ``buf``."""
-    return pose_rows(n) + 18 + (24 + 114 + 6 * n + 128 + n - 1) // n
+    """Rows of n in ``buf``: a multiple of 6, so that ``buf`` is (blocks, 6, n) with K in block 1
+    and K+^T in block 2."""
+    rows = pose_rows(n) + 18 + (24 + 114 + 6 * n + 128 + M_SCRATCH + n - 1) // n
+    return 6 * ((rows + 5) // 6)
 
 
 def buf_size(n):
@@ -280,41 +284,56 @@ def decouple_packed(tf, ti, buf, ibuf):
     pose_rows(n): ibuf[2:2+n] stator indices of the active coils; buf[b:b+6n] K (6, n)
     row-major; buf[b+6n:b+12n] K+ transposed (6, n) row-major, zero rows for uncontrolled rows.
     """
-    nc = ti[I_NCOIL]
-    bk = pose_rows(nc) * nc
-    pose = buf[0:6]
-    Kout = buf[bk:bk + 6 * nc]
-    Kp = buf[bk + 6 * nc:bk + 12 * nc]
-    acc = buf[bk + 12 * nc:bk + 18 * nc]
-    w = buf[bk + 18 * nc:]
-    status = _decouple(tf, ti, pose, ibuf[0] != 0, ibuf[2:2 + nc], Kout, Kp, acc, w)
+    status = _decouple_buf(tf, ti, buf, ibuf[0] != 0)
+    if status == OK:
+        for m in range(ti[I_NCOIL]):
+            ibuf[2 + m] = int(buf[6 + m])
     ibuf[1] = status
     return status
 
 
 @kernel
-def decouple_pose(tf, ti, buf2, ibuf, x, y, z, roll, pitch, yaw, clamp):
+def _decouple_buf(tf, ti, buf, clamp):
+    nc = ti[I_NCOIL]
+    bk = pose_rows(nc) * nc
+    return _decouple(tf, ti, buf[0:6], clamp, buf[6:6 + nc], buf[bk:bk + 6 * nc], buf[bk + 6 * nc:bk + 12 * nc],
+                     buf[bk + 12 * nc:bk + 18 * nc], buf[bk + 18 * nc:])
+
+
+@kernel
+def decouple_pose(tf, ti, buf3, x, y, z, roll, pitch, yaw, clamp):
     """``decouple_packed`` with the pose and clamp flag as arguments and ``buf`` as its
-    (buf_rows(n), n) view: the cheapest call from Python (no pose copy on the Python side)."""
-    buf = buf2.reshape(buf2.size)
+    (buf_rows(n) / 6, 6, n) view: the cheapest call from Python (no pose copy, no index buffer).
+    Returns the status, plus 16 * the active array's number (iy * n_x_centres + ix) when it is
+    OK: its coils are the same for every pose, so the caller looks them up."""
+    buf = buf3.reshape(buf3.size)
     buf[0] = x
     buf[1] = y
     buf[2] = z
     buf[3] = roll
     buf[4] = pitch
     buf[5] = yaw
-    ibuf[0] = 1 if clamp else 0
-    return decouple_packed(tf, ti, buf, ibuf)
+    status = _decouple_buf(tf, ti, buf, clamp)
+    if status != OK:
+        return status
+    info = buf[pose_rows(ti[I_NCOIL]) * ti[I_NCOIL] + 18 * ti[I_NCOIL] + 6:]
+    return 16 * (int(info[1]) * ti[I_NXG] + int(info[0]))
 
 
 @kernel
 def _corners(ti, idx, wts, cw, co):
     """Weights ``cw`` and pose offsets ``co`` of the 2^ndim cell corners at lower indices
     ``idx`` and weights ``wts``, built by doubling one axis at a time; returns 2^ndim."""
+    return _corner_block(ti, idx, wts, 0, ti[I_NDIM], cw, co)
+
+
+@kernel
+def _corner_block(ti, idx, wts, d0, d1, cw, co):
+    """``_corners`` over the axes d0 .. d1-1 only; returns 2^(d1 - d0)."""
     cw[0] = 1.0
     co[0] = 0.0
     n = 1
-    for d in range(ti[I_NDIM]):
+    for d in range(d0, d1):
         t = wts[d]
         stride = ti[I_STRIDE + d]
         base = int(idx[d]) * stride
@@ -470,23 +489,28 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
 
 
 @kernel
-def interpolate_column(tf, ti, idx, wts, j, col, cw, co):
-    """Step 3 for one table column j: col[0:6] = the interpolated (Fx .. Tz) of coil j."""
+def interpolate_column(tf, ti, j, pw, po, npc, aw, ao, nac, col):
+    """Step 3 for one table column j: col[0:6] = the interpolated (Fx .. Tz) of coil j, the
+    cell's corners given as npc position corners (weights ``pw``, pose offsets ``po``, axes x, y,
+    z) times nac angle corners (``aw``, ``ao``). Corners of zero weight are skipped."""
     nc = ti[I_NCOIL]
-    n = _corners(ti, idx, wts, cw, co)
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
     base = ti[I_KOFF] + j
     m6 = 6 * nc
-    for c in range(n):
-        wc = cw[c]
-        if wc != 0.0:
-            o = base + int(co[c]) * m6
-            a0 += wc * tf[o]
-            a1 += wc * tf[o + nc]
-            a2 += wc * tf[o + 2 * nc]
-            a3 += wc * tf[o + 3 * nc]
-            a4 += wc * tf[o + 4 * nc]
-            a5 += wc * tf[o + 5 * nc]
+    for p in range(npc):
+        wp = pw[p]
+        if wp == 0.0:
+            continue
+        for a in range(nac):
+            wc = wp * aw[a]
+            if wc != 0.0:
+                o = base + int(po[p] + ao[a]) * m6
+                a0 += wc * tf[o]
+                a1 += wc * tf[o + nc]
+                a2 += wc * tf[o + 2 * nc]
+                a3 += wc * tf[o + 3 * nc]
+                a4 += wc * tf[o + 4 * nc]
+                a5 += wc * tf[o + 5 * nc]
     col[0] = a0
     col[1] = a1
     col[2] = a2
@@ -496,13 +520,57 @@ def interpolate_column(tf, ti, idx, wts, j, col, cw, co):
 
 
 @kernel
+def _measured_cell(tf, ti, pose, dx, dy, z, k, clamp, idx, wts, ms):
+    """Lower indices and weights of one coil-relative pose under rotation k (position axes into
+    ``idx``/``wts``); the angles, their axes and their corners depend on k only, so they are
+    computed once per call and kept in ``ms``. Returns a status (axes checked in table order)."""
+    if ms[M_HAVE + k] == 0.0:
+        ang = ms[M_ANG:M_ANG + 3]
+        q1_angles(pose, tf, k, ang)
+        st = OK
+        for d in range(3, ti[I_NDIM]):
+            i, wd = _axis_index(tf, ti, d, ang[d - 3], clamp)
+            if i < 0:
+                st = ERR_X_RANGE + d
+                break
+            idx[d] = i
+            wts[d] = wd
+        if st == OK:
+            ms[M_NANG + k] = _corner_block(ti, idx, wts, 3, ti[I_NDIM], ms[M_AW + 8 * k:M_AW + 8 * k + 8],
+                                           ms[M_AO + 8 * k:M_AO + 8 * k + 8])
+        ms[M_STATUS + k] = st
+        ms[M_HAVE + k] = 1.0
+    x, y = _rotate_xy(dx, dy, k)
+    for d in range(3):
+        v = x if d == 0 else (y if d == 1 else z)
+        i, wd = _axis_index(tf, ti, d, v, clamp)
+        if i < 0:
+            return ERR_X_RANGE + d
+        idx[d] = i
+        wts[d] = wd
+    return int(ms[M_STATUS + k])
+
+
+# measured-coil scratch layout (offsets in ``ms``)
+M_AW = 0       # 4 x 8 angle-corner weights per rotation k
+M_AO = 32      # 4 x 8 angle-corner pose offsets
+M_NANG = 64    # 4 angle-corner counts
+M_STATUS = 68  # 4 angle statuses
+M_HAVE = 72    # 4 flags: angle data of k computed
+M_ANG = 76     # 3 angles
+M_PW = 80      # 8 position-corner weights
+M_PO = 88      # 8 position-corner offsets
+M_COL = 96     # 6 interpolated values of one column
+
+
+@kernel
 def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     """Steps 2-4 for a stator with measured coil positions: column m is the ideal table's
     column of coil m at the pose relative to that coil, i.e. at the pose shifted by minus the
     coil's offset from its ideal place (the wrench of a coil on the mover only depends on
-    their relative placement). Each column gets its own quadrant rotation and interpolation.
-    The offsets (n_stator_coils, 3) sit in tf from ti[I_PERM + 5 n]."""
-    q = w[0:6]
+    their relative placement). Each column gets its own quadrant rotation and interpolation;
+    the angles (the same for every coil under one rotation) and their cell corners are computed
+    once per rotation. The offsets (n_stator_coils, 3) sit in tf from ti[I_PERM + 5 n]."""
     info = w[6:10]
     idx = w[10:16]
     wts = w[16:22]
@@ -511,18 +579,14 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     iy = int(info[1])
     if mover_clearance(pose, tf, ti) < 0.0:
         return ERR_IMPOSSIBLE
-    ps = acc[0:6]
-    col = acc[6:12]
-    cw = w[24 + 114 + 6 * nc:]
-    co = w[24 + 114 + 6 * nc + 64:]
+    ms = w[24 + 114 + 6 * nc + 128:24 + 114 + 6 * nc + 128 + M_SCRATCH]
+    for k in range(4):
+        ms[M_HAVE + k] = 0.0
+    pw = ms[M_PW:M_PW + 8]
+    po = ms[M_PO:M_PO + 8]
+    col = ms[M_COL:M_COL + 6]
     cal = ti[I_PERM + 5 * nc]
     first = iy * ti[I_NCOLUMNS] + ix
-    for k in range(3, 6):
-        ps[k] = pose[k]
-    ang = acc[12:24]     # first-quadrant angles per rotation k, computed once per call
-    have = acc[24:28]
-    for k in range(4):
-        have[k] = 0.0
     n_xg = ti[I_NXG]
     xc = tf[F_GRIDS + ix]
     yc = tf[F_GRIDS + n_xg + iy]
@@ -532,33 +596,24 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
         s = first + ti[I_PERM + 4 * nc + m]
         coils[m] = s
         o = cal + 3 * s
-        ps[0] = pose[0] - tf[o]
-        ps[1] = pose[1] - tf[o + 1]
-        ps[2] = pose[2] - tf[o + 2]
-        # q1_pose_at(ps, ...) with the angles of each rotation computed only once
-        dx = ps[0] - xc
-        dy = ps[1] - yc
+        dx = pose[0] - tf[o] - xc
+        dy = pose[1] - tf[o + 1] - yc
+        z = pose[2] - tf[o + 2]
         if not clamp:
             if abs(dx) > reach:
                 return ERR_X_RANGE
             if abs(dy) > reach:
                 return ERR_Y_RANGE
         k = _quadrant(dx, dy)
-        q[0], q[1] = _rotate_xy(dx, dy, k)
-        q[2] = ps[2]
-        if have[k] == 0.0:
-            q1_angles(ps, tf, k, ang[3 * k:3 * k + 3])
-            have[k] = 1.0
-        q[3] = ang[3 * k]
-        q[4] = ang[3 * k + 1]
-        q[5] = ang[3 * k + 2]
-        info[2] = k
-        info[3] = boundary_alternative(dx, dy, k, eps)
-        status = _indices(tf, ti, ps, clamp, q, info, idx, wts)
-        if status != OK:
-            return status
-        k = int(info[2])
-        interpolate_column(tf, ti, idx, wts, ti[I_PERM + k * nc + m], col, cw, co)
+        status = _measured_cell(tf, ti, pose, dx, dy, z, k, clamp, idx, wts, ms)
+        if status != OK:  # on a quadrant boundary the other rotation may land inside the table
+            alt = boundary_alternative(dx, dy, k, eps)
+            if alt < 0 or _measured_cell(tf, ti, pose, dx, dy, z, alt, clamp, idx, wts, ms) != OK:
+                return status
+            k = alt
+        npc = _corner_block(ti, idx, wts, 0, 3, pw, po)
+        interpolate_column(tf, ti, ti[I_PERM + k * nc + m], pw, po, npc, ms[M_AW + 8 * k:M_AW + 8 * k + 8],
+                           ms[M_AO + 8 * k:M_AO + 8 * k + 8], int(ms[M_NANG + k]), col)
         c_, s_ = _back_rotation(k)
         _column_back(Kout, nc, m, c_, s_, col, 0, 1)
     return pinv_rows(Kout, nc, ti, Kp, w[24:])
@@ -650,10 +705,11 @@ def pinv_rows(K, nc, ti, Kp, g):
     for a in range(r):
         for b in range(a + 1):
             G[a * 6 + b] *= inv[a] * inv[b]
-        ra = ti[I_ROWS + a] * nc
+        ka = K[ti[I_ROWS + a] * nc:ti[I_ROWS + a] * nc + nc]
+        ya = Y[a * nc:a * nc + nc]  # rows as slices: their indices are provably >= 0 (no wraparound)
         sa = inv[a]
         for c in range(nc):
-            Y[a * nc + c] = K[ra + c] * sa
+            ya[c] = ka[c] * sa
     d_inv = g[42 + 6 * nc:48 + 6 * nc]
     for a in range(r):  # Cholesky, in place
         s = G[a * 6 + a]
@@ -670,33 +726,34 @@ def pinv_rows(K, nc, ti, Kp, g):
                 s -= G[b * 6 + t] * G[a * 6 + t]
             G[b * 6 + a] = s * d_inv[a]
     for a in range(r):  # forward: Y <- L^-1 Y, row by row
-        ya = a * nc
+        ya = Y[a * nc:a * nc + nc]
         for t in range(a):
             l = G[a * 6 + t]
-            yt = t * nc
+            yt = Y[t * nc:t * nc + nc]
             for c in range(nc):
-                Y[ya + c] -= l * Y[yt + c]
+                ya[c] -= l * yt[c]
         da = d_inv[a]
         for c in range(nc):
-            Y[ya + c] *= da
-    for a in range(r - 1, -1, -1):  # backward: Y <- L^-T Y
-        ya = a * nc
+            ya[c] *= da
+    for aa in range(r):  # backward: Y <- L^-T Y (a counted up: a reversed range costs 3x here)
+        a = r - 1 - aa
+        ya = Y[a * nc:a * nc + nc]
         for t in range(a + 1, r):
             l = G[t * 6 + a]
-            yt = t * nc
+            yt = Y[t * nc:t * nc + nc]
             for c in range(nc):
-                Y[ya + c] -= l * Y[yt + c]
+                ya[c] -= l * yt[c]
         da = d_inv[a]
         for c in range(nc):
-            Y[ya + c] *= da
+            ya[c] *= da
     for j in range(6 * nc):
         Kp[j] = 0.0
     for a in range(r):  # K+[:, row a] = D Y[a], stored as row ``row a`` of K+^T
-        ko = ti[I_ROWS + a] * nc
+        ko = Kp[ti[I_ROWS + a] * nc:ti[I_ROWS + a] * nc + nc]
+        ya = Y[a * nc:a * nc + nc]
         sa = inv[a]
-        ya = a * nc
         for c in range(nc):
-            Kp[ko + c] = Y[ya + c] * sa
+            ko[c] = ya[c] * sa
     return OK
 
 
