@@ -489,14 +489,12 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
 
 
 @kernel
-def interpolate_column(tf, ti, j, pw, po, npc, aw, ao, nac, col):
+def interpolate_column(K3, j, pw, po, npc, aw, ao, nac, col):
     """Step 3 for one table column j: col[0:6] = the interpolated (Fx .. Tz) of coil j, the
     cell's corners given as npc position corners (weights ``pw``, pose offsets ``po``, axes x, y,
-    z) times nac angle corners (``aw``, ``ao``). Corners of zero weight are skipped."""
-    nc = ti[I_NCOIL]
+    z) times nac angle corners (``aw``, ``ao``); ``K3`` is the table as (poses, 6, n). Corners
+    of zero weight are skipped."""
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
-    base = ti[I_KOFF] + j
-    m6 = 6 * nc
     for p in range(npc):
         wp = pw[p]
         if wp == 0.0:
@@ -504,13 +502,13 @@ def interpolate_column(tf, ti, j, pw, po, npc, aw, ao, nac, col):
         for a in range(nac):
             wc = wp * aw[a]
             if wc != 0.0:
-                o = base + int(po[p] + ao[a]) * m6
-                a0 += wc * tf[o]
-                a1 += wc * tf[o + nc]
-                a2 += wc * tf[o + 2 * nc]
-                a3 += wc * tf[o + 3 * nc]
-                a4 += wc * tf[o + 4 * nc]
-                a5 += wc * tf[o + 5 * nc]
+                e = K3[int(po[p] + ao[a])]
+                a0 += wc * e[0, j]
+                a1 += wc * e[1, j]
+                a2 += wc * e[2, j]
+                a3 += wc * e[3, j]
+                a4 += wc * e[4, j]
+                a5 += wc * e[5, j]
     col[0] = a0
     col[1] = a1
     col[2] = a2
@@ -586,6 +584,9 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     po = ms[M_PO:M_PO + 8]
     col = ms[M_COL:M_COL + 6]
     cal = ti[I_PERM + 5 * nc]
+    koff = ti[I_KOFF]
+    n_poses = (tf.size - koff) // (6 * nc)
+    K3 = tf[koff:koff + n_poses * 6 * nc].reshape((n_poses, 6, nc))
     first = iy * ti[I_NCOLUMNS] + ix
     n_xg = ti[I_NXG]
     xc = tf[F_GRIDS + ix]
@@ -612,7 +613,7 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
                 return status
             k = alt
         npc = _corner_block(ti, idx, wts, 0, 3, pw, po)
-        interpolate_column(tf, ti, ti[I_PERM + k * nc + m], pw, po, npc, ms[M_AW + 8 * k:M_AW + 8 * k + 8],
+        interpolate_column(K3, ti[I_PERM + k * nc + m], pw, po, npc, ms[M_AW + 8 * k:M_AW + 8 * k + 8],
                            ms[M_AO + 8 * k:M_AO + 8 * k + 8], int(ms[M_NANG + k]), col)
         c_, s_ = _back_rotation(k)
         _column_back(Kout, nc, m, c_, s_, col, 0, 1)
