@@ -20,6 +20,52 @@ from wrenchtab.mover import ROW_NAMES
 from .tables import get_table
 
 
+def _stream_kernel():
+    import numba
+
+    @numba.njit(cache=True)
+    def stream(K, acc, w, n_rep, m):
+        """Weighted sum of the consecutive m-value blocks of K, eight blocks per pass (the
+        pattern of the lookup kernel's Step 3), n_rep times."""
+        nb = K.size // m
+        for r in range(n_rep):
+            for j in range(m):
+                acc[j] = 0.0
+            c = 0
+            while c + 8 <= nb:
+                s0 = K[c * m:(c + 1) * m]
+                s1 = K[(c + 1) * m:(c + 2) * m]
+                s2 = K[(c + 2) * m:(c + 3) * m]
+                s3 = K[(c + 3) * m:(c + 4) * m]
+                s4 = K[(c + 4) * m:(c + 5) * m]
+                s5 = K[(c + 5) * m:(c + 6) * m]
+                s6 = K[(c + 6) * m:(c + 7) * m]
+                s7 = K[(c + 7) * m:(c + 8) * m]
+                for j in range(m):
+                    acc[j] += (((w[0] * s0[j] + w[1] * s1[j]) + (w[2] * s2[j] + w[3] * s3[j]))
+                               + ((w[4] * s4[j] + w[5] * s5[j]) + (w[6] * s6[j] + w[7] * s7[j])))
+                c += 8
+        return acc[0]
+    return stream
+
+
+def interpolation_floor_us(n_corners, n_values, n_rep=20000):
+    """Median time (us) to weight-sum n_corners blocks of n_values float64 that sit in cache:
+    the data one multilinear interpolation reads (2^ndim corners of 6 x n_coils values), with
+    nothing else around it. No lookup can do Step 3 faster on this machine in float64."""
+    stream = _stream_kernel()
+    K = np.random.default_rng(0).random(n_corners * n_values)
+    acc = np.zeros(n_values)
+    w = np.full(8, 1.0 / 64)
+    stream(K, acc, w, 10, n_values)
+    ts = []
+    for _ in range(7):
+        t = time.perf_counter()
+        stream(K, acc, w, n_rep, n_values)
+        ts.append((time.perf_counter() - t) / n_rep * 1e6)
+    return float(np.median(ts))
+
+
 class ScipyDecoupler:
     """The straightforward implementation: numpy for Steps 1, 2 and 4, scipy for Step 3."""
 
@@ -181,6 +227,11 @@ def run(quick=False):
                          f"{fast.max():.1f}", f"{med_s:.0f}", f"{med_s / med_f:.0f}",
                          f"{np.median(c):.2f}", f"{np.percentile(c, 99):.2f}"])
             ratios[(mover, name)] = med_s / med_f
+        n_corners = 2 ** len(tbl.axes)
+        floor = interpolation_floor_us(n_corners, 6 * tbl.n_coils)
+        notes.append(f"{mover}: Step 3 alone reads {n_corners} corners x {6 * tbl.n_coils} float64 = "
+                     f"{n_corners * 6 * tbl.n_coils * 8 / 1024:.0f} KiB; summing that much in-cache data "
+                     f"with nothing else takes {floor:.2f} us here (the floor of any float64 lookup)")
         cold_total, cold_comp = _cold_compile_seconds(tbl.path)
         notes.append(f"{mover}: {what}; load {tbl.load_seconds * 1e3:.0f} ms (read + checksum), hot-path "
                      f"warm-up {tbl.compile_seconds * 1e3:.0f} ms from the Numba cache, {cold_comp:.1f} s "

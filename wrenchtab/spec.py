@@ -83,6 +83,9 @@ def _axis(name, d, where):
     return Axis(name, raw * units[d["units"]], "rad" if angular else "m", dict(d))
 
 
+_GRID_SOURCES = {}
+
+
 @dataclass(frozen=True, eq=False)
 class TableSpec:
     """A validated table spec. ``axes`` in table order; values in SI."""
@@ -116,11 +119,13 @@ class TableSpec:
     def grid_sources(self):
         """Which grid nodes a build computes and where the others are copied from
         (``wrenchtab.symmetry.GridSources``: yaw period and x <-> y mirror)."""
-        cached = self.__dict__.get("_grid_sources")
+        key = self.digest()  # cached per process, not on the spec: a spec travels to every worker
+        cached = _GRID_SOURCES.get(key)
         if cached is None:
             from .symmetry import GridSources
-            cached = GridSources(self)
-            object.__setattr__(self, "_grid_sources", cached)
+            if len(_GRID_SOURCES) >= 4:
+                _GRID_SOURCES.clear()
+            cached = _GRID_SOURCES[key] = GridSources(self)
         return cached
 
     @property
