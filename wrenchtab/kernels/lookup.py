@@ -499,16 +499,16 @@ def interpolate_column(K3, j, pw, po, npc, aw, ao, nac, col):
         wp = pw[p]
         if wp == 0.0:
             continue
-        for a in range(nac):
+        op = int(po[p])
+        for a in range(nac):  # zero angle weights add exact zeros (every corner is inside the table)
             wc = wp * aw[a]
-            if wc != 0.0:
-                e = K3[int(po[p] + ao[a])]
-                a0 += wc * e[0, j]
-                a1 += wc * e[1, j]
-                a2 += wc * e[2, j]
-                a3 += wc * e[3, j]
-                a4 += wc * e[4, j]
-                a5 += wc * e[5, j]
+            e = K3[op + int(ao[a])]
+            a0 += wc * e[0, j]
+            a1 += wc * e[1, j]
+            a2 += wc * e[2, j]
+            a3 += wc * e[3, j]
+            a4 += wc * e[4, j]
+            a5 += wc * e[5, j]
     col[0] = a0
     col[1] = a1
     col[2] = a2
