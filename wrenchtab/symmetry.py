@@ -118,7 +118,8 @@ class GridSources:
             self._zero = _zero_index(roll)
             # index of -v for each value v of the (shared) roll / pitch axis
             self._neg = np.array([int(np.argmin(np.abs(roll + v))) for v in roll])
-        # in blocks, so that only the mask and the ranks (9 bytes per pose) span the whole grid
+        # in blocks, so that only the mask, the ranks and the computed list (<= 17 bytes per pose)
+        # span the whole grid
         self.computed = np.empty(self.n_poses, dtype=bool)
         self.n_mirrored = 0
         for start in range(0, self.n_poses, _BLOCK):
@@ -127,6 +128,7 @@ class GridSources:
             self.computed[start:start + len(flat)] = (src == flat) & ~mirrored
             self.n_mirrored += int(mirrored.sum())
         self._rank = np.cumsum(self.computed, dtype=np.int64) - 1
+        self._computed_flat = np.flatnonzero(self.computed)
         self.n_computed = int(self._rank[-1] + 1)
         self.n_yaw_copies = self.n_poses - self.n_computed - self.n_mirrored
 
@@ -151,7 +153,7 @@ class GridSources:
 
     def computed_nodes(self, start, stop):
         """Full-grid flat indices of computed nodes start .. stop-1 (in computed order)."""
-        return np.flatnonzero(self.computed)[start:stop]
+        return self._computed_flat[start:stop]
 
     def sources(self, start, stop):
         """For full-grid nodes start .. stop-1: the computed index their K comes from, and
