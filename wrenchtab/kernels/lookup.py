@@ -58,6 +58,22 @@ I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant 
 # wrench row r, zero for uncontrolled rows), scratch
 B_POSE = 0
 M_SCRATCH = 112   # scratch of the measured-coil path (after the corner scratch)
+# scratch ``w`` (after acc): q, info, idx, wts (24), pinv scratch (114 + 6 n), corner weights and
+# offsets (2 x 64), measured-coil scratch (M_SCRATCH)
+W_INFO = 6
+W_PINV = 24
+
+
+@kernel
+def w_corners(n):
+    """Offset in ``w`` of the corner scratch (64 weights, then 64 offsets)."""
+    return W_PINV + 114 + 6 * n
+
+
+@kernel
+def w_measured(n):
+    """Offset in ``w`` of the measured-coil scratch."""
+    return w_corners(n) + 128
 
 
 @kernel
@@ -70,7 +86,7 @@ def pose_rows(n):
 def buf_rows(n):
     """Rows of n in ``buf``: a multiple of 6, so that ``buf`` is (blocks, 6, n) with K in block 1
     and K+^T in block 2."""
-    rows = pose_rows(n) + 18 + (24 + 114 + 6 * n + 128 + M_SCRATCH + n - 1) // n
+    rows = pose_rows(n) + 18 + (w_measured(n) + M_SCRATCH + n - 1) // n
     return 6 * ((rows + 5) // 6)
 
 
@@ -316,7 +332,8 @@ def decouple_pose(tf, ti, buf3, x, y, z, roll, pitch, yaw, clamp):
     status = _decouple_buf(tf, ti, buf, clamp)
     if status != OK:
         return status
-    info = buf[pose_rows(ti[I_NCOIL]) * ti[I_NCOIL] + 18 * ti[I_NCOIL] + 6:]
+    nc = ti[I_NCOIL]
+    info = buf[(pose_rows(nc) + 18) * nc + W_INFO:]  # w[W_INFO:], as _decouple_buf cuts w
     return 16 * (int(info[1]) * ti[I_NXG] + int(info[0]))
 
 
@@ -458,7 +475,7 @@ def _indices(tf, ti, pose, clamp, q, info, idx, wts):
 @kernel
 def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     q = w[0:6]
-    info = w[6:10]
+    info = w[W_INFO:W_INFO + 4]
     idx = w[10:16]
     wts = w[16:22]
     nc = ti[I_NCOIL]
@@ -475,7 +492,7 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     k = int(info[2])
     if mover_clearance(pose, tf, ti) < 0.0:
         return ERR_IMPOSSIBLE
-    interpolate(tf, ti, idx, wts, acc, w[24 + 114 + 6 * nc:], w[24 + 114 + 6 * nc + 64:])
+    interpolate(tf, ti, idx, wts, acc, w[w_corners(nc):], w[w_corners(nc) + 64:])
     # Step 4: rows back by S^T, columns remapped (paper eqs. 25-26)
     c_, s_ = _back_rotation(k)
     pbase = I_PERM + k * nc
@@ -485,15 +502,15 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
         j = ti[pbase + m]
         coils[m] = first + ti[obase + m]
         _column_back(Kout, nc, m, c_, s_, acc, j, nc)
-    return pinv_rows(Kout, nc, ti, Kp, w[24:])
+    return pinv_rows(Kout, nc, ti, Kp, w[W_PINV:])
 
 
 @kernel
 def interpolate_column(K3, j, pw, po, npc, aw, ao, nac, col):
     """Step 3 for one table column j: col[0:6] = the interpolated (Fx .. Tz) of coil j, the
     cell's corners given as npc position corners (weights ``pw``, pose offsets ``po``, axes x, y,
-    z) times nac angle corners (``aw``, ``ao``); ``K3`` is the table as (poses, 6, n). Corners
-    of zero weight are skipped."""
+    z) times nac angle corners (``aw``, ``ao``); ``K3`` is the table as (poses, 6, n). Position
+    corners of zero weight are skipped; angle corners of zero weight add exact zeros."""
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
     for p in range(npc):
         wp = pw[p]
@@ -569,7 +586,7 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     their relative placement). Each column gets its own quadrant rotation and interpolation;
     the angles (the same for every coil under one rotation) and their cell corners are computed
     once per rotation. The offsets (n_stator_coils, 3) sit in tf from ti[I_PERM + 5 n]."""
-    info = w[6:10]
+    info = w[W_INFO:W_INFO + 4]
     idx = w[10:16]
     wts = w[16:22]
     nc = ti[I_NCOIL]
@@ -577,7 +594,7 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     iy = int(info[1])
     if mover_clearance(pose, tf, ti) < 0.0:
         return ERR_IMPOSSIBLE
-    ms = w[24 + 114 + 6 * nc + 128:24 + 114 + 6 * nc + 128 + M_SCRATCH]
+    ms = w[w_measured(nc):w_measured(nc) + M_SCRATCH]
     for k in range(4):
         ms[M_HAVE + k] = 0.0
     pw = ms[M_PW:M_PW + 8]
@@ -617,7 +634,7 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
                            ms[M_AO + 8 * k:M_AO + 8 * k + 8], int(ms[M_NANG + k]), col)
         c_, s_ = _back_rotation(k)
         _column_back(Kout, nc, m, c_, s_, col, 0, 1)
-    return pinv_rows(Kout, nc, ti, Kp, w[24:])
+    return pinv_rows(Kout, nc, ti, Kp, w[W_PINV:])
 
 
 @kernel
