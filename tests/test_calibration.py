@@ -110,6 +110,39 @@ def test_measured_runtime_off_grid_is_as_good_as_the_table(tables, rng):
     assert np.median(e_cal) < np.median(e_uncal)
 
 
+def test_measured_layout_keeps_the_table_and_goes_back(tables, rng):
+    """Measured mode holds K coil-major (one cache line per coil and pose); the data are the same
+    bits, the (poses, 6, n) view shows them unchanged, and going back to the ideal array gives
+    the ideal runtime's results bit for bit."""
+    tbl = tables["four_disc"]
+    K0 = tbl.K.copy()
+    P = sample_poses(tbl, 20, seed=11)
+    before = tbl.decouple_many(P)
+    ideal = tbl.stator
+    for scale in (1.0, 0.5):  # measured -> measured keeps working, with the new offsets
+        off = scale * np.column_stack([rng.uniform(-1e-3, 1e-3, (ideal.n_coils, 2)),
+                                       rng.uniform(-2e-3, 2e-3, ideal.n_coils)])
+        tbl.set_coil_positions(ideal.coil_centers() + off)
+        try:
+            np.testing.assert_array_equal(tbl.K, K0)
+            koff = int(tbl._ti[lookup.I_KOFF])
+            assert (tbl._tf.ctypes.data + 8 * koff) % 64 == 0
+            KC = tbl._tf[koff:koff + K0.shape[0] * tbl.n_coils * lookup.KC_LANES]
+            KC = KC.reshape(K0.shape[0], tbl.n_coils, lookup.KC_LANES)
+            np.testing.assert_array_equal(KC[:, :, :6], K0.transpose(0, 2, 1))
+            assert not KC[:, :, 6:].any()
+            np.testing.assert_allclose(tbl.stator.coil_offsets(), off, rtol=0, atol=1e-15)
+        except BaseException:
+            tbl.set_coil_positions(None)
+            raise
+    tbl.set_coil_positions(None)
+    assert tbl._ti[lookup.I_KOFF] == tbl._nfp
+    np.testing.assert_array_equal(tbl.K, K0)
+    after = tbl.decouple_many(P)
+    for name in ("K", "K_pinv", "status", "coils"):
+        np.testing.assert_array_equal(after[name], before[name])
+
+
 def test_measured_positions_errors_and_limits(tables, tmp_path):
     tbl = tables["four_disc"]
     n = tbl.stator.n_coils

@@ -112,6 +112,7 @@ class Table:
         self.n_coils = K.shape[-1]
         fp, ip = self._pack(names, local)
         ip[_fast.I_KOFF] = len(fp)
+        self._nfp = len(fp)
         # one contiguous float64 array: parameters, then K (n_poses, 6 * n_coils)
         self._tf = np.concatenate([fp, K.astype(np.float64, copy=False).ravel()])
         self._ti = ip
@@ -229,13 +230,28 @@ class Table:
                     f"table serves offsets up to {lim * 1e3:.3f} mm in {'x and y' if d < 2 else 'z'} "
                     + ("(its x, y axes reach that far beyond the active array's half pitch)" if d < 2 else
                        "(half its z range)") + "; build a table with wider axes")
-        koff = int(self._ti[_fast.I_KOFF])
         nc = self.n_coils
-        base = self._tf[:koff + self.K.size]
-        measured = bool(np.any(off != 0.0))
-        self._tf = np.concatenate([base, off.ravel()]) if measured else base
-        self._ti[_fast.I_PERM + 5 * nc] = len(base) if measured else 0
-        self.K = self._tf[koff:koff + self.K.size].reshape(-1, 6, nc)
+        fp = self._tf[:self._nfp]
+        if np.any(off != 0.0):
+            # K coil-major (poses, n, KC_LANES) from a 64-byte boundary, then the offsets: each
+            # column's corner is then one cache line (six strided lines in the (poses, 6, n) layout)
+            lanes = _fast.KC_LANES
+            n_poses = self.K.shape[0]
+            tf = np.zeros(self._nfp + lanes + n_poses * nc * lanes + off.size)
+            koff = self._nfp + (-(tf.ctypes.data // 8 + self._nfp)) % lanes
+            KC = tf[koff:koff + n_poses * nc * lanes].reshape(n_poses, nc, lanes)
+            tf[:self._nfp] = fp
+            KC[:, :, :6] = self.K.transpose(0, 2, 1)
+            cal = koff + KC.size
+            tf[cal:cal + off.size] = off.ravel()
+            K = KC[:, :, :6].transpose(0, 2, 1)  # the (poses, 6, n) view of the same data
+        else:
+            tf = np.concatenate([fp, self.K.ravel()])
+            koff, cal = self._nfp, 0
+            K = tf[koff:].reshape(-1, 6, nc)
+        self._tf, self.K = tf, K
+        self._ti[_fast.I_KOFF] = koff
+        self._ti[_fast.I_PERM + 5 * nc] = cal
         self.stator = st
 
     @property

@@ -1,8 +1,9 @@
 """The single jit policy every kernel uses.
 
 ``kernel`` compiles a scalar/serial function, ``parallel_kernel`` a function that uses
-``numba.prange``; the real-time lookup uses ``kernel`` too. Both cache their machine code on disk so a second process does not pay the
-compile time again. ``fastmath`` stays off (not even FMA contraction, which may differ between the serial and the
+``numba.prange``, ``realtime_kernel`` the allocation-free real-time lookup (no reference
+counting). All cache their machine code on disk so a second process does not pay the compile
+time again. ``fastmath`` stays off (not even FMA contraction, which may differ between the serial and the
 parallel compile of one kernel): table files must be bit-for-bit reproducible whatever the
 backend, NaN checks in the runtime must keep working, and the exported C decoupler (compiled
 strictly, as ISO C does by default) must reproduce the runtime's K+ to rounding: with
@@ -45,3 +46,11 @@ def kernel(fn):
 
 def parallel_kernel(fn):
     return numba.njit(parallel=True, **_OPTIONS)(fn)
+
+
+def realtime_kernel(fn):
+    """``kernel`` without Numba's reference counting, for the real-time lookup: every array view
+    and every call with array arguments otherwise costs an atomic increment and decrement (a
+    library call each). Such a kernel must not allocate (NumPy allocations need the reference
+    counts); its views live no longer than the arrays the caller passed in."""
+    return numba.njit(_nrt=False, **_OPTIONS)(fn)

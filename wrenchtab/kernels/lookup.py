@@ -3,11 +3,14 @@
 One call per control cycle: pose -> active array -> equivalent Q1 pose (90-degree rotation of
 position *and* orientation, Euler angles re-extracted, yaw reduced by the mover's period) ->
 multilinear interpolation -> rows rotated back and columns remapped -> K+ = K^T (K K^T)^-1 by
-Cholesky. Nothing is allocated; problems are reported by the returned status code.
+Cholesky. Nothing is allocated; problems are reported by the returned status code. The kernels
+are ``realtime_kernel``s: compiled without reference counting, which cost a library call per
+array view and per call with array arguments (measured: 1.3-1.6x on the whole lookup).
 
 The table travels in two arrays and each call's data in two more (few arguments keep the call
 from Python cheap): ``tf`` float64 = parameters (``F_*`` offsets below) followed by K
-(n_poses, 6 * n_coils) from offset ``ti[I_KOFF]``; ``ti`` int64 parameters (``I_*``); ``buf``
+(n_poses, 6 * n_coils) from offset ``ti[I_KOFF]`` -- coil-major (n_poses, n_coils, KC_LANES)
+instead when the stator has measured coil positions; ``ti`` int64 parameters (``I_*``); ``buf``
 float64 = pose in, then K and K+ out, then scratch (``B_*``); ``ibuf`` int64 = clamp flag in,
 status and coil indices out. ``wrenchtab.runtime`` builds them.
 """
@@ -15,7 +18,8 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import realtime_kernel
+from .simd import LANES, lane_sum8
 
 # status codes (shared with the C decoupler)
 OK = 0
@@ -53,30 +57,33 @@ I_PERM = 27       # 4 * n_coils: table column of each active coil, per quadrant 
                   # n_coils stator index offsets of the active coils from the array's first coil,
                   # then the offset in tf of measured coil offsets (n_stator_coils, 3), 0 = none
 
+KC_LANES = LANES  # values per (pose, coil) in the coil-major K of the measured-coil path: the six
+                  # rows, then two zeros, so that one coil at one pose is one 64-byte cache line
+
 # buf layout (n = n_coils), in rows of n so that a (rows, n) view shows K and K+^T as blocks:
 # pose and coil indices (one (6, n) block), K out (6 n), K+^T out (6 n: row r = the K+ column of
 # wrench row r, zero for uncontrolled rows), scratch
 B_POSE = 0
-M_SCRATCH = 112   # scratch of the measured-coil path (after the corner scratch)
+M_SCRATCH = 96    # scratch of the measured-coil path (after the corner scratch)
 # scratch ``w`` (after acc): q, info, idx, wts (24), pinv scratch (114 + 6 n), corner weights and
 # offsets (2 x 64), measured-coil scratch (M_SCRATCH)
 W_INFO = 6
 W_PINV = 24
 
 
-@kernel
+@realtime_kernel
 def w_corners(n):
     """Offset in ``w`` of the corner scratch (64 weights, then 64 offsets)."""
     return W_PINV + 114 + 6 * n
 
 
-@kernel
+@realtime_kernel
 def w_measured(n):
     """Offset in ``w`` of the measured-coil scratch."""
     return w_corners(n) + 128
 
 
-@kernel
+@realtime_kernel
 def pose_rows(n):
     """Rows of n taken by the block at the start of ``buf``: a whole (6, n) block (more for n = 1),
     holding the pose (6 values) and then the active coils' stator indices (n values, as floats)."""
@@ -99,7 +106,7 @@ def ibuf_size(n):
     return 2 + n
 
 
-@kernel
+@realtime_kernel
 def _nearest(grid, n, v):
     best = 0
     dist = abs(grid[0] - v)
@@ -111,7 +118,7 @@ def _nearest(grid, n, v):
     return best
 
 
-@kernel
+@realtime_kernel
 def mover_clearance(pose, fp, ip):
     """Height (m) of the mover's lowest magnet point above the coil top at ``pose``."""
     cr = math.cos(pose[3])
@@ -139,7 +146,7 @@ def mover_clearance(pose, fp, ip):
     return low
 
 
-@kernel
+@realtime_kernel
 def boundary_alternative(dx, dy, k, eps):
     """On a quadrant boundary (|dx| or |dy| <= eps) two rotations map the pose into Q1; the
     other one than k, or -1 when there is none."""
@@ -156,7 +163,7 @@ def boundary_alternative(dx, dy, k, eps):
     return -1
 
 
-@kernel
+@realtime_kernel
 def _quadrant(dx, dy):
     """k such that S = Rz(-k 90 deg) maps (dx, dy) into x >= 0, y >= 0."""
     if dx >= 0.0 and dy >= 0.0:
@@ -168,7 +175,7 @@ def _quadrant(dx, dy):
     return 3
 
 
-@kernel
+@realtime_kernel
 def _rotate_xy(dx, dy, k):
     """S (dx, dy) for S = Rz(-k 90 deg)."""
     if k == 0:
@@ -180,7 +187,7 @@ def _rotate_xy(dx, dy, k):
     return -dy, dx
 
 
-@kernel
+@realtime_kernel
 def q1_pose(pose, fp, ip, q, info, k_want=-1, clamp=True):
     """Step 1-2: active array and the exact equivalent pose in Q1.
 
@@ -198,7 +205,7 @@ def q1_pose(pose, fp, ip, q, info, k_want=-1, clamp=True):
     return q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp)
 
 
-@kernel
+@realtime_kernel
 def q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp):
     """``q1_pose`` relative to the given active array (first column ix, first row iy)."""
     n_xg = ip[I_NXG]
@@ -225,7 +232,7 @@ def q1_pose_at(pose, fp, ip, ix, iy, q, info, k_want, clamp):
     return OK
 
 
-@kernel
+@realtime_kernel
 def q1_angles(pose, fp, k, out):
     """Roll, pitch, yaw (out[0:3]) of the orientation S R in the first quadrant, S = Rz(-k 90 deg):
     x-y-z Euler angles re-extracted (exact), yaw reduced modulo the mover's period."""
@@ -263,7 +270,7 @@ def q1_angles(pose, fp, k, out):
     out[2] = yaw
 
 
-@kernel
+@realtime_kernel
 def _axis_index(fp, ip, d, v, clamp):
     """Lower index and weight of value v on axis d; index -1 when out of range."""
     n = ip[I_SIZE + d]
@@ -292,7 +299,7 @@ def _axis_index(fp, ip, d, v, clamp):
     return i, t - i
 
 
-@kernel
+@realtime_kernel
 def decouple_packed(tf, ti, buf, ibuf):
     """The whole control-cycle computation; returns (and stores in ibuf[1]) a status code.
 
@@ -308,7 +315,7 @@ def decouple_packed(tf, ti, buf, ibuf):
     return status
 
 
-@kernel
+@realtime_kernel
 def _decouple_buf(tf, ti, buf, clamp):
     nc = ti[I_NCOIL]
     bk = pose_rows(nc) * nc
@@ -316,7 +323,7 @@ def _decouple_buf(tf, ti, buf, clamp):
                      buf[bk + 12 * nc:bk + 18 * nc], buf[bk + 18 * nc:])
 
 
-@kernel
+@realtime_kernel
 def decouple_pose(tf, ti, buf3, x, y, z, roll, pitch, yaw, clamp):
     """``decouple_packed`` with the pose and clamp flag as arguments and ``buf`` as its
     (buf_rows(n) / 6, 6, n) view: the cheapest call from Python (no pose copy, no index buffer).
@@ -337,14 +344,14 @@ def decouple_pose(tf, ti, buf3, x, y, z, roll, pitch, yaw, clamp):
     return 16 * (int(info[1]) * ti[I_NXG] + int(info[0]))
 
 
-@kernel
+@realtime_kernel
 def _corners(ti, idx, wts, cw, co):
     """Weights ``cw`` and pose offsets ``co`` of the 2^ndim cell corners at lower indices
     ``idx`` and weights ``wts``, built by doubling one axis at a time; returns 2^ndim."""
     return _corner_block(ti, idx, wts, 0, ti[I_NDIM], cw, co)
 
 
-@kernel
+@realtime_kernel
 def _corner_block(ti, idx, wts, d0, d1, cw, co):
     """``_corners`` over the axes d0 .. d1-1 only; returns 2^(d1 - d0)."""
     cw[0] = 1.0
@@ -365,7 +372,7 @@ def _corner_block(ti, idx, wts, d0, d1, cw, co):
     return n
 
 
-@kernel
+@realtime_kernel
 def _back_rotation(k):
     """(c, s) of S^T = [[c, s], [-s, c]] for S = Rz(-k 90 deg): Step 4 rotates rows back by it."""
     if k == 0:
@@ -377,7 +384,7 @@ def _back_rotation(k):
     return 0.0, 1.0
 
 
-@kernel
+@realtime_kernel
 def _column_back(Kout, nc, m, c_, s_, src, o, stride):
     """Step 4 for one column: K[:, m] = the six rows src[o + r * stride] (Q1 frame) with the
     force and torque rows rotated back by S^T = [[c, s], [-s, c]]."""
@@ -393,7 +400,7 @@ def _column_back(Kout, nc, m, c_, s_, src, o, stride):
     Kout[5 * nc + m] = src[o + 5 * stride]
 
 
-@kernel
+@realtime_kernel
 def interpolate(tf, ti, idx, wts, acc, cw, co):
     """Step 3: multilinear interpolation of the table at lower indices ``idx`` and weights
     ``wts`` (per axis) into ``acc`` (6 n_coils).
@@ -445,7 +452,7 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
         c += 1
 
 
-@kernel
+@realtime_kernel
 def _indices(tf, ti, pose, clamp, q, info, idx, wts):
     """Step 3's lower indices ``idx`` and weights ``wts`` per axis for the Q1 pose ``q`` (from
     ``q1_pose``, with ``info``); on a quadrant boundary, when the first rotation lands outside
@@ -472,7 +479,7 @@ def _indices(tf, ti, pose, clamp, q, info, idx, wts):
     return first
 
 
-@kernel
+@realtime_kernel
 def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     q = w[0:6]
     info = w[W_INFO:W_INFO + 4]
@@ -505,87 +512,103 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     return pinv_rows(Kout, nc, ti, Kp, w[W_PINV:])
 
 
-@kernel
-def interpolate_column(K3, j, pw, po, npc, aw, ao, nac, col):
-    """Step 3 for one table column j: col[0:6] = the interpolated (Fx .. Tz) of coil j, the
-    cell's corners given as npc position corners (weights ``pw``, pose offsets ``po``, axes x, y,
-    z) times nac angle corners (``aw``, ``ao``); ``K3`` is the table as (poses, 6, n). Position
-    corners of zero weight are skipped; angle corners of zero weight add exact zeros."""
+@realtime_kernel
+def interpolate_column(tf, at, ms, k, npc):
+    """Step 3 for one table column: its interpolated (Fx .. Tz). ``tf`` holds K coil-major,
+    (poses, n, KC_LANES): the six rows of one coil at one pose in one 64-byte line (two zero
+    lanes of padding); ``at`` is the flat index in ``tf`` of the column's first value at the
+    cell's lowest corner. The corners are npc position corners (axes x, y, z; ``ms[M_PW:]``,
+    ``ms[M_PO:]``) times the angle corners of rotation k (``_angle_corners``), offsets in values.
+    Per position corner the angle corners are summed as 8-lane vectors, then weighted. Position
+    corners of zero weight are skipped; angle corners of zero weight add exact zeros (every
+    corner is inside the table)."""
+    nac = int(ms[M_NANG + k])
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
     for p in range(npc):
-        wp = pw[p]
+        wp = ms[M_PW + p]
         if wp == 0.0:
             continue
-        op = int(po[p])
-        for a in range(nac):  # zero angle weights add exact zeros (every corner is inside the table)
-            wc = wp * aw[a]
-            e = K3[op + int(ao[a])]
-            a0 += wc * e[0, j]
-            a1 += wc * e[1, j]
-            a2 += wc * e[2, j]
-            a3 += wc * e[3, j]
-            a4 += wc * e[4, j]
-            a5 += wc * e[5, j]
-    col[0] = a0
-    col[1] = a1
-    col[2] = a2
-    col[3] = a3
-    col[4] = a4
-    col[5] = a5
+        s = lane_sum8(tf, at + int(ms[M_PO + p]), ms, M_AW + 8 * k, M_AO + 8 * k, nac)
+        a0 += wp * s[0]
+        a1 += wp * s[1]
+        a2 += wp * s[2]
+        a3 += wp * s[3]
+        a4 += wp * s[4]
+        a5 += wp * s[5]
+    return a0, a1, a2, a3, a4, a5
 
 
-@kernel
-def _measured_cell(tf, ti, pose, dx, dy, z, k, clamp, idx, wts, ms):
-    """Lower indices and weights of one coil-relative pose under rotation k (position axes into
-    ``idx``/``wts``); the angles, their axes and their corners depend on k only, so they are
-    computed once per call and kept in ``ms``. Returns a status (axes checked in table order)."""
-    if ms[M_HAVE + k] == 0.0:
-        ang = ms[M_ANG:M_ANG + 3]
-        q1_angles(pose, tf, k, ang)
-        st = OK
-        for d in range(3, ti[I_NDIM]):
-            i, wd = _axis_index(tf, ti, d, ang[d - 3], clamp)
-            if i < 0:
-                st = ERR_X_RANGE + d
-                break
-            idx[d] = i
-            wts[d] = wd
-        if st == OK:
-            ms[M_NANG + k] = _corner_block(ti, idx, wts, 3, ti[I_NDIM], ms[M_AW + 8 * k:M_AW + 8 * k + 8],
-                                           ms[M_AO + 8 * k:M_AO + 8 * k + 8])
-        ms[M_STATUS + k] = st
-        ms[M_HAVE + k] = 1.0
-    x, y = _rotate_xy(dx, dy, k)
-    for d in range(3):
-        v = x if d == 0 else (y if d == 1 else z)
-        i, wd = _axis_index(tf, ti, d, v, clamp)
+@realtime_kernel
+def _angle_corners(tf, ti, pose, k, clamp, idx, wts, ms):
+    """The angle part of the cell under rotation k, the same for every coil: angles of S R,
+    their lower indices and weights, and the 2^(ndim - 3) angle corners (weights at ms[M_AW + 8 k],
+    offsets in the coil-major K at ms[M_AO + 8 k], count at ms[M_NANG + k]). The status goes to
+    ms[M_STATUS + k] (axes checked in table order); ms[M_HAVE + k] marks k done."""
+    ang = ms[M_ANG:M_ANG + 3]
+    q1_angles(pose, tf, k, ang)
+    st = OK
+    for d in range(3, ti[I_NDIM]):
+        i, wd = _axis_index(tf, ti, d, ang[d - 3], clamp)
         if i < 0:
-            return ERR_X_RANGE + d
+            st = ERR_X_RANGE + d
+            break
         idx[d] = i
         wts[d] = wd
+    if st == OK:
+        ao = ms[M_AO + 8 * k:M_AO + 8 * k + 8]
+        nang = _corner_block(ti, idx, wts, 3, ti[I_NDIM], ms[M_AW + 8 * k:M_AW + 8 * k + 8], ao)
+        for c in range(nang):  # pose offsets -> offsets in the coil-major K
+            ao[c] *= ti[I_NCOIL] * KC_LANES
+        ms[M_NANG + k] = nang
+    ms[M_STATUS + k] = st
+    ms[M_HAVE + k] = 1.0
+
+
+@realtime_kernel
+def _position_cell(tf, ti, dx, dy, z, k, clamp, idx, wts, ms):
+    """Lower indices and weights of one coil-relative pose under rotation k: position axes
+    into ``idx``/``wts`` (the angle part is ``_angle_corners``', done before). Returns a status
+    (axes checked in table order)."""
+    x, y = _rotate_xy(dx, dy, k)
+    i, wd = _axis_index(tf, ti, 0, x, clamp)
+    if i < 0:
+        return ERR_X_RANGE
+    idx[0] = i
+    wts[0] = wd
+    i, wd = _axis_index(tf, ti, 1, y, clamp)
+    if i < 0:
+        return ERR_Y_RANGE
+    idx[1] = i
+    wts[1] = wd
+    i, wd = _axis_index(tf, ti, 2, z, clamp)
+    if i < 0:
+        return ERR_Z_RANGE
+    idx[2] = i
+    wts[2] = wd
     return int(ms[M_STATUS + k])
 
 
 # measured-coil scratch layout (offsets in ``ms``)
 M_AW = 0       # 4 x 8 angle-corner weights per rotation k
-M_AO = 32      # 4 x 8 angle-corner pose offsets
+M_AO = 32      # 4 x 8 angle-corner offsets (in values of the coil-major K)
 M_NANG = 64    # 4 angle-corner counts
 M_STATUS = 68  # 4 angle statuses
 M_HAVE = 72    # 4 flags: angle data of k computed
 M_ANG = 76     # 3 angles
 M_PW = 80      # 8 position-corner weights
-M_PO = 88      # 8 position-corner offsets
-M_COL = 96     # 6 interpolated values of one column
+M_PO = 88      # 8 position-corner offsets (in values of the coil-major K)
 
 
-@kernel
+@realtime_kernel
 def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     """Steps 2-4 for a stator with measured coil positions: column m is the ideal table's
     column of coil m at the pose relative to that coil, i.e. at the pose shifted by minus the
     coil's offset from its ideal place (the wrench of a coil on the mover only depends on
     their relative placement). Each column gets its own quadrant rotation and interpolation;
     the angles (the same for every coil under one rotation) and their cell corners are computed
-    once per rotation. The offsets (n_stator_coils, 3) sit in tf from ti[I_PERM + 5 n]."""
+    once per rotation. K sits in tf coil-major, (poses, n, KC_LANES), so that each corner of a
+    column is one cache line, summed as one vector; the offsets (n_stator_coils, 3) sit in tf
+    from ti[I_PERM + 5 n]."""
     info = w[W_INFO:W_INFO + 4]
     idx = w[10:16]
     wts = w[16:22]
@@ -599,17 +622,15 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
         ms[M_HAVE + k] = 0.0
     pw = ms[M_PW:M_PW + 8]
     po = ms[M_PO:M_PO + 8]
-    col = ms[M_COL:M_COL + 6]
     cal = ti[I_PERM + 5 * nc]
     koff = ti[I_KOFF]
-    n_poses = (tf.size - koff) // (6 * nc)
-    K3 = tf[koff:koff + n_poses * 6 * nc].reshape((n_poses, 6, nc))
     first = iy * ti[I_NCOLUMNS] + ix
     n_xg = ti[I_NXG]
     xc = tf[F_GRIDS + ix]
     yc = tf[F_GRIDS + n_xg + iy]
     reach = tf[F_ORIGIN] + (ti[I_SIZE] - 1) * tf[F_STEP] * (1.0 + tf[F_TOL])
     eps = tf[F_TOL] * max(tf[F_STEP], tf[F_STEP + 1])
+    scale = nc * KC_LANES
     for m in range(nc):
         s = first + ti[I_PERM + 4 * nc + m]
         coils[m] = s
@@ -623,21 +644,33 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
             if abs(dy) > reach:
                 return ERR_Y_RANGE
         k = _quadrant(dx, dy)
-        status = _measured_cell(tf, ti, pose, dx, dy, z, k, clamp, idx, wts, ms)
+        if ms[M_HAVE + k] == 0.0:
+            _angle_corners(tf, ti, pose, k, clamp, idx, wts, ms)
+        status = _position_cell(tf, ti, dx, dy, z, k, clamp, idx, wts, ms)
         if status != OK:  # on a quadrant boundary the other rotation may land inside the table
             alt = boundary_alternative(dx, dy, k, eps)
-            if alt < 0 or _measured_cell(tf, ti, pose, dx, dy, z, alt, clamp, idx, wts, ms) != OK:
+            if alt < 0:
+                return status
+            if ms[M_HAVE + alt] == 0.0:
+                _angle_corners(tf, ti, pose, alt, clamp, idx, wts, ms)
+            if _position_cell(tf, ti, dx, dy, z, alt, clamp, idx, wts, ms) != OK:
                 return status
             k = alt
         npc = _corner_block(ti, idx, wts, 0, 3, pw, po)
-        interpolate_column(K3, ti[I_PERM + k * nc + m], pw, po, npc, ms[M_AW + 8 * k:M_AW + 8 * k + 8],
-                           ms[M_AO + 8 * k:M_AO + 8 * k + 8], int(ms[M_NANG + k]), col)
-        c_, s_ = _back_rotation(k)
-        _column_back(Kout, nc, m, c_, s_, col, 0, 1)
+        for c in range(npc):
+            po[c] *= scale
+        r0, r1, r2, r3, r4, r5 = interpolate_column(tf, koff + ti[I_PERM + k * nc + m] * KC_LANES, ms, k, npc)
+        c_, s_ = _back_rotation(k)  # Step 4: rows back by S^T
+        Kout[m] = c_ * r0 + s_ * r1
+        Kout[nc + m] = -s_ * r0 + c_ * r1
+        Kout[2 * nc + m] = r2
+        Kout[3 * nc + m] = c_ * r3 + s_ * r4
+        Kout[4 * nc + m] = -s_ * r3 + c_ * r4
+        Kout[5 * nc + m] = r5
     return pinv_rows(Kout, nc, ti, Kp, w[W_PINV:])
 
 
-@kernel
+@realtime_kernel
 def _gram6(K, nc, ti, G):
     """G (6 x 6, lower triangle in G[a * 6 + b]) = A A^T of the controlled rows, in one pass over
     the coils with 21 scalar accumulators; rows beyond the r controlled ones are zero."""
@@ -701,7 +734,7 @@ def _gram6(K, nc, ti, G):
     G[35] = g55
 
 
-@kernel
+@realtime_kernel
 def pinv_rows(K, nc, ti, Kp, g):
     """Kp (6, n) = (A^T (A A^T)^-1)^T for A = the r controlled rows of K (6, n row-major).
 
@@ -775,7 +808,7 @@ def pinv_rows(K, nc, ti, Kp, g):
     return OK
 
 
-@kernel
+@realtime_kernel
 def decouple_batch(poses, clamp, tf, ti, buf, ibuf, coils, K_out, Kp_out, status):
     """``decouple_packed`` for many poses (offline analysis): coils (P, n), K_out (P, 6, n),
     Kp_out (P, n, 6), status (P,)."""
