@@ -64,7 +64,7 @@ KC_LANES = LANES  # values per (pose, coil) in the coil-major K of the measured-
 # pose and coil indices (one (6, n) block), K out (6 n), K+^T out (6 n: row r = the K+ column of
 # wrench row r, zero for uncontrolled rows), scratch
 B_POSE = 0
-M_SCRATCH = 96    # scratch of the measured-coil path (after the corner scratch)
+M_SCRATCH = 80    # scratch of the measured-coil path (after the corner scratch)
 # scratch ``w`` (after acc): q, info, idx, wts (24), pinv scratch (114 + 6 n), corner weights and
 # offsets (2 x 64), measured-coil scratch (M_SCRATCH)
 W_INFO = 6
@@ -513,22 +513,23 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
 
 
 @realtime_kernel
-def interpolate_column(tf, at, ms, k, npc):
+def interpolate_column(tf, at, ms, k, tx, ty, tz, sx, sy, sz):
     """Step 3 for one table column: its interpolated (Fx .. Tz). ``tf`` holds K coil-major,
     (poses, n, KC_LANES): the six rows of one coil at one pose in one 64-byte line (two zero
     lanes of padding); ``at`` is the flat index in ``tf`` of the column's first value at the
-    cell's lowest corner. The corners are npc position corners (axes x, y, z; ``ms[M_PW:]``,
-    ``ms[M_PO:]``) times the angle corners of rotation k (``_angle_corners``), offsets in values.
+    cell's lowest corner. The corners are the 8 position corners (weights tx, ty, tz along x, y,
+    z; strides sx, sy, sz in values) times the angle corners of rotation k (``_angle_corners``).
     Per position corner the angle corners are summed as 8-lane vectors, then weighted. Position
     corners of zero weight are skipped; angle corners of zero weight add exact zeros (every
     corner is inside the table)."""
     nac = int(ms[M_NANG + k])
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
-    for p in range(npc):
-        wp = ms[M_PW + p]
+    for c in range(8):
+        wp = ((tx if c & 1 else 1.0 - tx) * (ty if c & 2 else 1.0 - ty)) * (tz if c & 4 else 1.0 - tz)
         if wp == 0.0:
             continue
-        s = lane_sum8(tf, at + int(ms[M_PO + p]), ms, M_AW + 8 * k, M_AO + 8 * k, nac)
+        o = at + (sx if c & 1 else 0) + (sy if c & 2 else 0) + (sz if c & 4 else 0)
+        s = lane_sum8(tf, o, ms, M_AW + 8 * k, M_AO + 8 * k, nac)
         a0 += wp * s[0]
         a1 += wp * s[1]
         a2 += wp * s[2]
@@ -595,8 +596,6 @@ M_NANG = 64    # 4 angle-corner counts
 M_STATUS = 68  # 4 angle statuses
 M_HAVE = 72    # 4 flags: angle data of k computed
 M_ANG = 76     # 3 angles
-M_PW = 80      # 8 position-corner weights
-M_PO = 88      # 8 position-corner offsets (in values of the coil-major K)
 
 
 @realtime_kernel
@@ -620,8 +619,6 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     ms = w[w_measured(nc):w_measured(nc) + M_SCRATCH]
     for k in range(4):
         ms[M_HAVE + k] = 0.0
-    pw = ms[M_PW:M_PW + 8]
-    po = ms[M_PO:M_PO + 8]
     cal = ti[I_PERM + 5 * nc]
     koff = ti[I_KOFF]
     first = iy * ti[I_NCOLUMNS] + ix
@@ -630,7 +627,9 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     yc = tf[F_GRIDS + n_xg + iy]
     reach = tf[F_ORIGIN] + (ti[I_SIZE] - 1) * tf[F_STEP] * (1.0 + tf[F_TOL])
     eps = tf[F_TOL] * max(tf[F_STEP], tf[F_STEP + 1])
-    scale = nc * KC_LANES
+    sx = ti[I_STRIDE] * nc * KC_LANES  # position strides in values of the coil-major K
+    sy = ti[I_STRIDE + 1] * nc * KC_LANES
+    sz = ti[I_STRIDE + 2] * nc * KC_LANES
     for m in range(nc):
         s = first + ti[I_PERM + 4 * nc + m]
         coils[m] = s
@@ -656,10 +655,8 @@ def _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
             if _position_cell(tf, ti, dx, dy, z, alt, clamp, idx, wts, ms) != OK:
                 return status
             k = alt
-        npc = _corner_block(ti, idx, wts, 0, 3, pw, po)
-        for c in range(npc):
-            po[c] *= scale
-        r0, r1, r2, r3, r4, r5 = interpolate_column(tf, koff + ti[I_PERM + k * nc + m] * KC_LANES, ms, k, npc)
+        at = koff + ti[I_PERM + k * nc + m] * KC_LANES + (int(idx[0]) * sx + int(idx[1]) * sy + int(idx[2]) * sz)
+        r0, r1, r2, r3, r4, r5 = interpolate_column(tf, at, ms, k, wts[0], wts[1], wts[2], sx, sy, sz)
         c_, s_ = _back_rotation(k)  # Step 4: rows back by S^T
         Kout[m] = c_ * r0 + s_ * r1
         Kout[nc + m] = -s_ * r0 + c_ * r1
