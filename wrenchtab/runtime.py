@@ -211,6 +211,10 @@ class Table:
         ``wrenchtab.calibration``), a Stator with measured positions, or None to go back to the
         ideal array. Each column of K is then the table's column at the pose relative to that
         coil. Offsets beyond ``coil_offset_limits()`` are refused.
+
+        With measured positions the table is held coil-major, one 64-byte line per coil and pose
+        (4/3 of the memory: 217 MiB instead of 163 MiB for four_disc), which makes each
+        column's lookup one cache line per corner; ``self.K`` stays a (poses, 6, n) view of it.
         """
         from .calibration import read_coil_positions
         from .stator import Stator
