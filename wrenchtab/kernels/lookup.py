@@ -5,7 +5,8 @@ position *and* orientation, Euler angles re-extracted, yaw reduced by the mover'
 multilinear interpolation -> rows rotated back and columns remapped -> K+ = K^T (K K^T)^-1 by
 Cholesky. Nothing is allocated; problems are reported by the returned status code. The kernels
 are ``realtime_kernel``s: compiled without reference counting, which cost a library call per
-array view and per call with array arguments (measured: 1.3-1.6x on the whole lookup).
+array view and per call with array arguments, a large share of the measured-coil loop
+(``benchmarks/RESULTS.md``, session 4).
 
 The table travels in two arrays and each call's data in two more (few arguments keep the call
 from Python cheap): ``tf`` float64 = parameters (``F_*`` offsets below) followed by K
