@@ -163,6 +163,13 @@ def test_measured_positions_errors_and_limits(tables, tmp_path):
         buf, ibuf = tbl.buffers()
         buf[:6] = p
         assert tbl.decouple_into(buf, ibuf) == lookup.ERR_Z_RANGE
+        for bad, code in (([np.nan, 0, 0.025, 0, 0, 0], lookup.ERR_NONFINITE), ([0, 0, 0.025, 0, 0, np.inf], lookup.ERR_NONFINITE),
+                          ([max(tbl.stator.array_centers()[0]) + 0.05, 0, 0.025, 0, 0, 0], lookup.ERR_X_RANGE),
+                          ([0, min(tbl.stator.array_centers()[1]) - 0.05, 0.025, 0, 0, 0], lookup.ERR_Y_RANGE)):
+            buf[:6] = bad
+            assert tbl.decouple_into(buf, ibuf) == code, bad
+        with pytest.raises(wrenchtab.PoseError, match="pose x = nan is not finite"):
+            tbl.decouple([np.nan, 0, 0.025, 0, 0, 0])
         with pytest.raises(wrenchtab.OutOfTableError, match=r"measured heights, \[0.022, 0.03\] m"):
             tbl.decouple(p)
         with pytest.raises(wrenchtab.TableError, match="does not support measured coil positions"):

@@ -487,11 +487,16 @@ def _decouple(tf, ti, pose, clamp, coils, Kout, Kp, acc, w):
     idx = w[10:16]
     wts = w[16:22]
     nc = ti[I_NCOIL]
+    if ti[I_PERM + 5 * nc] > 0:  # measured coils: only the active array here, the rest per column
+        for d in range(6):
+            if not math.isfinite(pose[d]):
+                return ERR_NONFINITE
+        info[0] = _nearest(tf[F_GRIDS:], ti[I_NXG], pose[0])
+        info[1] = _nearest(tf[F_GRIDS + ti[I_NXG]:], ti[I_NYG], pose[1])
+        return _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w)
     status = q1_pose(pose, tf, ti, q, info, -1, clamp)
     if status != OK:
         return status
-    if ti[I_PERM + 5 * nc] > 0:
-        return _decouple_measured(tf, ti, pose, clamp, coils, Kout, Kp, acc, w)
     status = _indices(tf, ti, pose, clamp, q, info, idx, wts)
     if status != OK:
         return status
