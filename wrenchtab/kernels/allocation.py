@@ -30,11 +30,13 @@ Inputs are trusted (see the package docstring), except that a non-finite A or w 
 once (P = 1 in a control cycle) in few arguments (each one costs time in a call from Python):
 A C-contiguous (P, r, n) float64 with r <= 6, W (P, r), limits u (n,) > 0, out (P, n + r),
 info (P, 2) int64, scratch ``work`` float64 of ``work_size(r, n)`` and ``iwork`` int64 of
-``iwork_size(n)`` whose first three entries are inputs: method, max_sat, max_iter.
+``iwork_size(n)`` whose first three entries are inputs: method, max_sat, max_iter. Nothing is
+allocated, so the kernels are ``realtime_kernel``s (no reference counting: 20-30 % off the
+kernel medians, ``benchmarks/RESULTS.md``, session 4).
 """
 import math
 
-from .jit import kernel
+from .jit import realtime_kernel
 
 # methods
 PINV = 0
@@ -70,7 +72,7 @@ def iwork_size(n):
     return n + 3
 
 
-@kernel
+@realtime_kernel
 def _left_for_free(M, r, n, state, x, c, b):
     """b = c - M_W x_W: the (scaled) wrench left for the free coils once the coils at a bound
     (state != 0) give theirs."""
@@ -82,7 +84,7 @@ def _left_for_free(M, r, n, state, x, c, b):
         b[a] = acc
 
 
-@kernel
+@realtime_kernel
 def _solve_free(M, r, n, state, b, xs, small):
     """Minimum-norm least-squares currents of the free coils (state 0): xs_F = M_F^T lam with
     lam = G^+ b, G = M_F M_F^T, refined once. Writes xs[k] for free k and lam.
@@ -227,7 +229,7 @@ def _solve_free(M, r, n, state, b, xs, small):
                 s[a] = acc
 
 
-@kernel
+@realtime_kernel
 def allocate(A, W, lim, out, info, work, iwork):
     """Currents for P problems (P = 1 for one control cycle).
 
