@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 import wrenchtab
 from wrenchtab.cli.main import main
@@ -96,6 +96,7 @@ def test_small_angle_omega_is_not_exact(tables):
 @settings(max_examples=60, deadline=None)
 @given(st.floats(-0.18, 0.18), st.floats(-0.18, 0.18), st.floats(0.024, 0.030),
        st.floats(-0.17, 0.17), st.floats(-0.17, 0.17), st.floats(-20.0, 20.0))
+@example(0.0, 0.0, 0.02734375, 0.15625, 0.015625, 8.25)  # cond(K) = 2.4e4 (found by hypothesis)
 def test_moore_penrose_identities(tables, x, y, z, roll, pitch, yaw):
     tbl = tables["four_disc"]
     pose = [x, y, z, roll, pitch, yaw]
@@ -104,7 +105,11 @@ def test_moore_penrose_identities(tables, x, y, z, roll, pitch, yaw):
     except wrenchtab.OutOfTableError:  # a Q1 roll/pitch just beyond 10 degrees
         return
     K, P = d.K, d.K_pinv
-    np.testing.assert_allclose(K @ P, np.eye(6), atol=1e-10)
+    # K K+ = I in consistent units: entry (i, j) of K K+ carries the unit of row i over that of
+    # row j (N per N m for a force row against a torque row), so compare S^-1 K K+ S with S the
+    # rows' norms
+    s = np.linalg.norm(K, axis=1)
+    np.testing.assert_allclose((K @ P) * s[None, :] / s[:, None], np.eye(6), atol=1e-10)
     np.testing.assert_allclose(P @ K @ P, P, atol=1e-10 * np.abs(P).max())
     np.testing.assert_allclose(K @ P @ K, K, atol=1e-10 * np.abs(K).max())
     np.testing.assert_allclose((P @ K).T, P @ K, atol=1e-10)
