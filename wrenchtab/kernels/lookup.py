@@ -454,6 +454,19 @@ def interpolate(tf, ti, idx, wts, acc, cw, co):
 
 
 @realtime_kernel
+def _cell_axes(tf, ti, v, d0, d1, clamp, idx, wts):
+    """Lower indices and weights on axes d0 .. d1-1 of the values v[0 : d1 - d0] into
+    ``idx``/``wts``; returns a status naming the first axis out of range (table order)."""
+    for d in range(d0, d1):
+        i, wd = _axis_index(tf, ti, d, v[d - d0], clamp)
+        if i < 0:
+            return ERR_X_RANGE + d
+        idx[d] = i
+        wts[d] = wd
+    return OK
+
+
+@realtime_kernel
 def _indices(tf, ti, pose, clamp, q, info, idx, wts):
     """Step 3's lower indices ``idx`` and weights ``wts`` per axis for the Q1 pose ``q`` (from
     ``q1_pose``, with ``info``); on a quadrant boundary, when the first rotation lands outside
@@ -461,14 +474,7 @@ def _indices(tf, ti, pose, clamp, q, info, idx, wts):
     nd = ti[I_NDIM]
     first = OK
     for attempt in range(2):
-        status = OK
-        for d in range(nd):
-            i, wd = _axis_index(tf, ti, d, q[d], clamp)
-            if i < 0:
-                status = ERR_X_RANGE + d
-                break
-            idx[d] = i
-            wts[d] = wd
+        status = _cell_axes(tf, ti, q, 0, nd, clamp, idx, wts)
         if status == OK:
             return OK
         if attempt == 1:
@@ -553,14 +559,7 @@ def _angle_corners(tf, ti, pose, k, clamp, idx, wts, ms):
     ms[M_STATUS + k] (axes checked in table order); ms[M_HAVE + k] marks k done."""
     ang = ms[M_ANG:M_ANG + 3]
     q1_angles(pose, tf, k, ang)
-    st = OK
-    for d in range(3, ti[I_NDIM]):
-        i, wd = _axis_index(tf, ti, d, ang[d - 3], clamp)
-        if i < 0:
-            st = ERR_X_RANGE + d
-            break
-        idx[d] = i
-        wts[d] = wd
+    st = _cell_axes(tf, ti, ang, 3, ti[I_NDIM], clamp, idx, wts)
     if st == OK:
         ao = ms[M_AO + 8 * k:M_AO + 8 * k + 8]
         nang = _corner_block(ti, idx, wts, 3, ti[I_NDIM], ms[M_AW + 8 * k:M_AW + 8 * k + 8], ao)
