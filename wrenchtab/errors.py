@@ -20,6 +20,10 @@ class PoseError(WrenchtabError):
     """A pose that is not finite, has the wrong shape, or is physically impossible."""
 
 
+class InputError(WrenchtabError):
+    """A bad argument that is not a pose: a method name, a current limit, a wrench, a region."""
+
+
 class CoilIndexError(WrenchtabError):
     """Coil indices outside the stator."""
 
