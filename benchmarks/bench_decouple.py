@@ -217,6 +217,8 @@ def run(quick=False):
             c, K, P = base.decouple(p)
             assert np.array_equal(c, d.coils)
             diff = max(diff, np.abs(K - d.K).max() / np.abs(K).max(), np.abs(P - d.K_pinv).max() / np.abs(P).max())
+        if not diff <= 1e-10:
+            raise AssertionError(f"{mover}: the runtime and the scipy baseline differ by {diff:.2e} (K, K+ max rel.)")
         for name, poses in (("trajectory", traj), ("random", rand)):
             _per_call(tbl.decouple, poses[:200])
             fast = _per_call(tbl.decouple, poses)
@@ -232,10 +234,10 @@ def run(quick=False):
         notes.append(f"{mover}: Step 3 alone reads {n_corners} corners x {6 * tbl.n_coils} float64 = "
                      f"{n_corners * 6 * tbl.n_coils * 8 / 1024:.0f} KiB; summing that much in-cache data "
                      f"with nothing else takes {floor:.2f} us here (the floor of any float64 lookup)")
-        cold_total, cold_comp = _cold_compile_seconds(tbl.path)
+        cold = "not measured with --quick" if quick else "%.1f s" % _cold_compile_seconds(tbl.path)[1]
         notes.append(f"{mover}: {what}; load {tbl.load_seconds * 1e3:.0f} ms (read + checksum), hot-path "
-                     f"warm-up {tbl.compile_seconds * 1e3:.0f} ms from the Numba cache, {cold_comp:.1f} s "
-                     f"with an empty cache (compile); scipy baseline agrees to {diff:.1e} (K, K+ max rel.)")
+                     f"warm-up {tbl.compile_seconds * 1e3:.0f} ms from the Numba cache, {cold} with an empty "
+                     f"cache (compile); scipy baseline agrees to {diff:.1e} (K, K+ max rel.)")
     return {
         "section": "decouple",
         "title": "decouple latency per call from Python, `Table.decouple(pose)` -> coils, K, K+ (us)",

@@ -32,3 +32,18 @@ def tables(tmp_path_factory):
         build(spec, d / f"{mover}.h5")
         out[mover] = wrenchtab.load(d / f"{mover}.h5")
     return out
+
+
+@pytest.fixture(scope="session")
+def halbach_table(tmp_path_factory):
+    """A tiny 6 x 6 Halbach table on the MagFloor (36 active coils; a coarse quadrature, since the
+    runtime tests check the algorithm, not the physics)."""
+    d = tmp_path_factory.mktemp("halbach")
+    ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
+    spec = spec_from_dict({"name": "halbach_tiny", "mover": "halbach", "stator": "magfloor", "array_size": 6,
+                           "model": {"quadrature_order": [1, 1, 1]},
+                           "axes": {"x": ax(0.0, 40.0, 20.0, "mm"), "y": ax(0.0, 40.0, 20.0, "mm"),
+                                    "z": ax(20.0, 26.0, 6.0, "mm"), "roll": ax(-1.0, 1.0, 2.0, "deg"),
+                                    "pitch": ax(-1.0, 1.0, 2.0, "deg"), "yaw": ax(0.0, 180.0, 90.0, "deg")}})
+    build(spec, d / "halbach_tiny.h5")
+    return wrenchtab.load(d / "halbach_tiny.h5")

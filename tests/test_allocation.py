@@ -7,7 +7,7 @@ from scipy.optimize import linprog, lsq_linear, minimize
 
 from wrenchtab.allocation import (CURRENT_LIMIT, METHODS, Allocation, allocate_currents, allocate_many,
                                   met_fraction)
-from wrenchtab.errors import PoseError
+from wrenchtab.errors import InputError, PoseError
 
 N = 16
 ROWS = {6: (0, 1, 2, 3, 4, 5), 5: (0, 1, 2, 3, 4)}
@@ -282,7 +282,7 @@ def test_equal_results_along_every_call_path():
 
 # ---- errors -------------------------------------------------------------------------------------
 
-def test_bad_inputs_raise_pose_errors():
+def test_bad_inputs_raise_input_errors():
     K = random_K(np.random.default_rng(8))
     w = np.r_[0, 0, 9.7, 0, 0, 0]
     bad = [
@@ -310,13 +310,13 @@ def test_bad_inputs_raise_pose_errors():
     ]
     for kw, match in bad:
         args = dict(K=K, wrench=w, rows=None, limit=9.0, method="optimal") | kw
-        with pytest.raises(PoseError, match=match):
+        with pytest.raises(InputError, match=match):
             allocate_currents(**args)
-    with pytest.raises(ValueError):  # PoseError is a ValueError
+    with pytest.raises(ValueError):  # InputError is a ValueError
         allocate_currents(K, w, method="nope")
-    with pytest.raises(PoseError, match=r"K has shape \(6, 16\); expected \(P, 6, n\)"):
+    with pytest.raises(InputError, match=r"K has shape \(6, 16\); expected \(P, 6, n\)"):
         allocate_many(K, w[None])
-    with pytest.raises(PoseError, match=r"wrench has shape \(2, 6\); expected \(1, 6\)"):
+    with pytest.raises(InputError, match=r"wrench has shape \(2, 6\); expected \(1, 6\)"):
         allocate_many(K[None], np.vstack([w, w]))
 
 
@@ -363,7 +363,7 @@ def test_iteration_cap_and_inputs_left_alone():
     np.testing.assert_array_equal(w, w0)
     many = allocate_many(K[None], w[None], max_iter=1)
     assert not many["converged"][0] and many["iterations"][0] == 1
-    with pytest.raises(PoseError, match=r"K contains non-finite values"):
+    with pytest.raises(InputError, match=r"K contains non-finite values"):
         allocate_many(np.stack([K, np.full_like(K, np.inf)]), np.stack([w, w]))
-    with pytest.raises(PoseError, match=r"wrench = \.\.\. is not finite"):
+    with pytest.raises(InputError, match=r"wrench = \.\.\. is not finite"):
         allocate_many(np.stack([K, K]), np.stack([w, np.full(6, np.nan)]))

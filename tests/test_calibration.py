@@ -66,7 +66,8 @@ def test_measured_runtime_exact_when_coil_relative_poses_are_nodes(tables, rng, 
         off = np.column_stack([rng.uniform(-1e-3, 1e-3, (ideal.n_coils, 2)), rng.uniform(-2e-3, 2e-3, ideal.n_coils)])
         moved = ideal.with_coil_positions(ideal.coil_centers() + off)
         tbl.set_coil_positions(moved.coil_centers())
-        for _ in range(12):
+        checked = 0
+        for _ in range(24):
             k = int(rng.integers(4))
             center = np.array([xg[rng.integers(len(xg))], yg[rng.integers(len(yg))]])
             node = _node_pose(tbl, rng, center, k)
@@ -82,6 +83,8 @@ def test_measured_runtime_exact_when_coil_relative_poses_are_nodes(tables, rng, 
             direct = wrenchtab.wrench_matrix(tbl.mover, moved, p, coils=[coils[m]])[:, 0]
             assert dec.coils[m] == coils[m]
             assert np.abs(dec.K[:, m] - direct).max() <= 1e-9 * np.abs(direct).max()
+            checked += 1
+        assert checked >= 8, f"only {checked} of 24 random cases were checkable"
     finally:
         tbl.set_coil_positions(None)
     assert not tbl.measured
@@ -125,9 +128,11 @@ def test_measured_layout_keeps_the_table_and_goes_back(tables, rng):
         tbl.set_coil_positions(ideal.coil_centers() + off)
         try:
             np.testing.assert_array_equal(tbl.K, K0)
-            koff = int(tbl._ti[lookup.I_KOFF])
-            assert (tbl._tf.ctypes.data + 8 * koff) % 64 == 0
-            KC = tbl._tf[koff:koff + K0.shape[0] * tbl.n_coils * lookup.KC_LANES]
+            packed = tbl.packed
+            assert packed.coil_major
+            koff = packed.koff
+            assert (packed.floats.ctypes.data + 8 * koff) % 64 == 0
+            KC = packed.floats[koff:koff + K0.shape[0] * tbl.n_coils * lookup.KC_LANES]
             KC = KC.reshape(K0.shape[0], tbl.n_coils, lookup.KC_LANES)
             np.testing.assert_array_equal(KC[:, :, :6], K0.transpose(0, 2, 1))
             assert not KC[:, :, 6:].any()
@@ -136,7 +141,7 @@ def test_measured_layout_keeps_the_table_and_goes_back(tables, rng):
             tbl.set_coil_positions(None)
             raise
     tbl.set_coil_positions(None)
-    assert tbl._ti[lookup.I_KOFF] == tbl._nfp
+    assert not tbl.packed.coil_major and tbl.packed.koff == tbl.packed.n_header_floats
     np.testing.assert_array_equal(tbl.K, K0)
     after = tbl.decouple_many(P)
     for name in ("K", "K_pinv", "status", "coils"):

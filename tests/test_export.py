@@ -15,6 +15,7 @@ from wrenchtab.cli.main import main
 from wrenchtab.export import (HEADER_BYTES, TABLE_FILE, compile_check_tool, export_c, run_check_tool,
                               table_image_parts)
 from wrenchtab.kernels import lookup
+from wrenchtab.mover import ROW_NAMES
 from wrenchtab.verify import sample_poses, workspace
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
@@ -52,9 +53,9 @@ def test_c_equals_python_runtime(exported, rng, mover):
     py = tbl.decouple_many(P)
     assert (c["status"] == 0).all()
     np.testing.assert_array_equal(c["coils"], py["coils"])
-    assert _rel(c["K"], py["K"]).max() <= 1e-12
-    rows = list(tbl._rows)
-    assert _rel(c["K_pinv"][:, :, rows], py["K_pinv"]).max() <= 1e-12
+    np.testing.assert_array_equal(c["K"], py["K"])  # bit for bit
+    rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
+    np.testing.assert_array_equal(c["K_pinv"][:, :, rows], py["K_pinv"])
     others = [r for r in range(6) if r not in rows]
     assert not c["K_pinv"][:, :, others].any()  # Tz column zero for the 5-DOF mover
     # and the same status for poses anywhere, in range or not (clamped or not)
@@ -113,11 +114,11 @@ def _load(exe, path, mode="load"):
     return int(code), msg
 
 
-def _image(tbl, dtype="float64", K=None, version=1):
+def _image(tbl, dtype="float64", K=None, version=2):
     parts = table_image_parts(tbl, dtype)
     if K is not None:
         parts[3] = np.ascontiguousarray(K, dtype="<f8").tobytes()
-    if version != 1:
+    if version != 2:
         parts[0] = parts[0][:8] + struct.pack("<I", version) + parts[0][12:]
     data = b"".join(bytes(p) for p in parts)
     return data + struct.pack("<I", zlib.crc32(data))
@@ -134,7 +135,7 @@ def test_c_load_errors(exported, tmp_path):
         "empty": (b"", 24, "truncated"),
         "magic": (b"WRENCHTX" + good[8:], 22, "wrong magic"),
         "not_a_table": (b"\x89HDF\r\n\x1a\n" + good[8:], 22, "wrong magic"),
-        "version": (_image(tbl, version=2), 23, "format version"),
+        "version": (_image(tbl, version=3), 23, "format version"),
         "short_header": (good[:30], 24, "truncated"),
         "truncated": (good[:len(good) // 2], 24, "truncated"),
         "trailing": (good + b"\0\0\0\0", 26, "inconsistent"),
@@ -157,12 +158,31 @@ def test_c_load_errors(exported, tmp_path):
             assert _load(exe, p, "loadmem")[0] == code, name
 
 
+def _near_singular_K(tbl, eps):
+    """The table's K with row Fy replaced by Fx (1 + eps noise): rank deficient up to eps."""
+    K = tbl.K.copy()
+    noise = np.random.default_rng(5).standard_normal(K[:, 0].shape)
+    K[:, 1] = K[:, 0] * (1.0 + eps * noise)
+    return K
+
+
 def test_c_singular_status(exported, tmp_path):
+    """Exact and numerical rank loss give the singular status in C and in Python alike; a pose
+    that is merely ill-conditioned (rows 1e-3 apart) still decouples."""
+    from dataclasses import replace
+    from wrenchtab.packing import decouple_many
     tbl, d, exe = exported["four_disc"]
-    p = tmp_path / "zero.bin"
-    p.write_bytes(_image(tbl, K=np.zeros(tbl.K.size)))
-    r = run_check_tool(exe, p, np.array([[0.01, 0.01, 0.025, 0, 0, 0]]))
-    assert r["status"][0] == lookup.ERR_SINGULAR
+    pose = np.array([[0.01, 0.01, 0.025, 0, 0, 0]])
+    for name, K, want in (("zero", np.zeros(tbl.K.shape), lookup.ERR_SINGULAR),
+                          ("near", _near_singular_K(tbl, 1e-9), lookup.ERR_SINGULAR),
+                          ("ill", _near_singular_K(tbl, 1e-3), lookup.OK)):
+        p = tmp_path / f"{name}.bin"
+        p.write_bytes(_image(tbl, K=K.ravel()))
+        assert run_check_tool(exe, p, pose)["status"][0] == want, name
+        packed = tbl.packed
+        floats = packed.floats.copy()
+        floats[packed.koff:packed.koff + K.size] = K.ravel()
+        assert decouple_many(replace(packed, floats=floats), pose)["status"][0] == want, name
 
 
 def test_float32_export(exported, tables, tmp_path):
@@ -221,3 +241,23 @@ def test_cli_export_errors(tables, tmp_path):
     assert r.exit_code == 2 and "does not exist" in r.output
     r = CliRunner().invoke(main, ["export", tables["four_disc"].path, "--target", "plc"])
     assert r.exit_code == 2 and "Invalid value for '--target': 'plc'" in r.output
+
+
+def test_six_by_six_table_exports_bit_identical(halbach_table, tmp_path):
+    """A 6 x 6 active array (36 coils) through the C export: same coils, statuses, K and K+, bit for bit."""
+    from wrenchtab.export import check_export
+    tbl = halbach_table
+    export_c(tbl.path, tmp_path, table=tbl)
+    res = check_export(tbl, tmp_path, n=300, seed=4)
+    assert res["ok"] and res["poses"] == 300
+    assert res["status_mismatch"] == 0 and res["coil_mismatch"] == 0
+    assert res["K_rel_max"] == 0.0 and res["K_pinv_rel_max"] == 0.0
+    hdr = (tmp_path / "wt_layout.h").read_text()
+    from wrenchtab.kernels import layout
+    defines = dict(line.split()[1:3] for line in hdr.splitlines() if line.startswith("#define") and len(line.split()) > 2)
+    for block, prefix in ((layout.INTS, "I_"), (layout.FLOATS, "F_"), (layout.MAGNET, "MAG_")):
+        for name, off, _, _ in block.entries:
+            assert int(defines[prefix + name]) == off == getattr(layout, prefix + name)
+    status = (tmp_path / "wt_status.h").read_text()
+    for name, code in layout.STATUS_CODES.items():
+        assert f"WT_{name} = {code}," in status and getattr(lookup, name) == code

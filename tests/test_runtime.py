@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import example, given, reject, settings, strategies as st
 
 import wrenchtab
 from wrenchtab.cli.main import main
@@ -102,8 +102,8 @@ def test_moore_penrose_identities(tables, x, y, z, roll, pitch, yaw):
     pose = [x, y, z, roll, pitch, yaw]
     try:
         d = tbl.decouple(pose)
-    except wrenchtab.OutOfTableError:  # a Q1 roll/pitch just beyond 10 degrees
-        return
+    except wrenchtab.OutOfTableError:  # a Q1 roll/pitch just beyond 10 degrees: hypothesis counts
+        reject()                        # rejections and fails the test when too many are rejected
     K, P = d.K, d.K_pinv
     # K K+ = I in consistent units: entry (i, j) of K K+ carries the unit of row i over that of
     # row j (N per N m for a force row against a torque row), so compare S^-1 K K+ S with S the
@@ -149,7 +149,19 @@ def test_batched_and_buffer_paths_agree(tables, rng):
 
 
 def test_hot_path_is_compiled_at_load(tables):
-    assert lookup.decouple_packed.signatures and tables["four_disc"].compile_seconds >= 0
+    """In a fresh process nothing is compiled before ``load``; after it every entry point of the
+    hot path is (from Numba's cache or freshly), so the first control cycle does not compile."""
+    import subprocess
+    import sys
+    code = ("import sys, wrenchtab\n"
+            "from wrenchtab.kernels import lookup\n"
+            "entries = (lookup.decouple_pose, lookup.decouple_packed, lookup.decouple_batch)\n"
+            "before = [len(f.signatures) for f in entries]\n"
+            "wrenchtab.load(sys.argv[1])\n"
+            "print(before, [len(f.signatures) for f in entries])\n")
+    r = subprocess.run([sys.executable, "-c", code, tables["four_disc"].path], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["[0,", "0,", "0]", "[1,", "1,", "1]"], r.stdout
 
 
 @pytest.mark.parametrize("pose, status, match", [
@@ -213,6 +225,11 @@ def test_cli_decouple(tables):
     np.testing.assert_allclose(d.K @ np.array(out["currents_A"]), [0, 0, 9.7, 0, 0, 0], atol=1e-9)
     r = CliRunner().invoke(main, ["decouple", path, "--pose", "0,0,0.5,0,0,0"])
     assert r.exit_code == 2 and "outside the table range" in r.output
+    r = CliRunner().invoke(main, ["decouple", path, "--pose", "0.01,0.02,0.025,0.05,0,0.4", "--wrench", "0,0,abc"])
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+    assert "--wrench = '0,0,abc'; expected 6 comma-separated numbers" in r.output
+    r = CliRunner().invoke(main, ["decouple", path, "--pose", "0.01,0.02,0.025,0.05,0,0.4", "--wrench", "1,2"])
+    assert r.exit_code == 2 and "has 2 values; expected 6" in r.output
 
 
 def test_currents_under_limits_and_unlimited_yaw(tables):
@@ -227,8 +244,11 @@ def test_currents_under_limits_and_unlimited_yaw(tables):
     assert a.method == "optimal" and a.status in ("saturated", "infeasible")
     if a.met:
         np.testing.assert_allclose(d.K @ a.currents, w, atol=1e-9)
-    with pytest.raises(wrenchtab.PoseError, match="method = 'best'"):
+    with pytest.raises(wrenchtab.InputError, match="method = 'best'") as e:
         d.currents(w, limit=9.0, method="best")
+    assert not isinstance(e.value, wrenchtab.PoseError)  # PoseError is for poses only
+    with pytest.raises(wrenchtab.InputError, match=r"wrench = \['a', 1\]; expected 6 finite numbers"):
+        d.currents(["a", 1])
     # a measured yaw wrapped into (-pi, pi], unwrapped over two turns, decouples like the truth
     u = wrenchtab.YawUnwrapper()
     truth = np.linspace(0.0, 4 * math.pi, 200)

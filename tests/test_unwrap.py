@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from wrenchtab.errors import PoseError
+from wrenchtab.errors import InputError, PoseError
 from wrenchtab.unwrap import YawUnwrapper, unwrap_yaw
 
 TWO_PI = 2 * math.pi
@@ -110,9 +110,9 @@ def test_bad_inputs_raise():
         YawUnwrapper()("x")
     with pytest.raises(PoseError, match=r"measured yaw = \[1.0, 2.0\]; expected a finite angle"):
         YawUnwrapper()([1.0, 2.0])
-    with pytest.raises(PoseError, match=r"period = 0.0; expected a finite angle > 0"):
+    with pytest.raises(InputError, match=r"period = 0.0; expected a finite angle > 0"):
         YawUnwrapper(period=0.0)
-    with pytest.raises(PoseError, match=r"period = -1; expected a finite angle > 0"):
+    with pytest.raises(InputError, match=r"period = -1; expected a finite angle > 0"):
         unwrap_yaw([0.0, 1.0], period=-1)
     with pytest.raises(PoseError, match=r"yaw is not numeric \(list\)"):
         unwrap_yaw([0.0, "a"])

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from .errors import PoseError
+from .errors import InputError
 from .kernels import allocation as _fast
 from .mover import ROW_NAMES
 
@@ -106,10 +106,10 @@ def _rows(rows):
             elif isinstance(r, (int, np.integer)) and not isinstance(r, (bool, np.bool_)) and 0 <= r < 6:
                 out.append(int(r))
             else:
-                raise PoseError(f"rows = {rows!r}; expected distinct row indices 0..5 or names from "
+                raise InputError(f"rows = {rows!r}; expected distinct row indices 0..5 or names from "
                                 f"{list(ROW_NAMES)}")
         if not out or len(set(out)) != len(out):
-            raise PoseError(f"rows = {rows!r}; expected 1 to 6 distinct row indices 0..5 or names from "
+            raise InputError(f"rows = {rows!r}; expected 1 to 6 distinct row indices 0..5 or names from "
                             f"{list(ROW_NAMES)}")
     first = out[0]
     run = slice(first, first + len(out)) if out == list(range(first, first + len(out))) else None
@@ -127,9 +127,9 @@ def _rows_of(K, rows, run, extra_dims):
         try:
             K = np.asarray(K, dtype=np.float64)
         except (TypeError, ValueError):
-            raise PoseError(f"K is not numeric ({type(K).__name__}); expected an array of shape {want}") from None
+            raise InputError(f"K is not numeric ({type(K).__name__}); expected an array of shape {want}") from None
     if K.ndim != 2 + extra_dims or K.shape[-2] != 6 or K.shape[-1] < 1:
-        raise PoseError(f"K has shape {K.shape}; expected {want}: rows Fx, Fy, Fz (N/A), Tx, Ty, Tz "
+        raise InputError(f"K has shape {K.shape}; expected {want}: rows Fx, Fy, Fz (N/A), Tx, Ty, Tz "
                         "(N m/A), one column per coil")
     if run is None:
         A = K[..., rows, :]
@@ -147,12 +147,12 @@ def _wrench(wrench, rows, lead):
     try:
         w = np.asarray(wrench, dtype=np.float64)
     except (TypeError, ValueError):
-        raise PoseError(f"wrench = {wrench!r}; expected {r} numbers "
+        raise InputError(f"wrench = {wrench!r}; expected {r} numbers "
                         f"({', '.join(ROW_NAMES[k] for k in rows)}) or 6, in N and N m") from None
     if w.shape[-1:] == (6,) and r != 6 and w.shape[:-1] == lead:
         w = w[..., rows]
     if w.shape != lead + (r,):
-        raise PoseError(f"wrench has shape {w.shape}; expected {lead + (r,)} "
+        raise InputError(f"wrench has shape {w.shape}; expected {lead + (r,)} "
                         f"({', '.join(ROW_NAMES[k] for k in rows)}) or {lead + (6,)} (Fx..Tz), in N and N m")
     return w if w.flags.c_contiguous and w.flags.writeable else np.array(w, order="C")
 
@@ -166,7 +166,7 @@ def _limits(limit, n):
         if lim is not None:
             return lim
         if not (math.isfinite(limit) and limit > 0.0):
-            raise PoseError(f"limit = {float(limit)} A; expected finite current limits > 0 A")
+            raise InputError(f"limit = {float(limit)} A; expected finite current limits > 0 A")
         lim = np.full(n, float(limit))
         if len(_LIMITS_SEEN) < 64:
             _LIMITS_SEEN[(limit, n)] = lim
@@ -174,14 +174,14 @@ def _limits(limit, n):
     try:
         lim = np.asarray(limit, dtype=np.float64)
     except (TypeError, ValueError):
-        raise PoseError(f"limit = {limit!r}; expected a current limit in A > 0, or {n} of them") from None
+        raise InputError(f"limit = {limit!r}; expected a current limit in A > 0, or {n} of them") from None
     if lim.ndim == 0:
         lim = np.full(n, float(lim))
     if lim.shape != (n,):
-        raise PoseError(f"limit has shape {lim.shape}; expected a scalar or ({n},) per-coil limits in A")
+        raise InputError(f"limit has shape {lim.shape}; expected a scalar or ({n},) per-coil limits in A")
     if not np.all(np.isfinite(lim)) or not np.all(lim > 0.0):
         shown = float(lim[0]) if np.ndim(limit) == 0 else lim.tolist()
-        raise PoseError(f"limit = {shown} A; expected finite current limits > 0 A")
+        raise InputError(f"limit = {shown} A; expected finite current limits > 0 A")
     return lim if lim.flags.c_contiguous and lim.flags.writeable else np.array(lim, order="C")
 
 
@@ -197,14 +197,14 @@ def _params(method, max_saturated, max_iter, n):
         pass
     code = _METHOD_CODE.get(method) if isinstance(method, str) else None
     if code is None:
-        raise PoseError(f"method = {method!r}; expected one of {list(METHODS)}")
+        raise InputError(f"method = {method!r}; expected one of {list(METHODS)}")
     if isinstance(max_saturated, (bool, np.bool_)) or not isinstance(max_saturated, (int, np.integer)) \
             or max_saturated < 1:
-        raise PoseError(f"max_saturated = {max_saturated!r}; expected an integer >= 1 (thesis: 8)")
+        raise InputError(f"max_saturated = {max_saturated!r}; expected an integer >= 1 (thesis: 8)")
     if max_iter is None:
         max_iter = 10 * n + 20
     if isinstance(max_iter, (bool, np.bool_)) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise PoseError(f"max_iter = {max_iter!r}; expected an integer >= 1 or None")
+        raise InputError(f"max_iter = {max_iter!r}; expected an integer >= 1 or None")
     iwork = np.zeros(_fast.iwork_size(n), dtype=np.int64)
     iwork[0] = code
     iwork[1] = max_saturated
@@ -216,10 +216,10 @@ def _params(method, max_saturated, max_iter, n):
 
 def _nonfinite(A, w):
     if not np.all(np.isfinite(A)):
-        return PoseError("K contains non-finite values (or entries so large that their squares "
+        return InputError("K contains non-finite values (or entries so large that their squares "
                          "overflow); expected finite N/A and N m/A entries")
     shown = np.asarray(w).tolist() if np.size(w) <= 6 else "..."
-    return PoseError(f"wrench = {shown} is not finite; expected finite forces (N) and torques (N m)")
+    return InputError(f"wrench = {shown} is not finite; expected finite forces (N) and torques (N m)")
 
 
 def allocate_currents(K, wrench, rows=None, limit=CURRENT_LIMIT, method="optimal", *,
@@ -252,7 +252,7 @@ def allocate_currents(K, wrench, rows=None, limit=CURRENT_LIMIT, method="optimal
 
     Raises
     ------
-    PoseError
+    InputError
         For a K, wrench, rows, limit or method that is malformed or not finite.
 
     Notes

@@ -11,6 +11,7 @@ from typing import NamedTuple, Optional, Tuple
 import numpy as np
 
 from .errors import GeometryError
+from .rotation import rotation_matrices
 from .kernels.fields import (KIND_DISC_EXACT, KIND_PRISM_NODES, MULTIPOLE_TERMS,
                              disc_multipole_coefficients)
 
@@ -192,11 +193,7 @@ class Mover:
     def lowest_points(self, poses):
         """z (m) of the mover's lowest magnet point at each pose of ``poses`` (P, 6), system frame."""
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
-        r, p, y = poses[:, 3], poses[:, 4], poses[:, 5]
-        # third row of R = Rx(r) Ry(p) Rz(y)
-        row = np.column_stack([-np.cos(r) * np.sin(p) * np.cos(y) + np.sin(r) * np.sin(y),
-                               np.cos(r) * np.sin(p) * np.sin(y) + np.sin(r) * np.cos(y),
-                               np.cos(r) * np.cos(p)])
+        row = rotation_matrices(poses[:, 3:6])[:, 2, :]  # third row of R: z of the mover's axes
         low = np.full(len(poses), np.inf)
         for m in self.magnets:
             q, half = m.kernel_frame()

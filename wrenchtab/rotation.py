@@ -3,16 +3,20 @@ import math
 
 import numpy as np
 
+from .kernels.rotation import rotation_entries, rotation_matrices as _rotation_matrices
+
 
 def rotation_matrix(roll, pitch, yaw):
     """R = Rx(roll) Ry(pitch) Rz(yaw), shape (3, 3)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rx @ ry @ rz
+    return np.array(rotation_entries(float(roll), float(pitch), float(yaw))).reshape(3, 3)
+
+
+def rotation_matrices(angles):
+    """R for each row (roll, pitch, yaw) of ``angles`` (P, 3): shape (P, 3, 3)."""
+    a = np.ascontiguousarray(np.asarray(angles, dtype=float).reshape(-1, 3))
+    out = np.empty((len(a), 3, 3))
+    _rotation_matrices(a, out)
+    return out
 
 
 def euler_xyz(rot):

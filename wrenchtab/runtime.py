@@ -5,21 +5,18 @@ for the kernel, compiles the kernel at load (or loads it from Numba's cache) and
 codes into exceptions that name the axis, the value and the range.
 """
 from dataclasses import dataclass
-import hashlib
-import json
-import math
 import os
 from pathlib import Path
 import time
 
-import h5py
 import numpy as np
 
-from .errors import GeometryError, OutOfTableError, PoseError, TableError
+from .errors import GeometryError, InputError, OutOfTableError, PoseError, TableError
+from .kernels import layout as L
 from .kernels import lookup as _fast
 from .mover import ROW_NAMES
-from .presets import mover_from_dict, stator_from_dict
-from .tablefile import describe_file
+from .packing import decouple_many as _decouple_many, pack, with_coil_offsets
+from .tablefile import read_table
 
 DEFAULT_TABLE_ENV = "WRENCHTAB_TABLE"
 AXIS_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -61,12 +58,16 @@ class Decoupling:
         """
         if limit is not None:
             return self.allocate(wrench, limit, method).currents
-        w = np.asarray(wrench, dtype=float).reshape(-1)
+        try:
+            w = np.asarray(wrench, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise InputError(f"wrench = {wrench!r}; expected {len(self.rows)} finite numbers "
+                             f"({', '.join(self.rows)}) or 6 (N, N m)") from None
         if w.size == 6 and len(self.rows) != 6:
             w = w[[ROW_NAMES.index(r) for r in self.rows]]
         if w.size != len(self.rows) or not np.all(np.isfinite(w)):
-            raise PoseError(f"wrench = {np.asarray(wrench).tolist()}; expected {len(self.rows)} finite "
-                            f"values ({', '.join(self.rows)}) or 6")
+            raise InputError(f"wrench = {np.asarray(wrench).tolist()}; expected {len(self.rows)} finite "
+                             f"values ({', '.join(self.rows)}) or 6")
         return self.K_pinv @ w
 
     def allocate(self, wrench, limit, method="optimal"):
@@ -78,120 +79,80 @@ class Decoupling:
 
 
 class Table:
-    """A loaded lookup table, ready for real-time decoupling. Use ``wrenchtab.load(path)``."""
+    """A loaded lookup table, ready for real-time decoupling. Use ``wrenchtab.load(path)``.
+
+    Attributes
+    ----------
+    path, info : str, dict
+        The file and its metadata (``wrenchtab info``).
+    mover, stator
+        The table's mover and its stator (with measured coil positions after
+        ``set_coil_positions``).
+    axes : dict
+        Axis name -> node values (m, rad), in table order.
+    K : ndarray, shape (poses, 6, n)
+        The table's node values, flat over the grid (``grid_shape``).
+    valid : ndarray of bool, shape grid_shape
+        Nodes where the mover is physically possible.
+    n_coils, controlled_rows, yaw_period, interpolation
+        Active coils per decoupling, the decoupled rows, the mover's yaw period (rad or None),
+        the interpolation of each axis.
+    """
 
     def __init__(self, path, verify=True):
         t0 = time.perf_counter()
-        # metadata and format checks first; the checksums are verified on the arrays read below,
-        # so the 100+ MB of K are read once
-        self.info = describe_file(path, verify=False)
-        self.path = str(path)
-        desc = self.info["description"]
-        self.mover = mover_from_dict(desc["mover"], "table mover")
-        sd = dict(desc["stator"])
-        sd.pop("coil_centers_m", None)
-        self.stator = stator_from_dict(sd, "table stator")
-        with h5py.File(path, "r") as f:
-            names = json.loads(f.attrs["axes"])
-            self.axes = {a: f["axes"][a][...] for a in names}
-            K = f["K"][...]
-            valid_raw = f["valid"][...]
-            self.valid = valid_raw.astype(bool)
-            local = f["coil_centers"][...]
-            self.controlled_rows = tuple(json.loads(f.attrs["controlled_rows"]))
-            self.yaw_period = json.loads(f.attrs["yaw_period_rad"])
-            if verify:
-                for name, arr in (("K", K), ("valid", valid_raw)):
-                    le = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
-                    digest = hashlib.sha256(memoryview(le).cast("B")).hexdigest()
-                    if digest != str(f[name].attrs["sha256"]):
-                        raise TableError(f"{str(path)!r} fails its checksum: the data are corrupt; "
-                                         "rebuild it with `wrenchtab build --force`")
-                self.info["checksum"] = "ok"
-        self.grid_shape = K.shape[:-2]
-        self.n_coils = K.shape[-1]
-        fp, ip = self._pack(names, local)
-        ip[_fast.I_KOFF] = len(fp)
-        self._nfp = len(fp)
-        # one contiguous float64 array: parameters, then K (n_poses, 6 * n_coils)
-        self._tf = np.concatenate([fp, K.astype(np.float64, copy=False).ravel()])
-        self._ti = ip
-        self.K = self._tf[len(fp):].reshape(-1, 6, self.n_coils)
-        self._rows = np.array([ROW_NAMES.index(r) for r in self.controlled_rows])
-        r = len(self._rows)
+        data = read_table(path, verify)
+        self.path = data.path
+        self.info = data.info
+        self.mover = data.mover
+        self.stator = data.stator
+        self.axes = data.axes
+        self.valid = data.valid
+        self.controlled_rows = data.controlled_rows
+        self.yaw_period = data.yaw_period
+        self.interpolation = data.interpolation
+        self.grid_shape = data.K.shape[:-2]
+        self.n_coils = data.K.shape[-1]
+        self._ideal = pack(data)
+        self._packed = self._ideal
+        lay = self._ideal.layout
         n = self.n_coils
-        self._nbuf = _fast.buf_size(n)
-        self._nibuf = _fast.ibuf_size(n)
-        p = _fast.pose_rows(n)
-        self._bshape = (_fast.buf_rows(n) // 6, 6, n)  # decouple's buffer: blocks of (6, n)
-        self._kblock = p // 6                           # K, then K+^T in the next block
-        self._prows = slice(0, r) if list(self._rows) == list(range(r)) else self._rows
-        self._all_rows = r == 6 and list(self._rows) == list(range(6))
+        self._bshape = (lay.buf_size // (6 * n), 6, n)  # decouple's buffer: blocks of (6, n)
+        self._kblock = lay.k_block                     # K, then K+^T in the next block
+        r = len(self.controlled_rows)
+        rows = [ROW_NAMES.index(x) for x in self.controlled_rows]
+        self._prows = slice(0, r) if rows == list(range(r)) else np.array(rows)
+        self._all_rows = r == 6
         # the active coils of each array (decouple_pose returns the array's number)
-        offs = ip[_fast.I_PERM + 4 * n:_fast.I_PERM + 5 * n]
-        ids = np.arange(ip[_fast.I_NXG] * ip[_fast.I_NYG])
-        first = (ids // ip[_fast.I_NXG]) * ip[_fast.I_NCOLUMNS] + ids % ip[_fast.I_NXG]
+        ints = self._ideal.ints
+        offs = ints[int(ints[L.I_COILOFF]):int(ints[L.I_COILOFF]) + n]
+        n_xg = int(ints[L.I_NXG])
+        ids = np.arange(n_xg * int(ints[L.I_NYG]))
+        first = (ids // n_xg) * self.stator.n_columns + ids % n_xg
         self._coil_sets = []
         for f0 in first:
             c = (f0 + offs).astype(np.int64)
             c.setflags(write=False)
             self._coil_sets.append(c)
+        b = lay.buffer_offsets()
         #: flat offsets in ``buf`` for ``decouple_into``: pose, K (6, n), K+ transposed (6, n)
-        self.layout = {"pose": slice(0, 6), "K": slice(p * n, (p + 6) * n), "K_pinv_T": slice((p + 6) * n, (p + 12) * n)}
+        self.layout = {"pose": slice(L.B_POSE, L.B_POSE + 6), "K": slice(b["B_K"], b["B_K"] + 6 * n),
+                       "K_pinv_T": slice(b["B_KPT"], b["B_KPT"] + 6 * n),
+                       "coils": slice(L.IB_COILS, L.IB_COILS + n), "status": L.IB_STATUS, "clamp": L.IB_CLAMP}
         self.load_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
         self._warm_up()
         self.compile_seconds = time.perf_counter() - t1
 
-    def _pack(self, names, local):
-        st = self.stator
-        n = st.array_size
-        if local.shape != (n * n, 3):
-            raise TableError(f"{self.path!r}: coil_centers has shape {local.shape}; expected ({n * n}, 3)")
-        xg, yg = st.array_centers()
-        fp = [0.0] * _fast.F_GRIDS
-        ip = [0] * _fast.I_PERM
-        for d, a in enumerate(names):
-            v = self.axes[a]
-            fp[_fast.F_ORIGIN + d] = float(v[0])
-            step = float(v[1] - v[0]) if len(v) > 1 else 0.0
-            if len(v) > 1 and not np.allclose(np.diff(v), step, rtol=1e-9, atol=1e-15):
-                raise TableError(f"{self.path!r}: axis {a!r} is not evenly spaced; rebuild the table")
-            fp[_fast.F_STEP + d] = step
-            ip[_fast.I_SIZE + d] = len(v)
-        fp[_fast.F_YAW_PERIOD] = float(self.yaw_period) if (self.yaw_period and "yaw" in names) else 0.0
-        fp[_fast.F_TOL] = 1e-9
-        fp += list(xg) + list(yg)
-        for m in self.mover.magnets:
-            q, half = m.kernel_frame()
-            fp += list(m.center) + list(q.ravel()) + list(half) + [1.0 if m.shape == "disc" else 0.0]
-        strides = np.cumprod([1] + [len(self.axes[a]) for a in names][::-1])[:-1][::-1]
-        ip[_fast.I_NDIM] = len(names)
-        ip[_fast.I_NCOIL] = n * n
-        ip[_fast.I_ARRAY] = n
-        ip[_fast.I_NCOLUMNS] = st.n_columns
-        ip[_fast.I_NXG] = len(xg)
-        ip[_fast.I_NYG] = len(yg)
-        ip[_fast.I_NROWS] = len(self.controlled_rows)
-        ip[_fast.I_NMAG] = len(self.mover.magnets)
-        for d, s in enumerate(strides):
-            ip[_fast.I_STRIDE + d] = int(s)
-        for j, r in enumerate(self.controlled_rows):
-            ip[_fast.I_ROWS + j] = ROW_NAMES.index(r)
-        # column map per quadrant k: the active coil m sits, in the Q1 frame, at S_k q_m, which is
-        # table column j (paper eq. 26, derived from the coil positions rather than hard-coded)
-        for k in range(4):
-            ang = -k * math.pi / 2
-            S = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
-            rotated = local[:, :2] @ S.T
-            for m in range(n * n):
-                j = np.flatnonzero(np.all(np.abs(local[:, :2] - rotated[m]) < 1e-9 * st.pitch, axis=1))
-                if len(j) != 1:
-                    raise TableError(f"{self.path!r}: the active array is not four-fold symmetric")
-                ip.append(int(j[0]))
-        ip += [(m // n) * st.n_columns + m % n for m in range(n * n)]
-        ip.append(0)  # measured coil offsets: none (see set_coil_positions)
-        return np.array(fp, dtype=np.float64), np.array(ip, dtype=np.int64)
+    @property
+    def K(self):
+        return self._ideal.coefficients
+
+    @property
+    def packed(self):
+        """The table as the kernels take it (``wrenchtab.packing.PackedTable``): what the exporter
+        writes and what ``decouple`` reads."""
+        return self._packed
 
     # ---- measured coil locations ----------------------------------------------------------------
 
@@ -214,7 +175,7 @@ class Table:
 
         With measured positions the table is held coil-major, one 64-byte line per coil and pose
         (4/3 of the memory: 217 MiB instead of 163 MiB for four_disc), which makes each
-        column's lookup one cache line per corner; ``self.K`` stays a (poses, 6, n) view of it.
+        column's lookup one cache line per corner.
         """
         from .calibration import read_coil_positions
         from .stator import Stator
@@ -234,39 +195,19 @@ class Table:
                     f"table serves offsets up to {lim * 1e3:.3f} mm in {'x and y' if d < 2 else 'z'} "
                     + ("(its x, y axes reach that far beyond the active array's half pitch)" if d < 2 else
                        "(half its z range)") + "; build a table with wider axes")
-        nc = self.n_coils
-        fp = self._tf[:self._nfp]
-        if np.any(off != 0.0):
-            # K coil-major (poses, n, KC_LANES) from a 64-byte boundary, then the offsets: each
-            # column's corner is then one cache line (six strided lines in the (poses, 6, n) layout)
-            lanes = _fast.KC_LANES
-            n_poses = self.K.shape[0]
-            tf = np.zeros(self._nfp + lanes + n_poses * nc * lanes + off.size)
-            koff = self._nfp + (-(tf.ctypes.data // 8 + self._nfp)) % lanes
-            KC = tf[koff:koff + n_poses * nc * lanes].reshape(n_poses, nc, lanes)
-            tf[:self._nfp] = fp
-            KC[:, :, :6] = self.K.transpose(0, 2, 1)
-            cal = koff + KC.size
-            tf[cal:cal + off.size] = off.ravel()
-            K = KC[:, :, :6].transpose(0, 2, 1)  # the (poses, 6, n) view of the same data
-        else:
-            tf = np.concatenate([fp, self.K.ravel()])
-            koff, cal = self._nfp, 0
-            K = tf[koff:].reshape(-1, 6, nc)
-        self._tf, self.K = tf, K
-        self._ti[_fast.I_KOFF] = koff
-        self._ti[_fast.I_PERM + 5 * nc] = cal
+        self._packed = self._ideal if not np.any(off) else with_coil_offsets(self._ideal, off)
         self.stator = st
 
     @property
     def measured(self):
         """True when decoupling uses measured coil positions."""
-        return bool(self._ti[_fast.I_PERM + 5 * self.n_coils])
+        return self._packed.coil_major
 
     def buffers(self):
         """Fresh (buf, ibuf) for ``decouple_into``: float64 and int64 scratch of the right size
-        (offsets of the results in ``buf``: ``layout``)."""
-        return np.zeros(self._nbuf), np.zeros(self._nibuf, dtype=np.int64)
+        (where the results are: ``layout``)."""
+        lay = self._packed.layout
+        return np.zeros(lay.buf_size), np.zeros(lay.ibuf_size, dtype=np.int64)
 
     def _warm_up(self):
         """Compile (or load from cache) the hot path now, not in the first control cycle."""
@@ -274,7 +215,7 @@ class Table:
         pose = np.array([xg[0], yg[0], float(self.axes["z"][-1]), 0.0, 0.0, 0.0])
         buf, ibuf = self.buffers()
         buf[:6] = pose
-        _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
+        self.decouple_into(buf, ibuf)
         self.decouple_many(pose[None])
         try:
             self.decouple(pose)
@@ -288,12 +229,14 @@ class Table:
         status code (0 = OK, else ``wrenchtab.kernels.lookup.ERR_*``; ``describe_status``
         explains it).
 
-        Write the pose (m, rad) into ``buf[0:6]`` and the clamp flag into ``ibuf[0]``; read the
-        coil indices from ``ibuf[2:2+n]``, K (6, n) from ``buf[table.layout["K"]]`` and K+
-        transposed (6, n: row r is K+'s column for wrench row r, zero for uncontrolled rows)
-        from ``buf[table.layout["K_pinv_T"]]``, both row-major.
+        Write the pose (m, rad) into ``buf[table.layout["pose"]]`` and the clamp flag into
+        ``ibuf[table.layout["clamp"]]``; read the coil indices from ``ibuf[table.layout["coils"]]``,
+        K (6, n) from ``buf[table.layout["K"]]`` and K+ transposed (6, n: row r is K+'s column
+        for wrench row r, zero for uncontrolled rows) from ``buf[table.layout["K_pinv_T"]]``,
+        both row-major.
         """
-        return _fast.decouple_packed(self._tf, self._ti, buf, ibuf)
+        p = self._packed
+        return _fast.decouple_packed(p.floats, p.ints, buf, ibuf)
 
     def decouple(self, pose, clamp=False):
         """Coils, K and K+ at ``pose`` (x, y, z m; roll, pitch, yaw rad), paper Steps 1-4.
@@ -311,7 +254,8 @@ class Table:
             raise PoseError(f"pose has shape {np.shape(pose)}; expected 6 numbers: x, y, z (m), "
                             "roll, pitch, yaw (rad)") from None
         buf = np.empty(self._bshape)
-        code = _fast.decouple_pose(self._tf, self._ti, buf, x, y, z, roll, pitch, yaw, clamp)
+        p = self._packed
+        code = _fast.decouple_pose(p.floats, p.ints, buf, x, y, z, roll, pitch, yaw, clamp)
         if code & 15:
             raise self._error(code & 15, np.array([x, y, z, roll, pitch, yaw]))
         kb = self._kblock
@@ -324,27 +268,22 @@ class Table:
         Returns a dict with ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv`` (P, n, r) and
         ``status`` (P,) (0 = OK; the other entries of a failed pose are undefined).
         """
-        P = np.ascontiguousarray(np.asarray(poses, dtype=float))
+        P = np.asarray(poses, dtype=float)
         if P.ndim != 2 or P.shape[1] != 6:
             raise PoseError(f"poses have shape {np.shape(poses)}; expected (n, 6)")
-        n = len(P)
-        coils = np.zeros((n, self.n_coils), np.int64)
-        K = np.zeros((n, 6, self.n_coils))
-        Kp = np.zeros((n, self.n_coils, 6))
-        status = np.zeros(n, np.int64)
-        buf, ibuf = self.buffers()
-        _fast.decouple_batch(P, clamp, self._tf, self._ti, buf, ibuf, coils, K, Kp, status)
-        r = len(self._rows)
-        cols = slice(0, r) if list(self._rows) == list(range(r)) else self._rows
-        return {"coils": coils, "K": K, "K_pinv": Kp[:, :, cols], "status": status}
+        out = _decouple_many(self._packed, P, clamp)
+        out["K_pinv"] = out["K_pinv"][:, :, self._prows]
+        return out
 
     def q1_pose(self, pose):
-        """(Q1-equivalent pose (6,), active array first column, first row, quadrant k)."""
+        """(Q1-equivalent pose (6,), active array first column, first row, quadrant k) of a
+        finite pose, without range checks."""
         q = np.zeros(6)
         info = np.zeros(4)
-        st = _fast.q1_pose(np.asarray(pose, dtype=float), self._tf, self._ti, q, info)
+        p = np.asarray(pose, dtype=float)
+        st = _fast.q1_pose_of(p, self._packed.floats, self._packed.ints, q, info)
         if st:
-            raise self._error(st, np.asarray(pose, dtype=float))
+            raise self._error(st, p)
         return q, int(info[0]), int(info[1]), int(info[2])
 
     # ---- errors -------------------------------------------------------------------------------
@@ -362,13 +301,14 @@ class Table:
             return PoseError(f"at this pose the mover's lowest magnet point would be at z = {low:.4g} m, "
                              "below the coil top (z = 0): the mover cannot be there")
         if status == _fast.ERR_SINGULAR:
-            return PoseError("K K^T is singular at this pose; the controlled rows cannot be decoupled")
+            return PoseError("K K^T is numerically singular at this pose (a controlled row lies within 1e-6 of "
+                             "the span of the others); the controlled rows cannot be decoupled here")
         d = _STATUS_AXIS.get(status)
         if d is None:
             return PoseError(f"decoupling failed with status {status}")
         q = np.zeros(6)
         info = np.zeros(4)
-        _fast.q1_pose(pose, self._tf, self._ti, q, info)
+        _fast.q1_pose_of(pose, self._packed.floats, self._packed.ints, q, info)
         name = AXIS_NAMES[d]
         v = self.axes[name]
         unit = "m" if d < 3 else "rad"

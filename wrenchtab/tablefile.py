@@ -4,6 +4,7 @@ Writing is deterministic: the same spec gives the same bytes however the build w
 run (set ``SOURCE_DATE_EPOCH`` to fix the creation time as well). Reading verifies the format,
 the version, the completion mark and the checksums, and says what to do when one fails.
 """
+from dataclasses import dataclass
 import datetime
 import hashlib
 import json
@@ -32,12 +33,16 @@ def creation_time():
     return t.isoformat(timespec="seconds")
 
 
-def sha256_of(dataset):
-    """sha256 of a dataset's values as little-endian C-order bytes, read one first-axis slab at a time."""
+def sha256_of(data):
+    """sha256 of an array's values (an in-memory array, or an HDF5 dataset read one first-axis
+    slab at a time) as little-endian C-order bytes: the checksum the file stores."""
     h = hashlib.sha256()
-    le = dataset.dtype.newbyteorder("<")
-    for i in range(dataset.shape[0]):
-        h.update(np.ascontiguousarray(dataset[i], dtype=le).tobytes())
+    le = data.dtype.newbyteorder("<")
+    if isinstance(data, np.ndarray):
+        h.update(memoryview(np.ascontiguousarray(data, dtype=le)).cast("B"))
+    else:
+        for i in range(data.shape[0]):
+            h.update(np.ascontiguousarray(data[i], dtype=le).tobytes())
     return h.hexdigest()
 
 
@@ -188,3 +193,66 @@ def describe_file(path, verify=True):
                 raise
             raise TableError(f"{str(path)!r} is damaged ({exc}); rebuild it with `wrenchtab build --force`") from None
     return info
+
+
+INTERPOLATION_ORDERS = {"linear": 1, "cubic": 3}
+
+
+@dataclass(frozen=True, eq=False)
+class TableData:
+    """Everything the runtime needs from a table file (``read_table``)."""
+
+    path: str
+    info: dict              # describe_file's metadata
+    mover: object           # Mover
+    stator: object          # the ideal Stator, with the table's array size
+    axes: dict              # axis name -> node values (SI), in table order
+    K: np.ndarray           # node values (grid..., 6, n_coils), float64
+    valid: np.ndarray       # (grid...) bool
+    coil_centers: np.ndarray  # (n_coils, 3) m, relative to the active array centre
+    controlled_rows: tuple
+    yaw_period: object      # rad, or None
+    interpolation: tuple    # per axis "linear" or "cubic"
+
+
+def read_table(path, verify=True):
+    """Read, check and return a table file as a TableData.
+
+    The format checks are those of ``describe_file``; with ``verify`` the checksums of K and
+    valid are checked on the arrays as read (K is read once).
+    """
+    from .presets import mover_from_dict, stator_from_dict
+    info = describe_file(path, verify=False)
+    desc = info["description"]
+    mover = mover_from_dict(desc["mover"], "table mover")
+    sd = dict(desc["stator"])
+    sd.pop("coil_centers_m", None)
+    stator = stator_from_dict(sd, "table stator")
+    with h5py.File(path, "r") as f:
+        names = json.loads(f.attrs["axes"])
+        axes = {a: f["axes"][a][...] for a in names}
+        K = f["K"][...]
+        valid_raw = f["valid"][...]
+        coils = f["coil_centers"][...]
+        rows = tuple(json.loads(f.attrs["controlled_rows"]))
+        yaw_period = json.loads(f.attrs["yaw_period_rad"])
+        interp = json.loads(f.attrs.get("interpolation", "null")) or ["linear"] * len(names)
+        if verify:
+            for name, arr in (("K", K), ("valid", valid_raw)):
+                if sha256_of(arr) != str(f[name].attrs["sha256"]):
+                    raise TableError(f"{str(path)!r} fails its checksum: the data are corrupt; rebuild it "
+                                     "with `wrenchtab build --force`")
+            info["checksum"] = "ok"
+    bad = [o for o in interp if o not in INTERPOLATION_ORDERS]
+    if len(interp) != len(names) or bad:
+        raise TableError(f"{str(path)!r}: interpolation = {interp}; expected one of "
+                         f"{sorted(INTERPOLATION_ORDERS)} per axis {names}")
+    n = stator.array_size
+    if coils.shape != (n * n, 3) or K.shape[-2:] != (6, n * n):
+        raise TableError(f"{str(path)!r}: K has shape {K.shape} and coil_centers {coils.shape}; expected "
+                         f"(..., 6, {n * n}) and ({n * n}, 3) for a {n} x {n} active array")
+    for a, v in axes.items():
+        if len(v) > 1 and not np.allclose(np.diff(v), v[1] - v[0], rtol=1e-9, atol=1e-15):
+            raise TableError(f"{str(path)!r}: axis {a!r} is not evenly spaced; rebuild the table")
+    return TableData(str(path), info, mover, stator, axes, np.asarray(K, dtype=np.float64), valid_raw.astype(bool),
+                     coils, rows, yaw_period, tuple(interp))

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from .errors import PoseError
+from .errors import InputError, PoseError
 
 TWO_PI = 2.0 * math.pi
 
@@ -25,9 +25,9 @@ def _period(period):
     try:
         p = float(period)
     except (TypeError, ValueError):
-        raise PoseError(f"period = {period!r}; expected a finite angle > 0 (2 pi rad)") from None
+        raise InputError(f"period = {period!r}; expected a finite angle > 0 (2 pi rad)") from None
     if not (math.isfinite(p) and p > 0.0):
-        raise PoseError(f"period = {period!r}; expected a finite angle > 0 (2 pi rad)")
+        raise InputError(f"period = {period!r}; expected a finite angle > 0 (2 pi rad)")
     return p
 
 

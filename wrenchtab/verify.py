@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .errors import PoseError, TableError
+from .errors import InputError, TableError
 from .mover import ROW_NAMES
 from .wrench import FieldModel, WrenchModel
 
@@ -44,16 +44,16 @@ def parse_region(text, table):
             name, rng = part.split("=")
             lo, hi = (float(v) for v in rng.split(":"))
         except ValueError:
-            raise PoseError(f"region {part!r}; expected AXIS=LO:HI with AXIS in {list(REGION_AXES)} "
+            raise InputError(f"region {part!r}; expected AXIS=LO:HI with AXIS in {list(REGION_AXES)} "
                             "(SI units: m, rad), e.g. x=-0.1:0.1,z=0.02:0.025") from None
         name = name.strip()
         if name not in REGION_AXES:
-            raise PoseError(f"region axis {name!r}; expected one of {list(REGION_AXES)}")
+            raise InputError(f"region axis {name!r}; expected one of {list(REGION_AXES)}")
         a, b = box[name]
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise PoseError(f"region {name} = {lo}:{hi}; expected LO < HI")
+            raise InputError(f"region {name} = {lo}:{hi}; expected LO < HI")
         if lo < a - 1e-12 or hi > b + 1e-12:
-            raise PoseError(f"region {name} = {lo}:{hi} is outside the table's workspace "
+            raise InputError(f"region {name} = {lo}:{hi} is outside the table's workspace "
                             f"[{a:.6g}, {b:.6g}]")
         box[name] = (lo, hi)
     return box

@@ -11,12 +11,15 @@ from ..errors import WrenchtabError
 
 
 def _floats(text, n, what):
+    """Comma-separated numbers; ``n`` is the count expected (an int, or a tuple of allowed counts)."""
+    counts = (n,) if isinstance(n, int) else tuple(n)
+    want = " or ".join(str(c) for c in counts)
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
-        raise click.BadParameter(f"{what} = {text!r}; expected {n} comma-separated numbers") from None
-    if len(vals) != n:
-        raise click.BadParameter(f"{what} = {text!r} has {len(vals)} values; expected {n}")
+        raise click.BadParameter(f"{what} = {text!r}; expected {want} comma-separated numbers") from None
+    if len(vals) not in counts:
+        raise click.BadParameter(f"{what} = {text!r} has {len(vals)} values; expected {want}")
     return vals
 
 
@@ -227,7 +230,7 @@ def decouple(path, pose, wrench_, clamp, coil_positions, as_json):
     out = {"pose": p, "coils": d.coils.tolist(), "rows": list(d.rows), "K": d.K.tolist(),
            "K_pinv": d.K_pinv.tolist()}
     if wrench_ is not None:
-        w = [float(v) for v in wrench_.split(",")] if wrench_ else []
+        w = _floats(wrench_, sorted({len(d.rows), 6}), "--wrench")
         out["wrench"] = w
         out["currents_A"] = d.currents(w).tolist()
     if as_json:

@@ -6,11 +6,11 @@ LDLIBS = -lm
 run: example
 	./example wrenchtab_table.bin
 
-example: example.c wrenchtab.c wrenchtab.h
+example: example.c wrenchtab.c wrenchtab.h wt_status.h wt_layout.h
 	$(CC) $(CFLAGS) -o $@ example.c wrenchtab.c $(LDLIBS)
 
 # the table compiled in (needs `wrenchtab export --embed`)
-embedded: example.c wrenchtab.c wrenchtab.h wrenchtab_table_data.h
+embedded: example.c wrenchtab.c wrenchtab.h wt_status.h wt_layout.h wrenchtab_table_data.h
 	$(CC) $(CFLAGS) -DWT_EMBED -o example_embedded example.c wrenchtab.c $(LDLIBS)
 	./example_embedded
 

@@ -14,8 +14,8 @@
 int main(int argc, char **argv)
 {
     wt_table *t = NULL;
-    int coils[16], status, i, j, n;
-    double K[6 * 16], K_pinv[16 * 6], z0, dz, current;
+    int coils[WT_MAX_COILS], status, i, j, n;
+    double K[6 * WT_MAX_COILS], K_pinv[WT_MAX_COILS * 6], z0, dz, current;
     static const char *rows[6] = {"Fx N/A", "Fy N/A", "Fz N/A", "Tx Nm/A", "Ty Nm/A", "Tz Nm/A"};
     double pose[6] = {0.010, 0.005, 0.0, 0.02, -0.01, 0.3}; /* m, m, m, rad, rad, rad */
     int zcount;

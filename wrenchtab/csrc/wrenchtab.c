@@ -1,6 +1,9 @@
 /* wrenchtab.c - see wrenchtab.h. The four steps mirror the Python runtime
- * (wrenchtab/kernels/lookup.py) operation for operation; the offsets I_* and F_* are the same. */
+ * (wrenchtab/kernels/lookup.py and the kernels it calls) operation for operation; the offsets
+ * of the binary's parameters come from wt_layout.h, generated from wrenchtab/kernels/layout.py
+ * by the exporter. */
 #include "wrenchtab.h"
+#include "wt_layout.h"
 
 #include <math.h>
 #include <stdint.h>
@@ -8,34 +11,13 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* integer parameters (int32, file section 1) */
-#define I_NDIM 0
-#define I_NCOIL 1
-#define I_ARRAY 2
-#define I_NCOLUMNS 3
-#define I_NXG 4
-#define I_NYG 5
-#define I_NROWS 6
-#define I_NMAG 7
-#define I_SIZE 8
-#define I_STRIDE 14
-#define I_ROWS 20
-#define I_PERM 27
-/* float parameters (float64, file section 2) */
-#define F_ORIGIN 0
-#define F_STEP 6
-#define F_YAW_PERIOD 12
-#define F_TOL 13
-#define F_GRIDS 16
-#define MAG_STRIDE 16
-
 #define HEADER_BYTES 48u
 
 struct wt_table {
     const int32_t *ip;
     const double *fp;
-    const double *k64;   /* K values when stored as float64, else NULL */
-    const float *k32;    /* K values when stored as float32, else NULL */
+    const double *k64;   /* K coefficients when stored as float64, else NULL */
+    const float *k32;    /* K coefficients when stored as float32, else NULL */
     int nc;
 };
 
@@ -107,7 +89,7 @@ static int parse_header(const unsigned char *h, layout *L)
     L->file_bytes = rd64(h + 32);
     L->header_bytes = rd32(h + 40);
     if ((L->value_bytes != 8u && L->value_bytes != 4u) || L->header_bytes != HEADER_BYTES ||
-        L->n_int < I_PERM || L->n_int > 100000u || L->n_flt < F_GRIDS || L->n_flt > 100000u)
+        L->n_int < I_HEADER || L->n_int > 100000u || L->n_flt < F_HEADER || L->n_flt > 1000000u)
         return WT_ERR_FORMAT;
     L->int_off = HEADER_BYTES;
     L->flt_off = (L->int_off + 4u * (size_t)L->n_int + 7u) & ~(size_t)7u;
@@ -123,35 +105,52 @@ static int parse_header(const unsigned char *h, layout *L)
 /* the parameters must describe a table the decoupler can index without going out of bounds */
 static int check_params(const int32_t *ip, const double *fp, const layout *L)
 {
-    int32_t nd = ip[I_NDIM], nc = ip[I_NCOIL], n = ip[I_ARRAY], d, j;
-    uint64_t poses = 1, stride = 1;
+    int32_t nd = ip[I_NDIM], nc = ip[I_NCOIL], n = ip[I_ARRAY], d, j, ncorner = 1, nangle = 1, taps;
+    uint64_t stride = 1;
     if (nd != 5 && nd != 6)
         return WT_ERR_FORMAT;
     if (n < 1 || nc != n * n || ip[I_NXG] < 1 || ip[I_NYG] < 1 || ip[I_NCOLUMNS] < n ||
-        ip[I_NROWS] < 1 || ip[I_NROWS] > 6 || ip[I_NMAG] < 0)
+        ip[I_NROWS] < 1 || ip[I_NROWS] > 6 || ip[I_NMAG] < 0 || ip[I_NMAG] > 100000)
         return WT_ERR_FORMAT;
     if (nc > WT_MAX_COILS)
         return WT_ERR_UNSUPPORTED;
-    if (L->n_int != (uint32_t)(I_PERM + 5 * nc) ||
-        L->n_flt != (uint32_t)(F_GRIDS + ip[I_NXG] + ip[I_NYG] + MAG_STRIDE * ip[I_NMAG]))
+    if (L->n_int != (uint32_t)(I_HEADER + 5 * nc) || ip[I_PERM] != I_HEADER || ip[I_COILOFF] != I_HEADER + 4 * nc ||
+        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
+        L->n_flt != (uint32_t)(ip[I_MAGS] + MAG_STRIDE * ip[I_NMAG]))
         return WT_ERR_FORMAT;
     for (d = nd - 1; d >= 0; d--) {
-        if (ip[I_SIZE + d] < 1 || (uint64_t)ip[I_STRIDE + d] != stride)
+        int32_t size = ip[I_SIZE + d], ncoef = ip[I_NCOEF + d], order = ip[I_ORDER + d], per = ip[I_PERIODIC + d];
+        if (size < 1 || (uint64_t)ip[I_STRIDE + d] != stride || (per != 0 && per != 1))
             return WT_ERR_FORMAT;
-        if (ip[I_SIZE + d] > 1 && !(fp[F_STEP + d] > 0.0))
+        if (size > 1 && !(fp[F_STEP + d] > 0.0))
             return WT_ERR_FORMAT;
-        stride *= (uint64_t)ip[I_SIZE + d];
+        if (order == ORDER_LINEAR)
+            taps = size > 1 ? 2 : 1;
+        else if (order == ORDER_CUBIC && size >= 3)
+            taps = 4;
+        else
+            return WT_ERR_FORMAT;
+        if (ncoef != (order == ORDER_LINEAR ? size : (per ? size - 1 : size + 2)))
+            return WT_ERR_FORMAT;
+        stride *= (uint64_t)ncoef;
+        if (stride > ((uint64_t)1 << 40))
+            return WT_ERR_FORMAT;
+        ncorner *= taps;
+        if (d >= 3)
+            nangle *= taps;
     }
-    poses = stride;
-    if (poses * 6u * (uint64_t)nc != L->n_values)
+    (void)nangle;
+    if (ncorner > WT_MAX_CORNERS)
+        return WT_ERR_UNSUPPORTED;
+    if (stride * 6u * (uint64_t)nc != L->n_values)
         return WT_ERR_FORMAT;
     for (j = 0; j < ip[I_NROWS]; j++)
         if (ip[I_ROWS + j] < 0 || ip[I_ROWS + j] > 5)
             return WT_ERR_FORMAT;
     for (j = 0; j < 4 * nc; j++)
-        if (ip[I_PERM + j] < 0 || ip[I_PERM + j] >= nc)
+        if (ip[I_HEADER + j] < 0 || ip[I_HEADER + j] >= nc)
             return WT_ERR_FORMAT;
-    for (j = 0; j < F_GRIDS + ip[I_NXG] + ip[I_NYG] + MAG_STRIDE * ip[I_NMAG]; j++)
+    for (j = 0; j < (int32_t)L->n_flt; j++)
         if (!isfinite(fp[j]))
             return WT_ERR_FORMAT;
     if (!(fp[F_TOL] >= 0.0) || (nd == 6 && !(fp[F_YAW_PERIOD] > 0.0)))
@@ -288,7 +287,7 @@ const char *wt_strerror(int status)
     case WT_ERR_ROLL_RANGE: return "the first-quadrant roll is outside the table range";
     case WT_ERR_PITCH_RANGE: return "the first-quadrant pitch is outside the table range";
     case WT_ERR_IMPOSSIBLE: return "at this pose a magnet would cut through the coil top";
-    case WT_ERR_SINGULAR: return "K K^T is singular on the controlled rows";
+    case WT_ERR_SINGULAR: return "K K^T is numerically singular on the controlled rows";
     case WT_ERR_ARGUMENT: return "invalid argument (NULL pointer or unknown flag)";
     case WT_ERR_IO: return "the table file cannot be opened or read";
     case WT_ERR_MAGIC: return "not a wrenchtab table (wrong magic); export one with `wrenchtab export`";
@@ -296,13 +295,14 @@ const char *wt_strerror(int status)
     case WT_ERR_TRUNCATED: return "the table file is truncated; export it again";
     case WT_ERR_CHECKSUM: return "the table fails its CRC-32 checksum: corrupt data; export it again";
     case WT_ERR_FORMAT: return "the table header or parameters are inconsistent; export it again";
-    case WT_ERR_UNSUPPORTED: return "unsupported table or host (big-endian host, or too many coils)";
+    case WT_ERR_UNSUPPORTED: return "unsupported table or host (big-endian host, too many coils or corners)";
     case WT_ERR_NOMEM: return "out of memory while loading the table";
     default: return "unknown wrenchtab status";
     }
 }
 
 int wt_n_coils(const wt_table *t) { return t ? t->nc : 0; }
+int wt_array_size(const wt_table *t) { return t ? t->ip[I_ARRAY] : 0; }
 int wt_n_controlled(const wt_table *t) { return t ? t->ip[I_NROWS] : 0; }
 int wt_n_axes(const wt_table *t) { return t ? t->ip[I_NDIM] : 0; }
 double wt_yaw_period(const wt_table *t) { return t && t->ip[I_NDIM] == 6 ? t->fp[F_YAW_PERIOD] : 0.0; }
@@ -324,6 +324,29 @@ int wt_axis(const wt_table *t, int a, double *start, double *step, int *count)
     return WT_OK;
 }
 
+int wt_axis_order(const wt_table *t, int a)
+{
+    if (t == NULL || a < 0 || a >= t->ip[I_NDIM])
+        return -1;
+    return t->ip[I_ORDER + a];
+}
+
+/* ---- the orientation convention, R = Rx(roll) Ry(pitch) Rz(yaw), row-major --------------------- */
+
+static void rotation_entries(double roll, double pitch, double yaw, double r[9])
+{
+    double cr = cos(roll), sr = sin(roll), cp = cos(pitch), sp = sin(pitch), cy = cos(yaw), sy = sin(yaw);
+    r[0] = cp * cy;
+    r[1] = -cp * sy;
+    r[2] = sp;
+    r[3] = sr * sp * cy + cr * sy;
+    r[4] = -sr * sp * sy + cr * cy;
+    r[5] = -sr * cp;
+    r[6] = -cr * sp * cy + sr * sy;
+    r[7] = cr * sp * sy + sr * cy;
+    r[8] = cr * cp;
+}
+
 /* ---- Steps 1-2: active array and the exact first-quadrant pose ------------------------------ */
 
 static int nearest(const double *grid, int n, double v)
@@ -342,23 +365,21 @@ static int nearest(const double *grid, int n, double v)
 
 static double mover_clearance(const double *pose, const double *fp, const int32_t *ip)
 {
-    double cr = cos(pose[3]), sr = sin(pose[3]), cp = cos(pose[4]), sp = sin(pose[4]);
-    double cy = cos(pose[5]), sy = sin(pose[5]);
-    double r20 = -cr * sp * cy + sr * sy, r21 = cr * sp * sy + sr * cy, r22 = cr * cp;
-    double low = INFINITY, cz, a0, a1, a2, depth, h;
+    double r[9], low = INFINITY, cz, a0, a1, a2, depth, h;
     const double *o;
     int m;
+    rotation_entries(pose[3], pose[4], pose[5], r);
     for (m = 0; m < ip[I_NMAG]; m++) {
-        o = fp + F_GRIDS + ip[I_NXG] + ip[I_NYG] + m * MAG_STRIDE;
-        cz = r20 * o[0] + r21 * o[1] + r22 * o[2];
-        a0 = r20 * o[3] + r21 * o[6] + r22 * o[9];
-        a1 = r20 * o[4] + r21 * o[7] + r22 * o[10];
-        a2 = r20 * o[5] + r21 * o[8] + r22 * o[11];
-        if (o[15] > 0.5) {
+        o = fp + ip[I_MAGS] + m * MAG_STRIDE;
+        cz = r[6] * o[MAG_CENTER] + r[7] * o[MAG_CENTER + 1] + r[8] * o[MAG_CENTER + 2];
+        a0 = r[6] * o[MAG_AXES] + r[7] * o[MAG_AXES + 3] + r[8] * o[MAG_AXES + 6];
+        a1 = r[6] * o[MAG_AXES + 1] + r[7] * o[MAG_AXES + 4] + r[8] * o[MAG_AXES + 7];
+        a2 = r[6] * o[MAG_AXES + 2] + r[7] * o[MAG_AXES + 5] + r[8] * o[MAG_AXES + 8];
+        if (o[MAG_IS_DISC] > 0.5) {
             h = 1.0 - a2 * a2;
-            depth = o[14] * fabs(a2) + o[12] * sqrt(h > 0.0 ? h : 0.0);
+            depth = o[MAG_HALF + 2] * fabs(a2) + o[MAG_HALF] * sqrt(h > 0.0 ? h : 0.0);
         } else {
-            depth = o[12] * fabs(a0) + o[13] * fabs(a1) + o[14] * fabs(a2);
+            depth = o[MAG_HALF] * fabs(a0) + o[MAG_HALF + 1] * fabs(a1) + o[MAG_HALF + 2] * fabs(a2);
         }
         h = pose[2] + cz - depth;
         if (h < low)
@@ -387,69 +408,61 @@ static int boundary_alternative(double dx, double dy, int k, double eps)
     return -1;
 }
 
-/* q = Q1 pose; info = (first column, first row, k, alternative k); k_want >= 0 forces k */
-static int q1_pose(const double *pose, const double *fp, const int32_t *ip, double *q, int *info,
-                   int k_want, int clamp)
+static int quadrant(double dx, double dy)
 {
-    int n_xg = ip[I_NXG], n_yg = ip[I_NYG], ix, iy, k, alt;
-    double dx, dy, qx, qy, reach, cr, sr, cp, sp, cy, sy;
-    double r00, r01, r02, r10, r11, r12, r22, s00, s01, s02, s12, yaw, period, s;
-    for (k = 0; k < 6; k++)
-        if (!isfinite(pose[k]))
-            return WT_ERR_NONFINITE;
-    ix = nearest(fp + F_GRIDS, n_xg, pose[0]);
-    iy = nearest(fp + F_GRIDS + n_xg, n_yg, pose[1]);
-    dx = pose[0] - fp[F_GRIDS + ix];
-    dy = pose[1] - fp[F_GRIDS + n_xg + iy];
-    if (!clamp) { /* x and y axes are identical (the rotations swap them) */
-        reach = fp[F_ORIGIN] + (ip[I_SIZE] - 1) * fp[F_STEP] * (1.0 + fp[F_TOL]);
-        if (fabs(dx) > reach)
-            return WT_ERR_X_RANGE;
-        if (fabs(dy) > reach)
-            return WT_ERR_Y_RANGE;
-    }
     if (dx >= 0.0 && dy >= 0.0)
-        k = 0;
-    else if (dx < 0.0 && dy >= 0.0)
-        k = 1;
-    else if (dx < 0.0)
-        k = 2;
-    else
-        k = 3;
-    alt = boundary_alternative(dx, dy, k, fp[F_TOL] * (fp[F_STEP] > fp[F_STEP + 1] ? fp[F_STEP] : fp[F_STEP + 1]));
-    if (k_want >= 0) {
-        alt = k_want == alt ? k : alt;
-        k = k_want;
-    }
+        return 0;
+    if (dx < 0.0 && dy >= 0.0)
+        return 1;
+    return dx < 0.0 ? 2 : 3;
+}
+
+/* S (dx, dy) for S = Rz(-k 90 deg) */
+static void rotate_xy(double dx, double dy, int k, double *x, double *y)
+{
     switch (k) {
-    case 0: qx = dx; qy = dy; break;
-    case 1: qx = dy; qy = -dx; break;
-    case 2: qx = -dx; qy = -dy; break;
-    default: qx = -dy; qy = dx; break;
+    case 0: *x = dx; *y = dy; break;
+    case 1: *x = dy; *y = -dx; break;
+    case 2: *x = -dx; *y = -dy; break;
+    default: *x = -dy; *y = dx; break;
     }
-    /* orientation: R_Q1 = S R, S = Rz(-k 90 deg); re-extract x-y-z Euler angles */
-    cr = cos(pose[3]); sr = sin(pose[3]);
-    cp = cos(pose[4]); sp = sin(pose[4]);
-    cy = cos(pose[5]); sy = sin(pose[5]);
-    r00 = cp * cy;
-    r01 = -cp * sy;
-    r02 = sp;
-    r10 = sr * sp * cy + cr * sy;
-    r11 = -sr * sp * sy + cr * cy;
-    r12 = -sr * cp;
-    r22 = cr * cp;
+}
+
+/* (c, s) of S^T = [[c, s], [-s, c]] for S = Rz(-k 90 deg) */
+static void back_rotation(int k, double *c, double *s)
+{
     switch (k) {
-    case 0: s00 = r00; s01 = r01; s02 = r02; s12 = r12; break;
-    case 1: s00 = r10; s01 = r11; s02 = r12; s12 = -r02; break;
-    case 2: s00 = -r00; s01 = -r01; s02 = -r02; s12 = -r12; break;
-    default: s00 = -r10; s01 = -r11; s02 = -r12; s12 = r02; break;
+    case 0: *c = 1.0; *s = 0.0; break;
+    case 1: *c = 0.0; *s = -1.0; break;
+    case 2: *c = -1.0; *s = 0.0; break;
+    default: *c = 0.0; *s = 1.0; break;
     }
-    q[0] = qx;
-    q[1] = qy;
-    q[2] = pose[2];
-    q[3] = atan2(-s12, r22);
+}
+
+static double boundary_eps(const double *fp)
+{
+    return fp[F_TOL] * (fp[F_STEP] > fp[F_STEP + 1] ? fp[F_STEP] : fp[F_STEP + 1]);
+}
+
+static double xy_reach(const double *fp, const int32_t *ip)
+{
+    return fp[F_ORIGIN] + (ip[I_SIZE] - 1) * fp[F_STEP] * (1.0 + fp[F_TOL]);
+}
+
+/* roll, pitch, yaw of S R, S = Rz(-k 90 deg): x-y-z Euler angles re-extracted, yaw modulo the period */
+static void q1_angles(const double *pose, const double *fp, int k, double *out)
+{
+    double r[9], s00, s01, s02, s12, yaw, period, s;
+    rotation_entries(pose[3], pose[4], pose[5], r);
+    switch (k) {
+    case 0: s00 = r[0]; s01 = r[1]; s02 = r[2]; s12 = r[5]; break;
+    case 1: s00 = r[3]; s01 = r[4]; s02 = r[5]; s12 = -r[2]; break;
+    case 2: s00 = -r[0]; s01 = -r[1]; s02 = -r[2]; s12 = -r[5]; break;
+    default: s00 = -r[3]; s01 = -r[4]; s02 = -r[5]; s12 = r[2]; break;
+    }
+    out[0] = atan2(-s12, r[8]);
     s = s02 < -1.0 ? -1.0 : (s02 > 1.0 ? 1.0 : s02);
-    q[4] = asin(s);
+    out[1] = asin(s);
     yaw = atan2(-s01, s00);
     period = fp[F_YAW_PERIOD];
     if (period > 0.0) {
@@ -461,7 +474,31 @@ static int q1_pose(const double *pose, const double *fp, const int32_t *ip, doub
     } else {
         yaw = 0.0;
     }
-    q[5] = yaw;
+    out[2] = yaw;
+}
+
+/* q = Q1 pose relative to the array (ix, iy); info = (ix, iy, k, alternative k) */
+static int q1_pose_at(const double *pose, const double *fp, const int32_t *ip, int ix, int iy, int k_want,
+                      int clamp, double *q, int *info)
+{
+    double dx = pose[0] - fp[ip[I_GRIDS] + ix], dy = pose[1] - fp[ip[I_GRIDS] + ip[I_NXG] + iy], reach;
+    int k, alt;
+    if (!clamp) {
+        reach = xy_reach(fp, ip);
+        if (fabs(dx) > reach)
+            return WT_ERR_X_RANGE;
+        if (fabs(dy) > reach)
+            return WT_ERR_Y_RANGE;
+    }
+    k = quadrant(dx, dy);
+    alt = boundary_alternative(dx, dy, k, boundary_eps(fp));
+    if (k_want >= 0) {
+        alt = k_want == alt ? k : alt;
+        k = k_want;
+    }
+    rotate_xy(dx, dy, k, &q[0], &q[1]);
+    q[2] = pose[2];
+    q1_angles(pose, fp, k, q + 3);
     info[0] = ix;
     info[1] = iy;
     info[2] = k;
@@ -469,14 +506,22 @@ static int q1_pose(const double *pose, const double *fp, const int32_t *ip, doub
     return WT_OK;
 }
 
-/* lower index and weight of value v on axis d; -1 when out of range */
-static int axis_index(const double *fp, const int32_t *ip, int d, double v, int clamp, double *w)
+/* ---- Step 3: tensor-product interpolation, linear or cubic B-spline per axis -------------------- */
+
+/* taps of axis d at v: weights tw[], coefficient offsets (index * stride) to[]; count or -1 */
+static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int clamp, double *tw, long long *to)
 {
-    int n = ip[I_SIZE + d], i;
-    double v0 = fp[F_ORIGIN + d], t, tol, top, r;
-    *w = 0.0;
-    if (n == 1)
-        return (fabs(v - v0) <= 1e-12 || clamp) ? 0 : -1;
+    int n = ip[I_SIZE + d], i, j, m;
+    double v0 = fp[F_ORIGIN + d], t, tol, top, r, u, um, u2, u3;
+    long long stride = ip[I_STRIDE + d];
+    if (n == 1) {
+        if (fabs(v - v0) <= 1e-12 || clamp) {
+            tw[0] = 1.0;
+            to[0] = 0;
+            return 1;
+        }
+        return -1;
+    }
     t = (v - v0) / fp[F_STEP + d];
     tol = fp[F_TOL];
     if (t < 0.0) {
@@ -496,34 +541,73 @@ static int axis_index(const double *fp, const int32_t *ip, int d, double v, int 
     i = (int)floor(t);
     if (i > n - 2)
         i = n - 2;
-    *w = t - i;
-    return i;
+    u = t - i;
+    if (ip[I_ORDER + d] == ORDER_LINEAR) {
+        tw[0] = 1.0 - u;
+        tw[1] = u;
+        to[0] = (long long)i * stride;
+        to[1] = (long long)(i + 1) * stride;
+        return 2;
+    }
+    um = 1.0 - u;
+    u2 = u * u;
+    u3 = u2 * u;
+    tw[0] = um * um * um / 6.0;
+    tw[1] = (3.0 * u3 - 6.0 * u2 + 4.0) / 6.0;
+    tw[2] = (-3.0 * u3 + 3.0 * u2 + 3.0 * u + 1.0) / 6.0;
+    tw[3] = u3 / 6.0;
+    if (ip[I_PERIODIC + d]) {
+        m = ip[I_NCOEF + d];
+        for (j = 0; j < 4; j++)
+            to[j] = (long long)((i - 1 + j + m) % m) * stride;
+    } else {
+        for (j = 0; j < 4; j++)
+            to[j] = (long long)(i + j) * stride;
+    }
+    return 4;
 }
 
-/* ---- Step 3: multilinear interpolation -------------------------------------------------------- */
-
-static void interpolate(const wt_table *t, const int *idx, const double *wts, double *acc)
+/* taps of every axis at the Q1 pose q (axis d at [MAX_TAPS d]); a status naming the first axis out of range */
+static int table_taps(const double *fp, const int32_t *ip, const double *q, int clamp, double *tw, long long *to,
+                      int *nt)
 {
-    const int32_t *ip = t->ip;
-    int nd = ip[I_NDIM], m96 = 6 * t->nc, n = 1, m = 0, d, c, j;
-    double cw[64], tt, w;
-    long long co[64], stride, base, o;
+    int d, k;
+    for (d = 0; d < ip[I_NDIM]; d++) {
+        k = axis_taps(fp, ip, d, q[d], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+        if (k < 0)
+            return WT_ERR_X_RANGE + d;
+        nt[d] = k;
+    }
+    return WT_OK;
+}
+
+/* the corners of the cell: the tensor product of the axes' taps, the first axis running fastest */
+static int corners(const double *tw, const long long *to, const int *nt, int nd, double *cw, long long *co)
+{
+    int m = 1, d, c, j;
+    double w;
+    long long o;
     cw[0] = 1.0;
     co[0] = 0;
     for (d = 0; d < nd; d++) {
-        tt = wts[d];
-        stride = ip[I_STRIDE + d];
-        base = (long long)idx[d] * stride;
-        for (c = 0; c < n; c++) {
+        for (c = 0; c < m; c++) {
             w = cw[c];
-            o = co[c] + base;
-            cw[c] = w * (1.0 - tt);
-            co[c] = o;
-            cw[n + c] = w * tt;
-            co[n + c] = o + stride;
+            o = co[c];
+            for (j = 0; j < nt[d]; j++) {
+                cw[j * m + c] = w * tw[MAX_TAPS * d + j];
+                co[j * m + c] = o + to[MAX_TAPS * d + j];
+            }
         }
-        n *= 2;
+        m *= nt[d];
     }
+    return m;
+}
+
+/* acc = sum of the weighted corners' 6 n coefficients, in the Python runtime's order: zero
+ * weights dropped, then eight corners per pass */
+static void accumulate(const wt_table *t, int n, double *cw, long long *co, double *acc)
+{
+    int m96 = 6 * t->nc, m = 0, c, j;
     for (c = 0; c < n; c++) {
         if (cw[c] != 0.0) {
             cw[m] = cw[c];
@@ -533,7 +617,7 @@ static void interpolate(const wt_table *t, const int *idx, const double *wts, do
     }
     for (j = 0; j < m96; j++)
         acc[j] = 0.0;
-    c = 0; /* eight corners per pass, summed in the same order as the Python runtime */
+    c = 0;
     if (t->k64 != NULL) {
         const double *k = t->k64;
         for (; c + 8 <= m; c += 8) {
@@ -601,7 +685,7 @@ static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
         s = G[a * 6 + a];
         for (u = 0; u < a; u++)
             s -= G[a * 6 + u] * G[a * 6 + u];
-        if (!(s > 1e-300))
+        if (!(s > PIVOT_RTOL))
             return WT_ERR_SINGULAR;
         G[a * 6 + a] = sqrt(s);
         d_inv[a] = 1.0 / G[a * 6 + a];
@@ -640,32 +724,30 @@ static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
 
 /* ---- the whole control cycle -------------------------------------------------------------------- */
 
-int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags,
-                   int coils[16], double K[6 * 16], double K_pinv[16 * 6])
+int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int *coils, double *K,
+                   double *K_pinv)
 {
     const int32_t *ip;
     const double *fp;
-    double q[6], wts[6], acc[6 * WT_MAX_COILS], ca, sa, a, b;
-    int idx[6], info[4], status, first = WT_OK, attempt, d, nd, nc, k, m, j, pbase, obase, first_coil;
+    double q[6], tw[6 * MAX_TAPS], acc[6 * WT_MAX_COILS], cw[WT_MAX_CORNERS], ca, sa, a, b;
+    long long to[6 * MAX_TAPS], co[WT_MAX_CORNERS];
+    int nt[6], info[4], status, first = WT_OK, attempt, nc, k, m, j, pbase, first_coil, n, ix, iy;
     int clamp = (flags & WT_CLAMP) != 0u;
     if (t == NULL || pose == NULL || coils == NULL || K == NULL || K_pinv == NULL || (flags & ~WT_CLAMP) != 0u)
         return WT_ERR_ARGUMENT;
     ip = t->ip;
     fp = t->fp;
-    status = q1_pose(pose, fp, ip, q, info, -1, clamp);
+    for (k = 0; k < 6; k++)
+        if (!isfinite(pose[k]))
+            return WT_ERR_NONFINITE;
+    ix = nearest(fp + ip[I_GRIDS], ip[I_NXG], pose[0]);
+    iy = nearest(fp + ip[I_GRIDS] + ip[I_NXG], ip[I_NYG], pose[1]);
+    status = q1_pose_at(pose, fp, ip, ix, iy, -1, clamp, q, info);
     if (status != WT_OK)
         return status;
-    nd = ip[I_NDIM];
     nc = t->nc;
     for (attempt = 0; attempt < 2; attempt++) {
-        status = WT_OK;
-        for (d = 0; d < nd; d++) {
-            idx[d] = axis_index(fp, ip, d, q[d], clamp, &wts[d]);
-            if (idx[d] < 0) {
-                status = WT_ERR_X_RANGE + d;
-                break;
-            }
-        }
+        status = table_taps(fp, ip, q, clamp, tw, to, nt);
         if (status == WT_OK)
             break;
         if (attempt == 1)
@@ -674,25 +756,20 @@ int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags,
             return status;
         /* on a quadrant boundary: the other rotation may land inside the table's angle box */
         first = status;
-        q1_pose(pose, fp, ip, q, info, info[3], clamp);
+        q1_pose_at(pose, fp, ip, info[0], info[1], info[3], clamp, q, info);
     }
     if (mover_clearance(pose, fp, ip) < 0.0)
         return WT_ERR_IMPOSSIBLE;
-    interpolate(t, idx, wts, acc);
+    n = corners(tw, to, nt, ip[I_NDIM], cw, co);
+    accumulate(t, n, cw, co, acc);
     /* rows back by S^T, columns remapped (paper eqs. 25-26) */
     k = info[2];
-    switch (k) {
-    case 0: ca = 1.0; sa = 0.0; break;
-    case 1: ca = 0.0; sa = -1.0; break;
-    case 2: ca = -1.0; sa = 0.0; break;
-    default: ca = 0.0; sa = 1.0; break;
-    }
-    pbase = I_PERM + k * nc;
-    obase = I_PERM + 4 * nc;
+    back_rotation(k, &ca, &sa);
+    pbase = ip[I_PERM] + k * nc;
     first_coil = info[1] * ip[I_NCOLUMNS] + info[0];
     for (m = 0; m < nc; m++) {
         j = ip[pbase + m];
-        coils[m] = first_coil + ip[obase + m];
+        coils[m] = first_coil + ip[ip[I_COILOFF] + m];
         a = acc[j];
         b = acc[nc + j];
         K[m] = ca * a + sa * b;
@@ -707,8 +784,7 @@ int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags,
     return pinv_rows(K, nc, ip, K_pinv);
 }
 
-int wt_decouple(const wt_table *t, const double pose[6],
-                int coils[16], double K[6 * 16], double K_pinv[16 * 6])
+int wt_decouple(const wt_table *t, const double pose[6], int *coils, double *K, double *K_pinv)
 {
     return wt_decouple_ex(t, pose, 0u, coils, K, K_pinv);
 }

@@ -13,24 +13,18 @@
 
 #include <stddef.h>
 
+#include "wt_status.h" /* WT_OK and the statuses shared with the Python runtime (generated) */
+
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-#define WT_FORMAT_VERSION 1
-#define WT_MAX_COILS 16         /* active coils per decoupling (a 4 x 4 array) */
+#define WT_FORMAT_VERSION 2
+#define WT_MAX_COILS 64         /* active coils per decoupling: arrays up to 8 x 8 */
+#define WT_MAX_CORNERS 1024     /* interpolation corners (product of the axes' taps) */
 
-/* status codes; 1-8 are the same as the Python runtime's (wrenchtab.kernels.lookup) */
+/* load and argument errors (the decoupling statuses are in wt_status.h) */
 enum {
-    WT_OK = 0,
-    WT_ERR_NONFINITE = 1,       /* the pose has a NaN or infinite value */
-    WT_ERR_X_RANGE = 2,         /* x beyond the outermost active array */
-    WT_ERR_Y_RANGE = 3,         /* y beyond the outermost active array */
-    WT_ERR_Z_RANGE = 4,         /* z outside the table */
-    WT_ERR_ROLL_RANGE = 5,      /* first-quadrant roll outside the table */
-    WT_ERR_PITCH_RANGE = 6,     /* first-quadrant pitch outside the table */
-    WT_ERR_IMPOSSIBLE = 7,      /* a magnet would cut through the coil top */
-    WT_ERR_SINGULAR = 8,        /* K K^T is singular on the controlled rows */
     WT_ERR_ARGUMENT = 20,       /* a NULL pointer or a bad flag */
     WT_ERR_IO = 21,             /* the file cannot be opened or read */
     WT_ERR_MAGIC = 22,          /* not a wrenchtab table */
@@ -38,7 +32,7 @@ enum {
     WT_ERR_TRUNCATED = 24,      /* shorter than its header says */
     WT_ERR_CHECKSUM = 25,       /* CRC-32 mismatch: corrupt data */
     WT_ERR_FORMAT = 26,         /* inconsistent header or parameters */
-    WT_ERR_UNSUPPORTED = 27,    /* e.g. a big-endian host or more than WT_MAX_COILS coils */
+    WT_ERR_UNSUPPORTED = 27,    /* a big-endian host, more than WT_MAX_COILS coils or WT_MAX_CORNERS corners */
     WT_ERR_NOMEM = 28           /* out of memory while loading */
 };
 
@@ -47,37 +41,39 @@ enum {
 
 typedef struct wt_table wt_table;
 
-/* Load and verify a table file (magic, version, sizes, CRC-32). On success *table owns one
- * allocation; free it with wt_free. */
+/* Load and verify a table file (magic, version, sizes, CRC-32, parameters). On success *table
+ * owns one allocation; free it with wt_free. */
 int wt_load(const char *path, wt_table **table);
 
 /* The same from a table image in memory (e.g. compiled in with `--embed`); the bytes are
  * copied, so `data` may be freed or be read-only afterwards. */
 int wt_load_memory(const void *data, size_t size, wt_table **table);
 
-/* Paper Section 4.4, Steps 1-4: active 4 x 4 array, exact first-quadrant pose, multilinear
+/* Paper Section 4.4, Steps 1-4: the nearest n x n active array, the exact first-quadrant pose,
  * interpolation, rows and columns back, K+ = K^T (K K^T)^-1 on the controlled rows.
- * Out: coils[n] stator indices of the active coils (row-major from the largest y, column 0 at
- * the smallest x) in the order of K's columns; K row-major 6 x n; K_pinv row-major n x 6 with
- * zero columns for uncontrolled rows (Tz for a 5-DOF mover); n = wt_n_coils(t) = 16.
+ * With n = wt_n_coils(t): coils[n] receives the stator indices of the active coils (row-major
+ * from the largest y, column 0 at the smallest x) in the order of K's columns; K[6 * n] is K
+ * row-major 6 x n; K_pinv[n * 6] is K+ row-major n x 6 with zero columns for uncontrolled rows
+ * (Tz for a 5-DOF mover). Arrays of WT_MAX_COILS coils fit every table.
  * Returns WT_OK or a status; on error the outputs are unspecified. */
-int wt_decouple(const wt_table *t, const double pose[6],
-                int coils[16], double K[6 * 16], double K_pinv[16 * 6]);
+int wt_decouple(const wt_table *t, const double pose[6], int *coils, double *K, double *K_pinv);
 
 /* wt_decouple with flags (WT_CLAMP). */
-int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags,
-                   int coils[16], double K[6 * 16], double K_pinv[16 * 6]);
+int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int *coils, double *K,
+                   double *K_pinv);
 
 const char *wt_strerror(int status);
 void wt_free(wt_table *t);
 
 /* What the table holds. */
-int wt_n_coils(const wt_table *t);          /* active coils per decoupling */
+int wt_n_coils(const wt_table *t);          /* n, active coils per decoupling */
+int wt_array_size(const wt_table *t);       /* side of the active array (n = side^2) */
 int wt_n_controlled(const wt_table *t);     /* controlled rows: 5 or 6 */
 int wt_controlled_row(const wt_table *t, int j);  /* 0..5 = Fx, Fy, Fz, Tx, Ty, Tz */
 int wt_n_axes(const wt_table *t);           /* 5 (no yaw axis) or 6 */
 /* axis a = 0..5 (x, y, z, roll, pitch, yaw): first value, step, number of values (m, rad) */
 int wt_axis(const wt_table *t, int a, double *start, double *step, int *count);
+int wt_axis_order(const wt_table *t, int a); /* interpolation order: 1 linear, 3 cubic; -1 bad a */
 double wt_yaw_period(const wt_table *t);    /* rad; 0 when the table has no yaw axis */
 
 #ifdef __cplusplus

@@ -3,8 +3,8 @@
  *   wt_check load TABLE            print the load status code and message
  *   wt_check loadmem TABLE         the same through wt_load_memory
  *   wt_check run TABLE POSES OUT CLAMP
- *        POSES: float64 (P, 6); OUT: per pose int32 status, int32 coils[16],
- *        float64 K[6 * 16], float64 K_pinv[16 * 6] (packed, little-endian)
+ *        POSES: float64 (P, 6); OUT: per pose int32 status, int32 coils[n],
+ *        float64 K[6 * n], float64 K_pinv[n * 6] (packed, little-endian), n = wt_n_coils
  *   wt_check bench TABLE POSES OUT REPEAT
  *        OUT: float64 nanoseconds per call, P * REPEAT values (in pose order, repeated)
  */
@@ -46,8 +46,8 @@ static double now_ns(void)
 int main(int argc, char **argv)
 {
     wt_table *t = NULL;
-    int st, coils[16];
-    double K[96], Kp[96];
+    int st, nc, coils[WT_MAX_COILS];
+    double K[6 * WT_MAX_COILS], Kp[6 * WT_MAX_COILS];
     long n, i, r, repeat;
     double *poses;
     FILE *out;
@@ -89,6 +89,7 @@ int main(int argc, char **argv)
     out = fopen(argv[4], "wb");
     if (poses == NULL || out == NULL)
         return 2;
+    nc = wt_n_coils(t);
     if (strcmp(argv[1], "run") == 0) {
         unsigned flags = atoi(argv[5]) ? WT_CLAMP : 0u;
         for (i = 0; i < n; i++) {
@@ -98,9 +99,9 @@ int main(int argc, char **argv)
             memset(Kp, 0, sizeof Kp);
             s32 = wt_decouple_ex(t, poses + 6 * i, flags, coils, K, Kp);
             fwrite(&s32, sizeof s32, 1, out);
-            fwrite(coils, sizeof coils, 1, out);
-            fwrite(K, sizeof K, 1, out);
-            fwrite(Kp, sizeof Kp, 1, out);
+            fwrite(coils, sizeof coils[0], (size_t)nc, out);
+            fwrite(K, sizeof K[0], (size_t)(6 * nc), out);
+            fwrite(Kp, sizeof Kp[0], (size_t)(6 * nc), out);
         }
     } else if (strcmp(argv[1], "bench") == 0) {
         double *ns, t0;

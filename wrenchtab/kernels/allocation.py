@@ -31,8 +31,7 @@ once (P = 1 in a control cycle) in few arguments (each one costs time in a call 
 A C-contiguous (P, r, n) float64 with r <= 6, W (P, r), limits u (n,) > 0, out (P, n + r),
 info (P, 2) int64, scratch ``work`` float64 of ``work_size(r, n)`` and ``iwork`` int64 of
 ``iwork_size(n)`` whose first three entries are inputs: method, max_sat, max_iter. Nothing is
-allocated, so the kernels are ``realtime_kernel``s (no reference counting: 20-30 % off the
-kernel medians, ``benchmarks/RESULTS.md``, session 4).
+allocated, so the kernels are ``realtime_kernel``s (compiled without reference counting).
 """
 import math
 

@@ -6,33 +6,21 @@ about the mover origin ``T = -sum (a - p) x (j x B(a))``. The work is done in th
 (points and current elements rotated once per point, not once per magnet) and the results are
 rotated back to the system frame.
 """
-import math
 
 import numpy as np
 from numba import prange
 
 from .fields import DISC_SCRATCH_ROWS, KIND_DISC_EXACT, disc_field_block, prism_field_nodes
 from .jit import kernel, parallel_kernel
+from .rotation import rotation_entries
 
 
 @kernel
 def rotation_xyz(roll, pitch, yaw, out):
     """R = Rx(roll) Ry(pitch) Rz(yaw) (paper eq. 4) into ``out`` (3, 3)."""
-    cr = math.cos(roll)
-    sr = math.sin(roll)
-    cp = math.cos(pitch)
-    sp = math.sin(pitch)
-    cy = math.cos(yaw)
-    sy = math.sin(yaw)
-    out[0, 0] = cp * cy
-    out[0, 1] = -cp * sy
-    out[0, 2] = sp
-    out[1, 0] = sr * sp * cy + cr * sy
-    out[1, 1] = -sr * sp * sy + cr * cy
-    out[1, 2] = -sr * cp
-    out[2, 0] = -cr * sp * cy + sr * sy
-    out[2, 1] = cr * sp * sy + sr * cy
-    out[2, 2] = cr * cp
+    e = rotation_entries(roll, pitch, yaw)
+    for k in range(9):
+        out[k // 3, k % 3] = e[k]
 
 
 BLOCK = 192  # quadrature points processed together: one depth layer of the default rule

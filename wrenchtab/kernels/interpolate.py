@@ -1,0 +1,190 @@
+"""Step 3 of the lookup: tensor-product interpolation of the table, one order per axis.
+
+Every axis d contributes a few *taps* (coefficient index and weight) at the value v:
+
+* linear (order 1): 2 taps, the nodes around v, weights (1 - u, u) with u the position in the
+  cell; the table's coefficients are its node values, so a node returns its value exactly;
+* cubic (order 3): 4 taps, the uniform cubic B-spline basis
+  ((1 - u)^3, 3u^3 - 6u^2 + 4, -3u^3 + 3u^2 + 3u + 1, u^3) / 6 at the cell's coefficients
+  i - 1 .. i + 2; the coefficients along that axis are the interpolating spline's (computed by
+  ``wrenchtab.splines`` when the table is loaded), wrapped modulo the period on a periodic axis;
+* an axis with a single node: 1 tap of weight 1.
+
+The corners of one interpolation are the tensor product of the axes' taps (``corners``), and
+the result is the weighted sum of the 6 n coefficients stored at each corner (``accumulate``).
+Axes are checked in table order against their node range (a tolerance ``F_TOL`` of a step at
+either end, and values within it of a node snap to it). Nothing here allocates.
+"""
+import math
+
+from .jit import realtime_kernel
+from .layout import (ERR_X_RANGE, F_ORIGIN, F_STEP, F_TOL, I_KOFF, I_NCOEF, I_NCOIL, I_NDIM, I_ORDER,
+                     I_PERIODIC, I_SIZE, I_STRIDE, MAX_TAPS, OK, ORDER_LINEAR, TAP_N, TAP_O, TAP_W)
+
+
+@realtime_kernel
+def axis_taps(tf, ti, d, v, clamp, tw, to, at):
+    """The taps of axis d at value v: weights into tw[at:], coefficient offsets (index * stride,
+    in poses, as floats) into to[at:]; returns their count, or -1 when v is out of range (and
+    ``clamp`` is off; with ``clamp`` v is moved into the range)."""
+    n = ti[I_SIZE + d]
+    v0 = tf[F_ORIGIN + d]
+    if n == 1:
+        if abs(v - v0) <= 1e-12 or clamp:
+            tw[at] = 1.0
+            to[at] = 0.0
+            return 1
+        return -1
+    t = (v - v0) / tf[F_STEP + d]
+    tol = tf[F_TOL]
+    if t < 0.0:
+        if t < -tol and not clamp:
+            return -1
+        t = 0.0
+    top = n - 1.0
+    if t > top:
+        if t > top + tol and not clamp:
+            return -1
+        t = top
+    r = math.floor(t + 0.5)
+    if abs(t - r) <= tol:  # on a node up to the rounding of the Euler round trip: snap to it
+        t = r
+    i = int(math.floor(t))
+    if i > n - 2:
+        i = n - 2
+    u = t - i
+    stride = ti[I_STRIDE + d]
+    if ti[I_ORDER + d] == ORDER_LINEAR:
+        tw[at] = 1.0 - u
+        tw[at + 1] = u
+        to[at] = i * stride
+        to[at + 1] = (i + 1) * stride
+        return 2
+    um = 1.0 - u
+    u2 = u * u
+    u3 = u2 * u
+    tw[at] = um * um * um / 6.0
+    tw[at + 1] = (3.0 * u3 - 6.0 * u2 + 4.0) / 6.0
+    tw[at + 2] = (-3.0 * u3 + 3.0 * u2 + 3.0 * u + 1.0) / 6.0
+    tw[at + 3] = u3 / 6.0
+    if ti[I_PERIODIC + d]:  # coefficients c_0 .. c_(m-1), m = n - 1, wrapped
+        m = ti[I_NCOEF + d]
+        for j in range(4):
+            to[at + j] = ((i - 1 + j + m) % m) * stride
+    else:                   # coefficients c_-1 .. c_n stored from index 0
+        for j in range(4):
+            to[at + j] = (i + j) * stride
+    return 4
+
+
+@realtime_kernel
+def taps_of(tf, ti, v, d0, d1, clamp, tw, to, nt):
+    """Taps of axes d0 .. d1-1 at the values v[0 : d1 - d0] (axis d at tw/to[MAX_TAPS d:], count
+    in nt[d]); returns the status naming the first axis out of range (table order), or OK."""
+    for d in range(d0, d1):
+        k = axis_taps(tf, ti, d, v[d - d0], clamp, tw, to, MAX_TAPS * d)
+        if k < 0:
+            return ERR_X_RANGE + d
+        nt[d] = k
+    return OK
+
+
+@realtime_kernel
+def corners(tw, to, nt, d0, d1, cw, co):
+    """The tensor product of the taps of axes d0 .. d1-1: weights ``cw`` and offsets ``co`` of
+    the corners, the first axis running fastest; returns their number."""
+    cw[0] = 1.0
+    co[0] = 0.0
+    m = 1
+    for d in range(d0, d1):
+        k = int(nt[d])
+        b = MAX_TAPS * d
+        if k == 2:  # the linear axis, unrolled (the same products as the general loop)
+            w0 = tw[b]
+            w1 = tw[b + 1]
+            o0 = to[b]
+            o1 = to[b + 1]
+            for c in range(m):
+                w = cw[c]
+                o = co[c]
+                cw[c] = w * w0
+                co[c] = o + o0
+                cw[m + c] = w * w1
+                co[m + c] = o + o1
+        else:
+            for c in range(m):
+                w = cw[c]
+                o = co[c]
+                for j in range(k):
+                    cw[j * m + c] = w * tw[b + j]
+                    co[j * m + c] = o + to[b + j]
+        m *= k
+    return m
+
+
+@realtime_kernel
+def accumulate(tf, koff, m96, cw, co, n, acc):
+    """acc[0:m96] = sum over the n corners of cw[c] * tf[koff + co[c] m96 : ... + m96].
+
+    Corners of zero weight are dropped first (so a linear axis on a node reads one node), then
+    eight corners are summed per pass (eight loads per accumulator update instead of one; the C
+    decoupler sums in the same order).
+    """
+    m = 0
+    for c in range(n):
+        if cw[c] != 0.0:
+            cw[m] = cw[c]
+            co[m] = koff + co[c] * m96
+            m += 1
+    for j in range(m96):
+        acc[j] = 0.0
+    c = 0
+    while c + 8 <= m:
+        w0 = cw[c]
+        w1 = cw[c + 1]
+        w2 = cw[c + 2]
+        w3 = cw[c + 3]
+        w4 = cw[c + 4]
+        w5 = cw[c + 5]
+        w6 = cw[c + 6]
+        w7 = cw[c + 7]
+        s0 = tf[int(co[c]):int(co[c]) + m96]
+        s1 = tf[int(co[c + 1]):int(co[c + 1]) + m96]
+        s2 = tf[int(co[c + 2]):int(co[c + 2]) + m96]
+        s3 = tf[int(co[c + 3]):int(co[c + 3]) + m96]
+        s4 = tf[int(co[c + 4]):int(co[c + 4]) + m96]
+        s5 = tf[int(co[c + 5]):int(co[c + 5]) + m96]
+        s6 = tf[int(co[c + 6]):int(co[c + 6]) + m96]
+        s7 = tf[int(co[c + 7]):int(co[c + 7]) + m96]
+        for j in range(m96):
+            acc[j] += (((w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]))
+                       + ((w4 * s4[j] + w5 * s5[j]) + (w6 * s6[j] + w7 * s7[j])))
+        c += 8
+    while c < m:
+        w0 = cw[c]
+        s0 = tf[int(co[c]):int(co[c]) + m96]
+        for j in range(m96):
+            acc[j] += w0 * s0[j]
+        c += 1
+
+
+@realtime_kernel
+def tap_arrays(taps):
+    """The weights, offsets and counts in a taps scratch block (TAPS_SIZE values)."""
+    return taps[TAP_W:TAP_W + 6 * MAX_TAPS], taps[TAP_O:TAP_O + 6 * MAX_TAPS], taps[TAP_N:TAP_N + 6]
+
+
+@realtime_kernel
+def table_taps(tf, ti, q, clamp, taps):
+    """The taps of every table axis at the Q1 pose q into ``taps``; returns a status."""
+    tw, to, nt = tap_arrays(taps)
+    return taps_of(tf, ti, q, 0, ti[I_NDIM], clamp, tw, to, nt)
+
+
+@realtime_kernel
+def interpolate(tf, ti, taps, cw, co, acc):
+    """acc[0:6 n] = the table at the taps in ``taps`` (from ``table_taps``); ``cw`` / ``co`` are
+    scratch of NCORNER values."""
+    tw, to, nt = tap_arrays(taps)
+    n = corners(tw, to, nt, 0, ti[I_NDIM], cw, co)
+    accumulate(tf, ti[I_KOFF], 6 * ti[I_NCOIL], cw, co, n, acc)

@@ -1,0 +1,208 @@
+"""The runtime's packed form of a table: the ``tf`` / ``ti`` arrays that the lookup kernels (and,
+through the exporter, the C decoupler) read, laid out as ``wrenchtab.kernels.layout`` says.
+
+``pack`` turns a TableData (``wrenchtab.tablefile.read_table``) into a PackedTable;
+``with_coil_offsets`` re-lays it for measured coil positions (K coil-major, one 64-byte line per
+coil and pose, and the offsets appended).
+"""
+from dataclasses import dataclass, replace
+import math
+
+import numpy as np
+
+from .errors import TableError
+from .kernels import layout as L
+from .kernels import lookup as _lookup
+from .kernels.lookup import KC_LANES
+from .mover import ROW_NAMES
+from .tablefile import INTERPOLATION_ORDERS
+
+
+@dataclass(frozen=True, eq=False)
+class PackedTable:
+    """A table as the kernels take it.
+
+    Attributes
+    ----------
+    floats : ndarray, float64
+        ``tf``: float parameters, sections, then the interpolation coefficients from ``koff``.
+    ints : ndarray, int64
+        ``ti``: int parameters (``I_*``), then the column maps and coil index offsets.
+    layout : wrenchtab.kernels.layout.Layout
+    coefficient_shape : tuple
+        Shape of the coefficient grid (per axis), before the (6, n) of one pose.
+    coil_major : bool
+        True when the coefficients are held coil-major, (poses, n, KC_LANES) (measured coils).
+    """
+
+    floats: np.ndarray
+    ints: np.ndarray
+    layout: L.Layout
+    coefficient_shape: tuple
+    coil_major: bool = False
+
+    @property
+    def n_coils(self):
+        return self.layout.n_coils
+
+    @property
+    def koff(self):
+        return int(self.ints[L.I_KOFF])
+
+    @property
+    def n_header_floats(self):
+        """Length of the float parameters and sections before the coefficients."""
+        return int(self.ints[L.I_MAGS]) + L.MAG_STRIDE * int(self.ints[L.I_NMAG])
+
+    @property
+    def n_header_ints(self):
+        """Length of the int parameters and sections (what the C decoupler reads)."""
+        return int(self.ints[L.I_COILOFF]) + self.n_coils
+
+    @property
+    def coefficients(self):
+        """The coefficients as (poses, 6, n) (a view, whatever the memory order)."""
+        n_poses = int(np.prod(self.coefficient_shape))
+        nc = self.n_coils
+        if self.coil_major:
+            KC = self.floats[self.koff:self.koff + n_poses * nc * KC_LANES].reshape(n_poses, nc, KC_LANES)
+            return KC[:, :, :6].transpose(0, 2, 1)
+        return self.floats[self.koff:self.koff + n_poses * 6 * nc].reshape(n_poses, 6, nc)
+
+
+def column_maps(local, pitch):
+    """Per quadrant rotation k = 0..3 and active coil m: the table column j holding coil m, i.e.
+    the coil at S_k q_m (paper eq. 26, derived from the coil positions ``local`` (n, 3) relative
+    to the array centre rather than hard-coded). Shape (4, n)."""
+    n = len(local)
+    out = np.zeros((4, n), dtype=np.int64)
+    for k in range(4):
+        ang = -k * math.pi / 2
+        S = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+        rotated = local[:, :2] @ S.T
+        for m in range(n):
+            j = np.flatnonzero(np.all(np.abs(local[:, :2] - rotated[m]) < 1e-9 * pitch, axis=1))
+            if len(j) != 1:
+                raise TableError("the active array is not four-fold symmetric about its centre")
+            out[k, m] = j[0]
+    return out
+
+
+def pack(data):
+    """PackedTable of a TableData (node values as coefficients: every axis linear)."""
+    names = list(data.axes)
+    nd = len(names)
+    st = data.stator
+    n = st.array_size
+    nc = n * n
+    orders = tuple(INTERPOLATION_ORDERS[o] for o in data.interpolation)
+    if any(o != L.ORDER_LINEAR for o in orders):
+        raise TableError(f"{data.path!r}: interpolation {list(data.interpolation)} is not supported by "
+                         "this wrenchtab (linear only); upgrade wrenchtab")
+    lay = L.Layout(nc, orders)
+    xg, yg = st.array_centers()
+    periodic = [bool(a == "yaw" and data.yaw_period) for a in names]
+    coef_shape = tuple(len(data.axes[a]) for a in names)
+    fl = np.zeros(L.F_HEADER)
+    it = np.zeros(L.I_HEADER, dtype=np.int64)
+    for d, a in enumerate(names):
+        v = data.axes[a]
+        fl[L.F_ORIGIN + d] = float(v[0])
+        fl[L.F_STEP + d] = float(v[1] - v[0]) if len(v) > 1 else 0.0
+        it[L.I_SIZE + d] = len(v)
+        it[L.I_NCOEF + d] = coef_shape[d]
+        it[L.I_ORDER + d] = orders[d]
+        it[L.I_PERIODIC + d] = int(periodic[d])
+    strides = np.cumprod((1,) + coef_shape[::-1])[:-1][::-1]
+    it[L.I_STRIDE:L.I_STRIDE + nd] = strides
+    fl[L.F_YAW_PERIOD] = float(data.yaw_period) if (data.yaw_period and "yaw" in names) else 0.0
+    fl[L.F_TOL] = 1e-9
+    mags = []
+    for m in data.mover.magnets:
+        q, half = m.kernel_frame()
+        rec = np.zeros(L.MAG_STRIDE)
+        rec[L.MAG_CENTER:L.MAG_CENTER + 3] = m.center
+        rec[L.MAG_AXES:L.MAG_AXES + 9] = q.ravel()
+        rec[L.MAG_HALF:L.MAG_HALF + 3] = half
+        rec[L.MAG_IS_DISC] = 1.0 if m.shape == "disc" else 0.0
+        mags.append(rec)
+    it[L.I_NDIM] = nd
+    it[L.I_NCOIL] = nc
+    it[L.I_ARRAY] = n
+    it[L.I_NCOLUMNS] = st.n_columns
+    it[L.I_NXG] = len(xg)
+    it[L.I_NYG] = len(yg)
+    it[L.I_NROWS] = len(data.controlled_rows)
+    it[L.I_NMAG] = len(mags)
+    for j, r in enumerate(data.controlled_rows):
+        it[L.I_ROWS + j] = ROW_NAMES.index(r)
+    it[L.I_NCORNER] = lay.n_corners
+    it[L.I_NANGLE] = lay.n_angle_corners
+    it[L.I_GRIDS] = L.F_HEADER
+    it[L.I_MAGS] = L.F_HEADER + len(xg) + len(yg)
+    head = np.concatenate([fl, xg, yg] + mags)
+    it[L.I_KOFF] = len(head)
+    it[L.I_CAL] = 0
+    it[L.I_PERM] = L.I_HEADER
+    it[L.I_COILOFF] = L.I_HEADER + 4 * nc
+    for name, off in lay.buffer_offsets().items():
+        it[getattr(L, "I_" + name)] = off
+    perm = column_maps(data.coil_centers, st.pitch).ravel()
+    coil_off = np.array([(m // n) * st.n_columns + m % n for m in range(nc)], dtype=np.int64)
+    ints = np.concatenate([it, perm, coil_off])
+    floats = np.concatenate([head, data.K.reshape(-1)])
+    return PackedTable(floats, ints, lay, coef_shape)
+
+
+def with_coil_offsets(packed, offsets):
+    """``packed`` for measured coil positions: ``offsets`` (stator coils, 3) m of each coil from
+    its ideal place, or None (or all zero) for the ideal array.
+
+    With offsets the coefficients are held coil-major, (poses, n, KC_LANES) from a 64-byte
+    boundary: the six rows of one coil at one pose, then two zero lanes, so that each corner of a
+    column is one cache line (six strided lines in the (poses, 6, n) layout); the offsets follow.
+    """
+    C = packed.coefficients
+    head = packed.floats[:packed.n_header_floats]
+    ints = packed.ints.copy()
+    nc = packed.n_coils
+    if offsets is None or not np.any(offsets):
+        floats = np.concatenate([head, C.reshape(-1)])
+        ints[L.I_KOFF] = len(head)
+        ints[L.I_CAL] = 0
+        return replace(packed, floats=floats, ints=ints, coil_major=False)
+    off = np.ascontiguousarray(offsets, dtype=np.float64)
+    lanes = KC_LANES
+    n_poses = C.shape[0]
+    floats = np.zeros(len(head) + lanes + n_poses * nc * lanes + off.size)
+    koff = len(head) + (-(floats.ctypes.data // 8 + len(head))) % lanes
+    KC = floats[koff:koff + n_poses * nc * lanes].reshape(n_poses, nc, lanes)
+    floats[:len(head)] = head
+    KC[:, :, :6] = C.transpose(0, 2, 1)
+    cal = koff + KC.size
+    floats[cal:cal + off.size] = off.ravel()
+    ints[L.I_KOFF] = koff
+    ints[L.I_CAL] = cal
+    return replace(packed, floats=floats, ints=ints, coil_major=True)
+
+
+def rounded(packed, dtype):
+    """``packed`` with its coefficients rounded to ``dtype`` (what a float32 export holds)."""
+    floats = packed.floats.copy()
+    C = replace(packed, floats=floats).coefficients
+    C[...] = C.astype(dtype)
+    return replace(packed, floats=floats)
+
+
+def decouple_many(packed, poses, clamp=False):
+    """The lookup at many poses (P, 6): dict of ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv``
+    (P, n, 6) (zero columns for uncontrolled rows) and ``status`` (P,)."""
+    P = np.ascontiguousarray(poses, dtype=np.float64)
+    n = packed.n_coils
+    out = {"coils": np.zeros((len(P), n), np.int64), "K": np.zeros((len(P), 6, n)),
+           "K_pinv": np.zeros((len(P), n, 6)), "status": np.zeros(len(P), np.int64)}
+    buf = np.zeros(packed.layout.buf_size)
+    ibuf = np.zeros(packed.layout.ibuf_size, dtype=np.int64)
+    _lookup.decouple_batch(P, clamp, packed.floats, packed.ints, buf, ibuf, out["coils"], out["K"],
+                           out["K_pinv"], out["status"])
+    return out
