@@ -131,8 +131,8 @@ def test_measured_layout_keeps_the_table_and_goes_back(tables, rng):
             packed = tbl.packed
             assert packed.coil_major
             koff = packed.koff
-            assert (packed.floats.ctypes.data + 8 * koff) % 64 == 0
-            KC = packed.floats[koff:koff + K0.shape[0] * tbl.n_coils * lookup.KC_LANES]
+            assert (packed.coeffs.ctypes.data + packed.coeffs.itemsize * koff) % 64 == 0
+            KC = packed.coeffs[koff:koff + K0.shape[0] * tbl.n_coils * lookup.KC_LANES]
             KC = KC.reshape(K0.shape[0], tbl.n_coils, lookup.KC_LANES)
             np.testing.assert_array_equal(KC[:, :, :6], K0.transpose(0, 2, 1))
             assert not KC[:, :, 6:].any()
@@ -141,7 +141,7 @@ def test_measured_layout_keeps_the_table_and_goes_back(tables, rng):
             tbl.set_coil_positions(None)
             raise
     tbl.set_coil_positions(None)
-    assert not tbl.packed.coil_major and tbl.packed.koff == tbl.packed.n_header_floats
+    assert not tbl.packed.coil_major and tbl.packed.koff == 0
     np.testing.assert_array_equal(tbl.K, K0)
     after = tbl.decouple_many(P)
     for name in ("K", "K_pinv", "status", "coils"):

@@ -179,10 +179,7 @@ def test_c_singular_status(exported, tmp_path):
         p = tmp_path / f"{name}.bin"
         p.write_bytes(_image(tbl, K=K.ravel()))
         assert run_check_tool(exe, p, pose)["status"][0] == want, name
-        packed = tbl.packed
-        floats = packed.floats.copy()
-        floats[packed.koff:packed.koff + K.size] = K.ravel()
-        assert decouple_many(replace(packed, floats=floats), pose)["status"][0] == want, name
+        assert decouple_many(replace(tbl.packed, coeffs=K.ravel()), pose)["status"][0] == want, name
 
 
 def test_float32_export(exported, tables, tmp_path):

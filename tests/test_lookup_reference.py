@@ -11,7 +11,7 @@ import math
 import h5py
 import numpy as np
 import pytest
-from scipy.interpolate import RegularGridInterpolator
+from scipy.interpolate import CubicSpline, RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
 from wrenchtab.mover import ROW_NAMES
@@ -28,7 +28,10 @@ class Reference:
             self.axes = [f["axes"][a][...] for a in order]
             K = f["K"][...].astype(float)
             self.local = f["coil_centers"][...][:, :2]
-        self.rgi = RegularGridInterpolator(self.axes, K, method="linear", bounds_error=True)
+        self.methods = list(tbl.interpolation)
+        self.K = K
+        self.rgi = (RegularGridInterpolator(self.axes, K, method="linear", bounds_error=True)
+                    if set(self.methods) == {"linear"} else self.tensor_interpolate)
         st = tbl.stator.with_coil_positions(None)
         n = st.array_size
         grid = st.ideal_coil_centers()[:, :2].reshape(st.n_rows, st.n_columns, 2)
@@ -38,6 +41,26 @@ class Reference:
         self.n, self.ncol = n, st.n_columns
         self.period = tbl.yaw_period if len(self.axes) == 6 else None
         self.rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
+
+    def tensor_interpolate(self, points):
+        """The tensor product of 1-D interpolants at each of ``points`` (P, ndim): linear along a
+        linear axis (its two bracketing nodes), scipy's CubicSpline along a cubic one
+        (not-a-knot; periodic along yaw)."""
+        out = []
+        for q in points:
+            v = self.K
+            axes = list(range(len(self.axes)))
+            for a in [d for d in axes if self.methods[d] == "linear"][::-1]:  # linear axes first, as slices
+                x = self.axes[a]
+                i = int(np.clip(np.searchsorted(x, q[a], side="right") - 1, 0, len(x) - 2))
+                t = (q[a] - x[i]) / (x[i + 1] - x[i])
+                v = (1 - t) * np.take(v, i, axis=a) + t * np.take(v, i + 1, axis=a)
+            remaining = [d for d in axes if self.methods[d] != "linear"]
+            for a in remaining[::-1]:
+                periodic = a == 5 and self.period
+                v = CubicSpline(self.axes[a], v, axis=remaining.index(a), bc_type="periodic" if periodic else "not-a-knot")(q[a])
+            out.append(v)
+        return np.array(out)
 
     def array(self, xy):
         """(block row, block column) of the nearest array centre."""

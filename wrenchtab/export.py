@@ -211,7 +211,7 @@ def check_export(table, export_dir, n=1000, seed=0, cc="gcc", dtype="float64"):
     """
     from .verify import sample_poses
     exe = compile_check_tool(export_dir, cc=cc)
-    packed = table.packed if np.dtype(dtype) != np.float32 else rounded(table.packed, np.float32)
+    packed = rounded(table.packed, np.dtype(dtype))
     P = sample_poses(table, n, seed=seed)
     c = run_check_tool(exe, Path(export_dir) / TABLE_FILE, P)
     py = decouple_many(packed, P)

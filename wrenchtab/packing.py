@@ -15,6 +15,7 @@ from .kernels import layout as L
 from .kernels import lookup as _lookup
 from .kernels.lookup import KC_LANES
 from .mover import ROW_NAMES
+from .splines import coefficient_count, spline_coefficients
 from .tablefile import INTERPOLATION_ORDERS
 
 
@@ -25,9 +26,11 @@ class PackedTable:
     Attributes
     ----------
     floats : ndarray, float64
-        ``tf``: float parameters, sections, then the interpolation coefficients from ``koff``.
+        ``tf``: float parameters and sections (grids, magnets, measured coil offsets).
     ints : ndarray, int64
         ``ti``: int parameters (``I_*``), then the column maps and coil index offsets.
+    coeffs : ndarray, float64 or float32
+        ``tk``: the interpolation coefficients from ``koff`` (the storage type of the table).
     layout : wrenchtab.kernels.layout.Layout
     coefficient_shape : tuple
         Shape of the coefficient grid (per axis), before the (6, n) of one pose.
@@ -37,6 +40,7 @@ class PackedTable:
 
     floats: np.ndarray
     ints: np.ndarray
+    coeffs: np.ndarray
     layout: L.Layout
     coefficient_shape: tuple
     coil_major: bool = False
@@ -51,7 +55,7 @@ class PackedTable:
 
     @property
     def n_header_floats(self):
-        """Length of the float parameters and sections before the coefficients."""
+        """Length of the float parameters and sections before any measured coil offsets."""
         return int(self.ints[L.I_MAGS]) + L.MAG_STRIDE * int(self.ints[L.I_NMAG])
 
     @property
@@ -65,9 +69,14 @@ class PackedTable:
         n_poses = int(np.prod(self.coefficient_shape))
         nc = self.n_coils
         if self.coil_major:
-            KC = self.floats[self.koff:self.koff + n_poses * nc * KC_LANES].reshape(n_poses, nc, KC_LANES)
+            KC = self.coeffs[self.koff:self.koff + n_poses * nc * KC_LANES].reshape(n_poses, nc, KC_LANES)
             return KC[:, :, :6].transpose(0, 2, 1)
-        return self.floats[self.koff:self.koff + n_poses * 6 * nc].reshape(n_poses, 6, nc)
+        return self.coeffs[self.koff:self.koff + n_poses * 6 * nc].reshape(n_poses, 6, nc)
+
+    @property
+    def arrays(self):
+        """(tf, ti, tk): the three arrays every lookup kernel takes first."""
+        return self.floats, self.ints, self.coeffs
 
 
 def column_maps(local, pitch):
@@ -88,21 +97,27 @@ def column_maps(local, pitch):
     return out
 
 
-def pack(data):
-    """PackedTable of a TableData (node values as coefficients: every axis linear)."""
+def pack(data, dtype=np.float64):
+    """PackedTable of a TableData: the node values along linear axes, the interpolating cubic
+    B-spline's coefficients along cubic ones (``wrenchtab.splines``), stored as ``dtype``
+    (float64, or float32 for half the memory)."""
     names = list(data.axes)
     nd = len(names)
     st = data.stator
     n = st.array_size
     nc = n * n
     orders = tuple(INTERPOLATION_ORDERS[o] for o in data.interpolation)
-    if any(o != L.ORDER_LINEAR for o in orders):
-        raise TableError(f"{data.path!r}: interpolation {list(data.interpolation)} is not supported by "
-                         "this wrenchtab (linear only); upgrade wrenchtab")
-    lay = L.Layout(nc, orders)
-    xg, yg = st.array_centers()
     periodic = [bool(a == "yaw" and data.yaw_period) for a in names]
-    coef_shape = tuple(len(data.axes[a]) for a in names)
+    cubic = [d for d in range(nd) if orders[d] == L.ORDER_CUBIC]
+    for d in cubic:
+        if len(data.axes[names[d]]) < (4 if periodic[d] else 3):
+            raise TableError(f"{data.path!r}: axis {names[d]!r} has {len(data.axes[names[d]])} nodes; a cubic "
+                             f"axis needs at least {4 if periodic[d] else 3}")
+    lay = L.Layout(nc, tuple(o if len(data.axes[a]) > 1 else L.ORDER_LINEAR for o, a in zip(orders, names)))
+    xg, yg = st.array_centers()
+    coef_shape = tuple(coefficient_count(len(data.axes[a]), periodic[d]) if d in cubic else len(data.axes[a])
+                       for d, a in enumerate(names))
+    coefficients = spline_coefficients(data.K, cubic, periodic) if cubic else data.K
     fl = np.zeros(L.F_HEADER)
     it = np.zeros(L.I_HEADER, dtype=np.int64)
     for d, a in enumerate(names):
@@ -141,7 +156,7 @@ def pack(data):
     it[L.I_GRIDS] = L.F_HEADER
     it[L.I_MAGS] = L.F_HEADER + len(xg) + len(yg)
     head = np.concatenate([fl, xg, yg] + mags)
-    it[L.I_KOFF] = len(head)
+    it[L.I_KOFF] = 0
     it[L.I_CAL] = 0
     it[L.I_PERM] = L.I_HEADER
     it[L.I_COILOFF] = L.I_HEADER + 4 * nc
@@ -150,8 +165,8 @@ def pack(data):
     perm = column_maps(data.coil_centers, st.pitch).ravel()
     coil_off = np.array([(m // n) * st.n_columns + m % n for m in range(nc)], dtype=np.int64)
     ints = np.concatenate([it, perm, coil_off])
-    floats = np.concatenate([head, data.K.reshape(-1)])
-    return PackedTable(floats, ints, lay, coef_shape)
+    coeffs = np.ascontiguousarray(coefficients.reshape(-1), dtype=dtype)
+    return PackedTable(head, ints, coeffs, lay, coef_shape)
 
 
 def with_coil_offsets(packed, offsets):
@@ -160,38 +175,34 @@ def with_coil_offsets(packed, offsets):
 
     With offsets the coefficients are held coil-major, (poses, n, KC_LANES) from a 64-byte
     boundary: the six rows of one coil at one pose, then two zero lanes, so that each corner of a
-    column is one cache line (six strided lines in the (poses, 6, n) layout); the offsets follow.
+    column is one cache line (half of one in float32; six strided lines in the (poses, 6, n)
+    layout); the offsets are appended to the float parameters.
     """
     C = packed.coefficients
     head = packed.floats[:packed.n_header_floats]
     ints = packed.ints.copy()
     nc = packed.n_coils
     if offsets is None or not np.any(offsets):
-        floats = np.concatenate([head, C.reshape(-1)])
-        ints[L.I_KOFF] = len(head)
+        ints[L.I_KOFF] = 0
         ints[L.I_CAL] = 0
-        return replace(packed, floats=floats, ints=ints, coil_major=False)
+        return replace(packed, floats=head.copy(), ints=ints, coeffs=np.ascontiguousarray(C.reshape(-1)),
+                       coil_major=False)
     off = np.ascontiguousarray(offsets, dtype=np.float64)
     lanes = KC_LANES
     n_poses = C.shape[0]
-    floats = np.zeros(len(head) + lanes + n_poses * nc * lanes + off.size)
-    koff = len(head) + (-(floats.ctypes.data // 8 + len(head))) % lanes
-    KC = floats[koff:koff + n_poses * nc * lanes].reshape(n_poses, nc, lanes)
-    floats[:len(head)] = head
+    item = C.dtype.itemsize
+    coeffs = np.zeros(64 // item + n_poses * nc * lanes, dtype=C.dtype)
+    koff = (-(coeffs.ctypes.data // item)) % (64 // item)
+    KC = coeffs[koff:koff + n_poses * nc * lanes].reshape(n_poses, nc, lanes)
     KC[:, :, :6] = C.transpose(0, 2, 1)
-    cal = koff + KC.size
-    floats[cal:cal + off.size] = off.ravel()
     ints[L.I_KOFF] = koff
-    ints[L.I_CAL] = cal
-    return replace(packed, floats=floats, ints=ints, coil_major=True)
+    ints[L.I_CAL] = len(head)
+    return replace(packed, floats=np.concatenate([head, off.ravel()]), ints=ints, coeffs=coeffs, coil_major=True)
 
 
 def rounded(packed, dtype):
-    """``packed`` with its coefficients rounded to ``dtype`` (what a float32 export holds)."""
-    floats = packed.floats.copy()
-    C = replace(packed, floats=floats).coefficients
-    C[...] = C.astype(dtype)
-    return replace(packed, floats=floats)
+    """``packed`` with its coefficients stored as ``dtype`` (what a float32 export holds)."""
+    return replace(packed, coeffs=packed.coeffs.astype(dtype))
 
 
 def decouple_many(packed, poses, clamp=False):
@@ -203,6 +214,6 @@ def decouple_many(packed, poses, clamp=False):
            "K_pinv": np.zeros((len(P), n, 6)), "status": np.zeros(len(P), np.int64)}
     buf = np.zeros(packed.layout.buf_size)
     ibuf = np.zeros(packed.layout.ibuf_size, dtype=np.int64)
-    _lookup.decouple_batch(P, clamp, packed.floats, packed.ints, buf, ibuf, out["coils"], out["K"],
-                           out["K_pinv"], out["status"])
+    _lookup.decouple_batch(P, clamp, *packed.arrays, buf, ibuf, out["coils"], out["K"], out["K_pinv"],
+                           out["status"])
     return out

@@ -113,8 +113,10 @@ class Table:
         self.interpolation = data.interpolation
         self.grid_shape = data.K.shape[:-2]
         self.n_coils = data.K.shape[-1]
-        self._ideal = pack(data)
-        self._packed = self._ideal
+        self._ideal = pack(data, data.K.dtype)
+        self._use(self._ideal)
+        # node values: the packed coefficients themselves when every axis is linear
+        self._nodes = None if set(self.interpolation) == {"linear"} else data.K.reshape(-1, 6, self.n_coils)
         lay = self._ideal.layout
         n = self.n_coils
         self._bshape = (lay.buf_size // (6 * n), 6, n)  # decouple's buffer: blocks of (6, n)
@@ -146,7 +148,7 @@ class Table:
 
     @property
     def K(self):
-        return self._ideal.coefficients
+        return self._nodes if self._nodes is not None else self._ideal.coefficients
 
     @property
     def packed(self):
@@ -195,8 +197,12 @@ class Table:
                     f"table serves offsets up to {lim * 1e3:.3f} mm in {'x and y' if d < 2 else 'z'} "
                     + ("(its x, y axes reach that far beyond the active array's half pitch)" if d < 2 else
                        "(half its z range)") + "; build a table with wider axes")
-        self._packed = self._ideal if not np.any(off) else with_coil_offsets(self._ideal, off)
+        self._use(self._ideal if not np.any(off) else with_coil_offsets(self._ideal, off))
         self.stator = st
+
+    def _use(self, packed):
+        self._packed = packed
+        self._arrays = packed.arrays  # the hot path's (tf, ti, tk)
 
     @property
     def measured(self):
@@ -235,8 +241,8 @@ class Table:
         for wrench row r, zero for uncontrolled rows) from ``buf[table.layout["K_pinv_T"]]``,
         both row-major.
         """
-        p = self._packed
-        return _fast.decouple_packed(p.floats, p.ints, buf, ibuf)
+        tf, ti, tk = self._arrays
+        return _fast.decouple_packed(tf, ti, tk, buf, ibuf)
 
     def decouple(self, pose, clamp=False):
         """Coils, K and K+ at ``pose`` (x, y, z m; roll, pitch, yaw rad), paper Steps 1-4.
@@ -254,8 +260,8 @@ class Table:
             raise PoseError(f"pose has shape {np.shape(pose)}; expected 6 numbers: x, y, z (m), "
                             "roll, pitch, yaw (rad)") from None
         buf = np.empty(self._bshape)
-        p = self._packed
-        code = _fast.decouple_pose(p.floats, p.ints, buf, x, y, z, roll, pitch, yaw, clamp)
+        tf, ti, tk = self._arrays
+        code = _fast.decouple_pose(tf, ti, tk, buf, x, y, z, roll, pitch, yaw, clamp)
         if code & 15:
             raise self._error(code & 15, np.array([x, y, z, roll, pitch, yaw]))
         kb = self._kblock

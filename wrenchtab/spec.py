@@ -17,6 +17,7 @@ import numpy as np
 from .errors import PresetError, TableError, WrenchtabError
 from .presets import get_mover, get_stator
 from .stator import Stator
+from .tablefile import INTERPOLATION_ORDERS
 from .wrench import FieldModel
 
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
@@ -46,6 +47,7 @@ class Axis:
     values: np.ndarray  # SI (m or rad)
     units: str          # SI units of ``values``
     source: dict        # as written in the spec
+    interpolation: str = "linear"  # "linear" or "cubic" (``wrenchtab.splines``)
 
     @property
     def size(self):
@@ -58,6 +60,10 @@ def _axis(name, d, where):
     missing = [k for k in ("start", "stop", "step", "units") if k not in d]
     if missing:
         raise TableError(f"{where}: axis {name!r} has no {', '.join(missing)}; expected start, stop, step, units")
+    extra = sorted(set(d) - {"start", "stop", "step", "units", "interpolation"})
+    if extra:
+        raise TableError(f"{where}: axis {name!r} has unknown fields {extra}; expected start, stop, step, units "
+                         "and optionally interpolation")
     angular = name in ("roll", "pitch", "yaw")
     units = ANGLE_UNITS if angular else LENGTH_UNITS
     if d["units"] not in units:
@@ -80,7 +86,14 @@ def _axis(name, d, where):
                              f"number; expected stop = start + k * step")
         raw = start + step * np.arange(round(n) + 1)
         raw[-1] = stop
-    return Axis(name, raw * units[d["units"]], "rad" if angular else "m", dict(d))
+    interp = d.get("interpolation", "linear")
+    if interp not in INTERPOLATION_ORDERS:
+        raise TableError(f"{where}: axis {name!r} interpolation = {interp!r}; expected one of "
+                         f"{sorted(INTERPOLATION_ORDERS)}")
+    if interp == "cubic" and len(raw) < (4 if name == "yaw" else 3):
+        raise TableError(f"{where}: axis {name!r} has {len(raw)} values; cubic interpolation needs at least "
+                         f"{4 if name == 'yaw' else 3}" + (" (3 distinct yaw nodes in the period)" if name == "yaw" else ""))
+    return Axis(name, raw * units[d["units"]], "rad" if angular else "m", dict(d), interp)
 
 
 _GRID_SOURCES = {}
@@ -109,6 +122,11 @@ class TableSpec:
     @property
     def n_coils(self):
         return self.stator.array_size ** 2
+
+    @property
+    def interpolation(self):
+        """The interpolation of each axis, in table order."""
+        return tuple(a.interpolation for a in self.axes)
 
     @property
     def yaw_wraps(self):
@@ -208,9 +226,9 @@ def spec_from_dict(d, where="spec", dtype=None):
         raise TableError(f"{where}: unexpected axes {extra}{why}; expected {list(names)}")
     axes = tuple(_axis(a, axes_d[a], where) for a in names)
     x, y = axes[0].values, axes[1].values
-    if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=1e-12):
-        raise TableError(f"{where}: axes x and y must be identical (the quadrant rotations swap "
-                         f"them); got x {axes[0].source} and y {axes[1].source}")
+    if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=1e-12) or axes[0].interpolation != axes[1].interpolation:
+        raise TableError(f"{where}: axes x and y must be identical, interpolation included (the quadrant "
+                         f"rotations swap them); got x {axes[0].source} and y {axes[1].source}")
     if x.min() < 0 or y.min() < 0:
         raise TableError(f"{where}: x and y must cover the first quadrant (>= 0); got x from "
                          f"{x.min()} m, y from {y.min()} m")

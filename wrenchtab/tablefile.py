@@ -16,10 +16,12 @@ import numpy as np
 
 from . import __version__
 from .errors import TableError
+from .kernels.layout import ORDER_CUBIC, ORDER_LINEAR
 from .mover import ROW_NAMES
 
 FORMAT = "wrenchtab-table"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2        # what this wrenchtab writes when an axis is not linear
+READ_VERSIONS = (1, 2)    # 1: every axis linear (no ``interpolation`` attribute)
 ROW_UNITS = ("N/A", "N/A", "N/A", "N m/A", "N m/A", "N m/A")
 
 
@@ -59,8 +61,9 @@ def write_table(path, spec, description, blocks, clearance_of):
     shape = spec.shape
     dtype = np.dtype(spec.dtype).newbyteorder("<")
     with h5py.File(path, "w", track_order=True) as f:
+        cubic = any(o != "linear" for o in spec.interpolation)
         f.attrs["format"] = FORMAT
-        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["format_version"] = FORMAT_VERSION if cubic else 1
         f.attrs["wrenchtab_version"] = __version__
         f.attrs["created"] = creation_time()
         f.attrs["name"] = spec.name
@@ -70,6 +73,8 @@ def write_table(path, spec, description, blocks, clearance_of):
         f.attrs["array_size"] = spec.stator.array_size
         f.attrs["controlled_rows"] = json.dumps(list(spec.mover.controlled_rows))
         f.attrs["yaw_period_rad"] = json.dumps(spec.mover.yaw_period)
+        if cubic:
+            f.attrs["interpolation"] = json.dumps(list(spec.interpolation))
         f.attrs["complete"] = False
         g = f.create_group("axes", track_order=True)
         for a in spec.axes:
@@ -148,10 +153,10 @@ def describe_file(path, verify=True):
             raise TableError(f"{str(path)!r} is not a wrenchtab table (format = {fmt!r}); expected "
                              f"{FORMAT!r}")
         ver = int(f.attrs.get("format_version", -1))
-        if ver != FORMAT_VERSION:
-            hint = ("upgrade wrenchtab" if ver > FORMAT_VERSION else "rebuild it with this wrenchtab")
+        if ver not in READ_VERSIONS:
+            hint = ("upgrade wrenchtab" if ver > max(READ_VERSIONS) else "rebuild it with this wrenchtab")
             raise TableError(f"{str(path)!r} has table format version {ver}; this wrenchtab reads "
-                             f"version {FORMAT_VERSION}: {hint}")
+                             f"versions {', '.join(map(str, READ_VERSIONS))}: {hint}")
         if not bool(f.attrs.get("complete", False)):
             raise TableError(f"{str(path)!r} is incomplete (no completion mark); finish it with "
                              "`wrenchtab build --resume` or rebuild with --force")
@@ -177,6 +182,8 @@ def describe_file(path, verify=True):
                 "n_invalid": int(f.attrs["n_invalid"]),
                 "computed_poses": json.loads(f.attrs.get("computed_poses", "null")),
                 "copied_poses": json.loads(f.attrs.get("copied_poses", "null")),
+                "interpolation": json.loads(f.attrs.get("interpolation", "null")) or
+                ["linear"] * len(json.loads(f.attrs["axes"])),
                 "complete": True,
                 "K_sha256": str(K.attrs["sha256"]),
             }
@@ -195,7 +202,7 @@ def describe_file(path, verify=True):
     return info
 
 
-INTERPOLATION_ORDERS = {"linear": 1, "cubic": 3}
+INTERPOLATION_ORDERS = {"linear": ORDER_LINEAR, "cubic": ORDER_CUBIC}
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,7 +214,7 @@ class TableData:
     mover: object           # Mover
     stator: object          # the ideal Stator, with the table's array size
     axes: dict              # axis name -> node values (SI), in table order
-    K: np.ndarray           # node values (grid..., 6, n_coils), float64
+    K: np.ndarray           # node values (grid..., 6, n_coils), float64 or float32 as stored
     valid: np.ndarray       # (grid...) bool
     coil_centers: np.ndarray  # (n_coils, 3) m, relative to the active array centre
     controlled_rows: tuple
@@ -236,7 +243,7 @@ def read_table(path, verify=True):
         coils = f["coil_centers"][...]
         rows = tuple(json.loads(f.attrs["controlled_rows"]))
         yaw_period = json.loads(f.attrs["yaw_period_rad"])
-        interp = json.loads(f.attrs.get("interpolation", "null")) or ["linear"] * len(names)
+        interp = info["interpolation"]
         if verify:
             for name, arr in (("K", K), ("valid", valid_raw)):
                 if sha256_of(arr) != str(f[name].attrs["sha256"]):
@@ -254,5 +261,6 @@ def read_table(path, verify=True):
     for a, v in axes.items():
         if len(v) > 1 and not np.allclose(np.diff(v), v[1] - v[0], rtol=1e-9, atol=1e-15):
             raise TableError(f"{str(path)!r}: axis {a!r} is not evenly spaced; rebuild the table")
-    return TableData(str(path), info, mover, stator, axes, np.asarray(K, dtype=np.float64), valid_raw.astype(bool),
+    K = K.astype(K.dtype.newbyteorder("="), copy=False)  # native byte order, the storage type kept
+    return TableData(str(path), info, mover, stator, axes, K, valid_raw.astype(bool),
                      coils, rows, yaw_period, tuple(interp))

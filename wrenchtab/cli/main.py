@@ -182,6 +182,87 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
 
 
 @main.command()
+@click.option("--mover", default=None, metavar="NAME",
+              help="Plan for the ranges, stator and model of the shipped spec tables/NAME.toml.")
+@click.option("--spec", "spec_path", default=None, type=click.Path(dir_okay=False), metavar="FILE",
+              help="Plan for the ranges, stator and model of this spec instead.")
+@click.option("--max-error", default=None, type=float, metavar="E",
+              help="Target for the maximum relative K error over random valid poses.")
+@click.option("--median-error", default=None, type=float, metavar="E",
+              help="Target for the median relative K error.  [default: max-error / 5]")
+@click.option("--memory", default=None, metavar="SIZE",
+              help="Memory budget of the coefficients, e.g. 160MiB. Without an error target: the least "
+              "error within it.")
+@click.option("--latency-budget", default=None, metavar="TIME",
+              help="p99 budget of one lookup (the kernel behind Table.decouple_into), e.g. 20us; "
+              "limits the interpolation corners by measurement.")
+@click.option("--samples", default=120, show_default=True, type=click.IntRange(min=20),
+              help="Random valid poses the errors are measured at (each axis costs a few direct evaluations per pose).")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--name", default=None, help="Name of the planned table.  [default: <mover>_planned]")
+@click.option("--out", default=None, type=click.Path(dir_okay=False), metavar="FILE",
+              help="Write the planned spec (TOML) here; build it with `wrenchtab build --spec FILE`.")
+@click.option("--json", "as_json", is_flag=True, help="Print the plan as JSON (SI units).")
+def plan(mover, spec_path, max_error, median_error, memory, latency_budget, samples, seed, name, out, as_json):
+    """Choose each axis' step and interpolation order (linear or cubic) by measurement.
+
+    Measures, with direct evaluations at random valid poses, how each axis' interpolation error
+    depends on its step and order, then picks the grid that meets the error targets with the least
+    memory (or, given only --memory, the least error within it), within the latency budget.
+    Prints the predicted error, memory, lookup cost and build time; `wrenchtab verify` on the built
+    table checks the prediction.
+    """
+    from .. import planner as P
+    from ..builder import resolve_spec
+    from ..spec import spec_from_dict
+    spec = resolve_spec(mover, spec_path)
+    for label, v in (("--max-error", max_error), ("--median-error", median_error)):
+        if v is not None and not v > 0:
+            raise click.BadParameter(f"{label} = {v}; expected a number > 0")
+    if median_error is None and max_error is not None:
+        median_error = max_error / 5
+    mem = P.parse_bytes(memory) if memory is not None else None
+    lat = P.parse_microseconds(latency_budget) if latency_budget is not None else None
+    if max_error is None and median_error is None and mem is None:
+        raise click.UsageError("give an error target (--max-error / --median-error) or a --memory budget")
+    click.echo(f"measuring the interpolation error of each axis of {spec.mover.name} ({samples} poses) ...", err=True)
+    best, det = P.plan(spec, median_error, max_error, mem, lat, samples=samples, seed=seed)
+    name = name or f"{spec.mover.name}_planned"
+    d = P.spec_dict(spec, best, name)
+    planned = spec_from_dict(json.loads(json.dumps(d)), "planned spec")
+    build_s = P.predicted_build_seconds(planned, det["direct_seconds_per_pose"])
+    report = {"spec": d, "axes": best.describe(), "dtype": best.dtype,
+              "predicted_K_relative_error": {"median": best.median, "p95": best.p95, "max": best.max},
+              "memory_bytes": best.memory_bytes, "interpolation_corners": best.corners,
+              "lookup_kernel_us": {"median": det["lookup_us"][0], "p99": det["lookup_us"][1]},
+              "predicted_build_seconds": build_s, "grid_poses": planned.n_poses,
+              "computed_poses": planned.n_computed, "samples": samples, "seed": seed,
+              "max_corners": det.get("max_corners"), "latency_probes": det.get("latency_probes")}
+    if out:
+        head = [f"{name}: planned by `wrenchtab plan` ({samples} random poses, seed {seed})",
+                f"predicted relative K error: median {best.median:.2e}, p95 {best.p95:.2e}, max {best.max:.2e}",
+                f"memory {best.memory_bytes / 2 ** 20:.1f} MiB ({best.dtype}), {best.corners} interpolation corners, "
+                f"lookup kernel {det['lookup_us'][0]:.1f} us median / {det['lookup_us'][1]:.1f} us p99",
+                f"build: {planned.n_computed:,} of {planned.n_poses:,} poses computed, about {build_s / 60:.0f} min",
+                ""]
+        from pathlib import Path
+        Path(out).write_text(P.to_toml(d, head))
+        report["out"] = out
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+        return
+    for g, v in best.describe().items():
+        click.echo(f"  {g:<13} {v}")
+    click.echo(f"  predicted K error median / p95 / max: {best.median:.2e} / {best.p95:.2e} / {best.max:.2e}")
+    click.echo(f"  memory {best.memory_bytes / 2 ** 20:.1f} MiB as {best.dtype}, {best.corners} corners, lookup kernel "
+               f"{det['lookup_us'][0]:.1f} us median / {det['lookup_us'][1]:.1f} us p99 (Table.decouple adds its "
+               "Python call)")
+    click.echo(f"  build: {planned.n_computed:,} of {planned.n_poses:,} poses computed, about {build_s / 60:.1f} min")
+    if out:
+        click.echo(f"wrote {out}; build it with `wrenchtab build --spec {out}`")
+
+
+@main.command()
 @click.argument("path", type=click.Path(dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 @click.option("--no-verify", is_flag=True, help="Skip the checksum (faster on big files).")

@@ -123,8 +123,9 @@ def corners(tw, to, nt, d0, d1, cw, co):
 
 
 @realtime_kernel
-def accumulate(tf, koff, m96, cw, co, n, acc):
-    """acc[0:m96] = sum over the n corners of cw[c] * tf[koff + co[c] m96 : ... + m96].
+def accumulate(tk, koff, m96, cw, co, n, acc):
+    """acc[0:m96] = sum over the n corners of cw[c] * tk[koff + co[c] m96 : ... + m96] (``tk`` the
+    coefficients, float64 or float32: a float32 value is widened to float64 before its product).
 
     Corners of zero weight are dropped first (so a linear axis on a node reads one node), then
     eight corners are summed per pass (eight loads per accumulator update instead of one; the C
@@ -148,21 +149,21 @@ def accumulate(tf, koff, m96, cw, co, n, acc):
         w5 = cw[c + 5]
         w6 = cw[c + 6]
         w7 = cw[c + 7]
-        s0 = tf[int(co[c]):int(co[c]) + m96]
-        s1 = tf[int(co[c + 1]):int(co[c + 1]) + m96]
-        s2 = tf[int(co[c + 2]):int(co[c + 2]) + m96]
-        s3 = tf[int(co[c + 3]):int(co[c + 3]) + m96]
-        s4 = tf[int(co[c + 4]):int(co[c + 4]) + m96]
-        s5 = tf[int(co[c + 5]):int(co[c + 5]) + m96]
-        s6 = tf[int(co[c + 6]):int(co[c + 6]) + m96]
-        s7 = tf[int(co[c + 7]):int(co[c + 7]) + m96]
+        s0 = tk[int(co[c]):int(co[c]) + m96]
+        s1 = tk[int(co[c + 1]):int(co[c + 1]) + m96]
+        s2 = tk[int(co[c + 2]):int(co[c + 2]) + m96]
+        s3 = tk[int(co[c + 3]):int(co[c + 3]) + m96]
+        s4 = tk[int(co[c + 4]):int(co[c + 4]) + m96]
+        s5 = tk[int(co[c + 5]):int(co[c + 5]) + m96]
+        s6 = tk[int(co[c + 6]):int(co[c + 6]) + m96]
+        s7 = tk[int(co[c + 7]):int(co[c + 7]) + m96]
         for j in range(m96):
             acc[j] += (((w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]))
                        + ((w4 * s4[j] + w5 * s5[j]) + (w6 * s6[j] + w7 * s7[j])))
         c += 8
     while c < m:
         w0 = cw[c]
-        s0 = tf[int(co[c]):int(co[c]) + m96]
+        s0 = tk[int(co[c]):int(co[c]) + m96]
         for j in range(m96):
             acc[j] += w0 * s0[j]
         c += 1
@@ -182,9 +183,9 @@ def table_taps(tf, ti, q, clamp, taps):
 
 
 @realtime_kernel
-def interpolate(tf, ti, taps, cw, co, acc):
-    """acc[0:6 n] = the table at the taps in ``taps`` (from ``table_taps``); ``cw`` / ``co`` are
-    scratch of NCORNER values."""
+def interpolate(tk, ti, taps, cw, co, acc):
+    """acc[0:6 n] = the table ``tk`` at the taps in ``taps`` (from ``table_taps``); ``cw`` / ``co``
+    are scratch of NCORNER values."""
     tw, to, nt = tap_arrays(taps)
     n = corners(tw, to, nt, 0, ti[I_NDIM], cw, co)
-    accumulate(tf, ti[I_KOFF], 6 * ti[I_NCOIL], cw, co, n, acc)
+    accumulate(tk, ti[I_KOFF], 6 * ti[I_NCOIL], cw, co, n, acc)

@@ -3,12 +3,10 @@
 ``kernel`` compiles a scalar/serial function, ``parallel_kernel`` a function that uses
 ``numba.prange``, ``realtime_kernel`` the allocation-free real-time lookup (no reference
 counting). All cache their machine code on disk so a second process does not pay the compile
-time again. ``fastmath`` stays off (not even FMA contraction, which may differ between the serial and the
-parallel compile of one kernel): table files must be bit-for-bit reproducible whatever the
-backend, NaN checks in the runtime must keep working, and the exported C decoupler (compiled
-strictly, as ISO C does by default) must reproduce the runtime's K+ to rounding: with
-reassociation the two differed by up to 5e-12 relative at ill-conditioned poses, strict they agree
-to ~1e-14, at no measured cost in speed.
+time again. ``fastmath`` stays off, FMA contraction included (it may differ between the serial
+and the parallel compile of one kernel): table files must be bit-for-bit reproducible whatever
+the backend, NaN checks in the runtime must keep working, and the exported C decoupler
+(compiled strictly, as ISO C does by default) must reproduce the runtime bit for bit.
 """
 import os
 import sys

@@ -58,7 +58,7 @@ def _taps_with_alternative(tf, ti, pose, clamp, q, info, taps):
 
 
 @realtime_kernel
-def decouple_buf(tf, ti, buf, clamp):
+def decouple_buf(tf, ti, tk, buf, clamp):
     """The whole control-cycle computation on ``buf`` (pose in, K and K+^T out); returns a status."""
     nc = ti[I_NCOIL]
     pose = buf[B_POSE:B_POSE + 6]
@@ -77,7 +77,7 @@ def decouple_buf(tf, ti, buf, clamp):
         info[0] = ix
         info[1] = iy
         ms = buf[ti[I_B_MEASURED]:]
-        status = _measured_columns(tf, ti, pose, clamp, ix, iy, coils, Kout, taps, ms)
+        status = _measured_columns(tf, ti, tk, pose, clamp, ix, iy, coils, Kout, taps, ms)
         if status != OK:
             return status
         return pinv_rows(Kout, nc, ti, Kp, g)
@@ -92,7 +92,7 @@ def decouple_buf(tf, ti, buf, clamp):
     ncorner = ti[I_NCORNER]
     cb = ti[I_B_CORNERS]
     acc = buf[ti[I_B_ACC]:ti[I_B_ACC] + 6 * nc]
-    interpolate(tf, ti, taps, buf[cb:cb + ncorner], buf[cb + ncorner:cb + 2 * ncorner], acc)
+    interpolate(tk, ti, taps, buf[cb:cb + ncorner], buf[cb + ncorner:cb + 2 * ncorner], acc)
     # Step 4: rows back by S^T, columns remapped (paper eqs. 25-26)
     k = int(info[2])
     c_, s_ = back_rotation(k)
@@ -107,10 +107,10 @@ def decouple_buf(tf, ti, buf, clamp):
 
 
 @realtime_kernel
-def decouple_packed(tf, ti, buf, ibuf):
+def decouple_packed(tf, ti, tk, buf, ibuf):
     """``decouple_buf`` with the clamp flag from ibuf[IB_CLAMP]; the status goes to
     ibuf[IB_STATUS] (and is returned), the active coils' stator indices to ibuf[IB_COILS:]."""
-    status = decouple_buf(tf, ti, buf, ibuf[IB_CLAMP] != 0)
+    status = decouple_buf(tf, ti, tk, buf, ibuf[IB_CLAMP] != 0)
     if status == OK:
         b = ti[I_B_COILS]
         for m in range(ti[I_NCOIL]):
@@ -120,7 +120,7 @@ def decouple_packed(tf, ti, buf, ibuf):
 
 
 @realtime_kernel
-def decouple_pose(tf, ti, buf3, x, y, z, roll, pitch, yaw, clamp):
+def decouple_pose(tf, ti, tk, buf3, x, y, z, roll, pitch, yaw, clamp):
     """``decouple_buf`` with the pose and clamp flag as arguments and ``buf`` as its (blocks, 6,
     n) view: the cheapest call from Python (no pose copy, no index buffer). Returns the status,
     plus 16 * the active array's number (iy * n_x_centres + ix) when it is OK: its coils are the
@@ -132,7 +132,7 @@ def decouple_pose(tf, ti, buf3, x, y, z, roll, pitch, yaw, clamp):
     buf[B_POSE + 3] = roll
     buf[B_POSE + 4] = pitch
     buf[B_POSE + 5] = yaw
-    status = decouple_buf(tf, ti, buf, clamp)
+    status = decouple_buf(tf, ti, tk, buf, clamp)
     if status != OK:
         return status
     s = ti[I_B_SCRATCH] + S_INFO
@@ -140,7 +140,7 @@ def decouple_pose(tf, ti, buf3, x, y, z, roll, pitch, yaw, clamp):
 
 
 @realtime_kernel
-def decouple_batch(poses, clamp, tf, ti, buf, ibuf, coils, K_out, Kp_out, status):
+def decouple_batch(poses, clamp, tf, ti, tk, buf, ibuf, coils, K_out, Kp_out, status):
     """``decouple_packed`` for many poses (offline analysis): coils (P, n), K_out (P, 6, n),
     Kp_out (P, n, 6), status (P,)."""
     nc = ti[I_NCOIL]
@@ -150,7 +150,7 @@ def decouple_batch(poses, clamp, tf, ti, buf, ibuf, coils, K_out, Kp_out, status
     for p in range(poses.shape[0]):
         for k in range(6):
             buf[B_POSE + k] = poses[p, k]
-        status[p] = decouple_packed(tf, ti, buf, ibuf)
+        status[p] = decouple_packed(tf, ti, tk, buf, ibuf)
         for m in range(nc):
             coils[p, m] = ibuf[IB_COILS + m]
             for r in range(6):
@@ -214,10 +214,10 @@ def _position_taps(tf, ti, dx, dy, z, k, clamp, taps, ms):
 
 
 @realtime_kernel
-def interpolate_column(tf, at, ms, aw_at, ao_at, nac, taps, scale):
-    """Step 3 for one table column: its interpolated (Fx .. Tz). ``tf`` holds K coil-major,
+def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale):
+    """Step 3 for one table column: its interpolated (Fx .. Tz). ``tk`` holds K coil-major,
     (poses, n, KC_LANES): the six rows of one coil at one pose in one 64-byte line (two zero
-    lanes of padding); ``at`` is the flat index in ``tf`` of the column's first value at pose 0.
+    lanes of padding); ``at`` is the flat index in ``tk`` of the column's first value at pose 0.
     The corners are the position taps in ``taps`` (x fastest; offsets in poses, ``scale`` values
     per pose) times the ``nac`` angle corners at ms[aw_at] (weights) and ms[ao_at] (offsets in
     values). Per position corner the angle corners are summed as 8-lane vectors, then weighted.
@@ -236,7 +236,7 @@ def interpolate_column(tf, at, ms, aw_at, ao_at, nac, taps, scale):
                 if wp == 0.0:
                     continue
                 o = at + int(to[ix] + oyz) * scale
-                s = lane_sum8(tf, o, ms, aw_at, ao_at, nac)
+                s = lane_sum8(tk, o, ms, aw_at, ao_at, nac)
                 a0 += wp * s[0]
                 a1 += wp * s[1]
                 a2 += wp * s[2]
@@ -247,14 +247,15 @@ def interpolate_column(tf, at, ms, aw_at, ao_at, nac, taps, scale):
 
 
 @realtime_kernel
-def _measured_columns(tf, ti, pose, clamp, ix, iy, coils, Kout, taps, ms):
+def _measured_columns(tf, ti, tk, pose, clamp, ix, iy, coils, Kout, taps, ms):
     """Steps 2-4 for a stator with measured coil positions: column m is the ideal table's
     column of coil m at the pose relative to that coil, i.e. at the pose shifted by minus the
     coil's offset from its ideal place (the wrench of a coil on the mover depends only on their
     relative placement). Each column gets its own quadrant rotation and interpolation; the
     angles (the same for every coil under one rotation) and their corners are computed once per
-    rotation. K sits in tf coil-major, (poses, n, KC_LANES), so that each corner of a column is
-    one cache line, summed as one vector; the offsets (stator coils, 3) sit in tf from ti[I_CAL]."""
+    rotation. K sits in tk coil-major, (poses, n, KC_LANES), so that each corner of a column is
+    one cache line (half of one in float32), summed as one vector; the offsets (stator coils, 3)
+    sit in tf from ti[I_CAL]."""
     nc = ti[I_NCOIL]
     if mover_clearance(pose, tf, ti) < 0.0:
         return ERR_IMPOSSIBLE
@@ -297,7 +298,7 @@ def _measured_columns(tf, ti, pose, clamp, ix, iy, coils, Kout, taps, ms):
                 return status
             k = alt
         at = koff + ti[perm + k * nc + m] * KC_LANES
-        r0, r1, r2, r3, r4, r5 = interpolate_column(tf, at, ms, a * k, 4 * a + a * k,
+        r0, r1, r2, r3, r4, r5 = interpolate_column(tk, at, ms, a * k, 4 * a + a * k,
                                                     int(ms[tail + M_NANG + k]), taps, scale)
         c_, s_ = back_rotation(k)  # Step 4: rows back by S^T
         column_back(Kout, nc, m, c_, s_, r0, r1, r2, r3, r4, r5)

@@ -15,6 +15,7 @@ LANES = 8
 _I32 = ir.IntType(32)
 _I64 = ir.IntType(64)
 _V8 = ir.VectorType(ir.DoubleType(), LANES)
+_V8F = ir.VectorType(ir.FloatType(), LANES)
 
 
 @intrinsic
@@ -22,12 +23,14 @@ def lane_sum8(typingctx, values, base, corners, w_at, o_at, count):
     """(s_0 .. s_7) with s_r = sum over c < count, in order, of w_c * values[base + o_c + r],
     where w_c = corners[w_at + c] and o_c = corners[o_at + c].
 
-    ``values`` and ``corners`` C-contiguous float64 arrays (the offsets o_c hold whole numbers,
-    in values), the rest integers. Every values[base + o_c : ... + 8] must lie inside
+    ``values`` a C-contiguous float64 or float32 array (float32 values are widened to float64
+    before the product, exactly as ``w * float(v)``), ``corners`` a C-contiguous float64 array
+    (the offsets o_c hold whole numbers, in values), the rest integers. Every values[base + o_c : ... + 8] must lie inside
     ``values``: the intrinsic does not check. Taking the corners as one array and two offsets,
     not as two slices, saves the caller two array views (and their reference counting).
     """
     sig = types.UniTuple(types.float64, LANES)(values, base, corners, w_at, o_at, count)
+    single = values.dtype == types.float32  # float32 values are widened to float64, as a scalar loop does
 
     def codegen(context, builder, signature, args):
         vals, base_, crn, w_at_, o_at_, n = args
@@ -42,7 +45,11 @@ def lane_sum8(typingctx, values, base, corners, w_at, o_at, count):
         with cgutils.for_range(builder, n64) as loop:
             c = loop.index
             at = builder.add(base64, builder.fptosi(builder.load(builder.gep(od, [c])), _I64))
-            e = builder.load(builder.bitcast(builder.gep(data, [at]), _V8.as_pointer()), align=8)
+            if single:
+                e = builder.load(builder.bitcast(builder.gep(data, [at]), _V8F.as_pointer()), align=4)
+                e = builder.fpext(e, _V8)
+            else:
+                e = builder.load(builder.bitcast(builder.gep(data, [at]), _V8.as_pointer()), align=8)
             w = builder.insert_element(ir.Constant(_V8, ir.Undefined), builder.load(builder.gep(wd, [c])),
                                        ir.Constant(_I32, 0))
             w = builder.shuffle_vector(w, ir.Constant(_V8, ir.Undefined), splat)
