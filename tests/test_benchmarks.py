@@ -11,5 +11,6 @@ def test_benchmark_suite_runs_quick():
                        text=True, timeout=1800)
     assert r.returncode == 0, r.stderr[-3000:]
     for title in ("wrench matrix K", "table build", "decouple latency", "off-grid accuracy",
-                  "K error against grid resolution", "current allocation", "measured coil locations"):
+                  "K error against grid resolution", "current allocation", "measured coil locations",
+                  "closed-loop tracking"):
         assert title in r.stdout

@@ -9,6 +9,7 @@ from .errors import (CoilIndexError, GeometryError, InputError, OutOfTableError,
 from .mover import Magnet, Mover, ROW_NAMES
 from .presets import get_mover, get_stator
 from .runtime import Decoupling, Table, decouple, load
+from .sim import simulate
 from .stator import Stator
 from .unwrap import YawUnwrapper, unwrap_yaw
 from .wrench import FieldModel, WrenchModel, describe, wrench_matrix
@@ -18,5 +19,5 @@ __all__ = [
     "PoseError", "PresetError", "TableError", "WrenchtabError", "Magnet", "Mover", "ROW_NAMES",
     "get_mover", "get_stator", "Stator", "FieldModel", "WrenchModel", "describe", "wrench_matrix",
     "Decoupling", "Table", "decouple", "load", "__version__", "Allocation", "allocate_currents",
-    "allocate_many", "met_fraction", "read_coil_positions", "YawUnwrapper", "unwrap_yaw",
+    "allocate_many", "met_fraction", "read_coil_positions", "YawUnwrapper", "unwrap_yaw", "simulate",
 ]

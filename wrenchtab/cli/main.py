@@ -364,5 +364,124 @@ def verify(path, samples, seed, region, plots, at, max_error, as_json, quiet):
         sys.exit(1)
 
 
+def _params(items):
+    out = {}
+    for item in items:
+        key, sep, val = item.partition("=")
+        try:
+            out[key.strip()] = float(val)
+        except ValueError:
+            sep = ""
+        if not sep or not key.strip():
+            raise click.BadParameter(f"--param {item!r}; expected NAME=VALUE with a number in SI units")
+    return out
+
+
+@main.command()
+@_mover_opt
+@click.option("--table", "table_path", default=None, type=click.Path(dir_okay=False), metavar="PATH",
+              help="The lookup table under test (required unless --exact).")
+@click.option("--experiment", default=None, metavar="NAME",
+              help="paper-single-translation, paper-single-rollpitch, paper-four-translation, paper-four-rollpitch, "
+              "paper-four-yaw, thesis-step-x, thesis-ramp-x, thesis-yaw.")
+@click.option("--trajectory", default=None, type=click.Path(dir_okay=False), metavar="FILE.csv",
+              help="Fly a user trajectory instead: CSV with t_s, x_mm|x_m, y_*, z_* [, roll_deg|roll_rad, pitch_*, yaw_*].")
+@click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
+              help="Experiment parameter in SI units, e.g. z=0.03635 (paper-single-translation), stroke=0.15.")
+@click.option("--duration", default=None, type=float, metavar="S", help="Simulated time (s).  [default: the trajectory's]")
+@click.option("--exact", is_flag=True, help="Exact decoupling: the direct model at the measured pose instead of the table.")
+@click.option("--allocation", default="pinv", show_default=True, type=click.Choice(["pinv", "recalc", "optimal"]),
+              help="Current allocation under the current limit.")
+@click.option("--current-limit", default=None, type=float, metavar="A",
+              help="The controller's current limit (A).  [default: the experiment's, 9 A]")
+@click.option("--amplifier-limit", default=None, type=float, metavar="A",
+              help="The amplifiers' current limit (A).  [default: 9 A paper, 10 A thesis]")
+@click.option("--gains", default="design", show_default=True, type=click.Choice(["design", "paper", "thesis"]),
+              help="design: from mass and inertia at --bandwidth-hz; paper: Table 2; thesis: Table 4.1.")
+@click.option("--bandwidth-hz", default=6.0, show_default=True, type=float,
+              help="Natural frequency (Hz) of each axis' PD pair for the designed gains.")
+@click.option("--damping-ratio", default=0.8, show_default=True, type=float, help="Damping ratio of the designed gains.")
+@click.option("--delay-ms", default=None, type=float, metavar="MS",
+              help="Measurement delay (ms).  [default: 0 paper, 7 thesis]")
+@click.option("--noise", default=None, metavar="none|PRESET|sx,...",
+              help="Measurement noise: none, proto64-lasers, proto64-cameras, magfloor-cameras (thesis Table 5.3), or "
+              "6 standard deviations in m and rad.  [default: none paper, magfloor-cameras thesis]")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the measurement noise.")
+@click.option("--damping", default=None, metavar="cx,cy,cz,croll,cpitch,cyaw",
+              help="Linear damping (N s/m x3, N m s/rad x3) for the cover sheet's eddy currents.  "
+              "[default: none paper, 70,70,70,0,0,0 thesis]")
+@click.option("--substeps", default=2, show_default=True, type=click.IntRange(min=1),
+              help="RK4 steps per 1 ms control period.")
+@click.option("--strict-range", is_flag=True,
+              help="A measured pose outside the table loses the mover (default: clamp it into the table and count).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON (SI units).")
+@click.option("--plots", default=None, type=click.Path(file_okay=False), metavar="DIR",
+              help="Write PNG plots (reference vs actual, errors, coil currents) into DIR.")
+@click.option("--log", "log_path", default=None, type=click.Path(dir_okay=False), metavar="FILE.csv",
+              help="Write the per-cycle log as CSV.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+def simulate(mover, table_path, experiment, trajectory, params, duration, exact, allocation, current_limit,
+             amplifier_limit, gains, bandwidth_hz, damping_ratio, delay_ms, noise, seed, damping, substeps,
+             strict_range, as_json, plots, log_path, quiet):
+    """Fly an experiment in closed loop: 1 kHz PIDs, the table's decoupling, the exact physics as plant.
+
+    Reports per-axis RMS and max tracking error, coil current peak and RMS, saturation and whether
+    (and when, and why) the mover was lost. Exit status 1 when it was lost.
+    """
+    from ..sim import Amplifier, simulate as _simulate
+    if (experiment is None) == (trajectory is None):
+        raise click.UsageError("give --experiment NAME or --trajectory FILE.csv (one of them)")
+    noise_v = noise
+    if noise is not None and "," in noise:
+        noise_v = _floats(noise, 6, "--noise")
+    bar = None
+    if not quiet:
+        from tqdm import tqdm
+        bar = tqdm(total=None, unit="cycle", unit_scale=True, dynamic_ncols=True, desc="simulate", disable=None,
+                   file=sys.stderr)
+
+    def progress(done, total):
+        if bar is not None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+    try:
+        res = _simulate(experiment, table_path, trajectory=trajectory, mover=mover,
+                        decoupling="exact" if exact else "table", allocation=allocation, current_limit=current_limit,
+                        amplifier=Amplifier(amplifier_limit) if amplifier_limit is not None else None,
+                        duration=duration, params=_params(params) or None, gains=None if gains == "design" else gains,
+                        natural_frequency=bandwidth_hz, damping_ratio=damping_ratio,
+                        delay=None if delay_ms is None else delay_ms * 1e-3, noise=noise_v, seed=seed,
+                        damping=None if damping is None else _floats(damping, 6, "--damping"), substeps=substeps,
+                        table_edge="lose" if strict_range else "clamp", progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    s = res.summary
+    if log_path:
+        s["log"] = res.write_csv(log_path)
+    if plots:
+        s["plots"] = res.write_plots(plots)
+    if as_json:
+        click.echo(json.dumps(s, indent=2))
+    else:
+        click.echo(f"{s['experiment']}: {s['mover']} on {s['stator']}, "
+                   + ("exact decoupling" if exact else f"table {s['table']}")
+                   + f", {s['allocation']} at {s['controller_current_limit_A']:g} A; {s['simulated_s']:.3f} s simulated "
+                   f"in {s['wall_time_s']:.1f} s (RK4, h = {s['integrator']['step_s'] * 1e3:g} ms)")
+        click.echo("  tracking error      RMS        max")
+        for a, e in s["tracking_error"].items():
+            k, u = (1e3, "mm") if e["units"] == "m" else (180 / 3.141592653589793, "deg")
+            click.echo(f"    {a:<6}      {e['rms'] * k:>9.4f}  {e['max'] * k:>9.4f} {u}")
+        c, sat = s["currents"], s["saturation"]
+        click.echo(f"  coil current: peak {c['peak_A']:.2f} A, RMS {c['rms_A']:.2f} A; saturated cycles "
+                   f"{sat['cycles']} in {sat['events']} events; clamped to the table {s['table_edge']['clamped_cycles']}")
+        click.echo(f"  lost at t = {s['lost']['time_s']:.4f} s: {s['lost']['reason']}" if s["lost"] else "  not lost")
+        for f in ([s["log"]] if log_path else []) + s.get("plots", []):
+            click.echo(f"  wrote {f}")
+    if s["lost"]:
+        sys.exit(1)
+
+
 if __name__ == "__main__":
     main()

@@ -1,0 +1,103 @@
+"""Closed-loop tracking: each paper experiment flown with (a) the paper's table, (b) the accurate
+table (when ``tables/<mover>_accurate.h5`` exists) and (c) exact decoupling (the direct model in
+the controller), against the same exact plant.
+
+Also measured: the integration step's convergence (the same run at 1, 2 and 4 RK4 steps per
+control period) and the wall time of a 2 s run. ``--quick`` flies short pieces of two
+experiments on small tables.
+"""
+import math
+import sys
+import time
+
+import numpy as np
+
+from wrenchtab.sim import PAPER_EXPERIMENTS, get_experiment, simulate
+
+from .tables import REPO, get_table
+
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def _fmt(summary, axis):
+    e = summary["tracking_error"].get(axis)
+    if e is None:
+        return "free"
+    k = 1e3 if e["units"] == "m" else 180 / math.pi
+    return f"{e['rms'] * k:.3f} / {e['max'] * k:.3f}"
+
+
+def _row(exp, label, s):
+    lost = s["lost"]
+    return ([exp, label, f"lost at {lost['time_s']:.3f} s" if lost else "no"] + [_fmt(s, a) for a in AXES]
+            + [f"{s['currents']['peak_A']:.2f}", str(s["saturation"]["cycles"]), str(s["table_edge"]["clamped_cycles"]),
+               f"{s['simulated_s']:.2f}", f"{s['wall_time_s']:.1f}"])
+
+
+def _log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run(quick=False):
+    rows, notes = [], []
+    if quick:
+        plan = [("paper-four-yaw", 0.06), ("paper-single-rollpitch", 0.06)]
+    else:
+        plan = [(name, None) for name in PAPER_EXPERIMENTS]
+    tables = {}
+    for name, duration in plan:
+        mover = get_experiment(name).mover
+        if mover not in tables:
+            tables[mover] = get_table(mover, quick)
+        tbl, what = tables[mover]
+        accurate = REPO / "tables" / f"{mover}_accurate.h5"
+        cases = [(f"(a) {'paper table' if not quick else 'small table'}", dict(table=tbl))]
+        if not quick:
+            cases.append(("(b) accurate table", dict(table=str(accurate)) if accurate.exists() else None))
+        cases.append(("(c) exact decoupling", dict(table=tbl, decoupling="exact")))
+        for label, kw in cases:
+            if kw is None:
+                rows.append([name, label, "not built"] + ["-"] * 11)
+                continue
+            _log(f"closed-loop: {name}, {label} ...")
+            s = simulate(name, duration=duration, **kw).summary
+            rows.append(_row(name, label, s))
+    # the integration step: one run at 1, 2 and 4 RK4 steps per control period
+    conv_name, conv_dur = ("paper-four-yaw", 0.06) if quick else ("paper-four-yaw", None)
+    tbl = tables["four_disc"][0]
+    maxes, walls = {}, {}
+    for n in (1, 2, 4):
+        _log(f"closed-loop: convergence, {n} RK4 steps per period ...")
+        t0 = time.perf_counter()
+        s = simulate(conv_name, table=tbl, duration=conv_dur, substeps=n).summary
+        walls[n] = time.perf_counter() - t0
+        maxes[n] = np.array([s["tracking_error"][a]["max"] for a in AXES])
+    change = {n: np.abs(maxes[n] - maxes[2 * n]) / maxes[2 * n] for n in (1, 2)}
+    notes.append(
+        f"Integration step ({conv_name}, {'small table' if quick else 'paper table'}, max tracking error per axis "
+        f"x..yaw): h = 1 ms vs 0.5 ms changes it by at most {100 * change[1].max():.3f} %, h = 0.5 ms (the default) vs "
+        f"0.25 ms by at most {100 * change[2].max():.3f} % (per axis: "
+        + ", ".join(f"{a} {100 * c:.3f} %" for a, c in zip(AXES, change[2])) + "). Wall time of this "
+        f"{s['simulated_s']:.2f} s run: {walls[1]:.1f} s (h = 1 ms), {walls[2]:.1f} s (0.5 ms), {walls[4]:.1f} s (0.25 ms).")
+    if not quick:
+        _log("closed-loop: a 2 s run ...")
+        t0 = time.perf_counter()
+        simulate("paper-four-yaw", table=tbl, duration=2.0)
+        notes.append(f"A 2 s run (paper-four-yaw, paper table, default h = 0.5 ms): {time.perf_counter() - t0:.1f} s "
+                     "wall time, table load excluded.")
+    notes.append(
+        "Tracking error = true pose - reference over the whole run, RMS / max |.|, in mm and deg; 'free': the "
+        "single disc's yaw is not controlled. Plant: the direct model K_true(true pose) i, amplifiers 756 Hz lag "
+        "under 73 V into 2.6 Ohm / 17 mH, 9 A; controller: 1 kHz PIDs designed at 6 Hz, zeta 0.8, derivative "
+        "filter 2 ms, gravity feed-forward, K+ w clipped at 9 A; no delay, noise or damping (the paper reports "
+        "none). 'sat' = control cycles with a coil at the limit; 'clamped' = cycles whose measured pose was "
+        "outside the table (the experiments sit on the table's z and tilt edges) and was clamped into it. "
+        "The thesis' Halbach experiments need a Halbach table and a fast field model: not run.")
+    return {
+        "section": "closed-loop",
+        "title": "closed-loop tracking of the paper's experiments (table vs exact decoupling, exact plant)",
+        "rows": rows,
+        "header": ["experiment", "decoupling", "lost", "x mm rms / max", "y mm", "z mm", "roll deg", "pitch deg",
+                   "yaw deg", "peak A", "sat", "clamped", "sim s", "wall s"],
+        "notes": "\n\n".join(notes),
+    }
