@@ -24,7 +24,7 @@ def _fmt(summary, axis):
     if e is None:
         return "free"
     k = 1e3 if e["units"] == "m" else 180 / math.pi
-    return f"{e['rms'] * k:.3f} / {e['max'] * k:.3f}"
+    return f"{e['rms'] * k:.3g} / {e['max'] * k:.3g}"
 
 
 def _row(exp, label, s):
@@ -39,7 +39,7 @@ def _log(msg):
 
 
 def run(quick=False):
-    rows, notes = [], []
+    rows, notes, yaw_notes = [], [], []
     if quick:
         plan = [("paper-four-yaw", 0.06), ("paper-single-rollpitch", 0.06)]
     else:
@@ -55,6 +55,9 @@ def run(quick=False):
         if not quick:
             cases.append(("(b) accurate table", dict(table=str(accurate)) if accurate.exists() else None))
         cases.append(("(c) exact decoupling", dict(table=tbl, decoupling="exact")))
+        if name == "paper-four-yaw" and not quick:  # the same turn with the thesis' measured latency
+            cases += [("(a) paper table, 6.5 ms delay", dict(table=tbl, delay=0.0065)),
+                      ("(c) exact, 6.5 ms delay", dict(table=tbl, decoupling="exact", delay=0.0065))]
         for label, kw in cases:
             if kw is None:
                 rows.append([name, label, "not built"] + ["-"] * 11)
@@ -62,6 +65,10 @@ def run(quick=False):
             _log(f"closed-loop: {name}, {label} ...")
             s = simulate(name, duration=duration, **kw).summary
             rows.append(_row(name, label, s))
+            if name == "paper-four-yaw":
+                e = s["tracking_error"]["yaw"]
+                yaw_notes.append(f"{label}: {math.degrees(e['rms']):.3f} deg RMS, {math.degrees(e['max']):.3f} deg max")
+    notes.append("Yaw error over the 360 deg turn (paper-four-yaw): " + "; ".join(yaw_notes) + ".")
     # the integration step: one run at 1, 2 and 4 RK4 steps per control period
     conv_name, conv_dur = ("paper-four-yaw", 0.06) if quick else ("paper-four-yaw", None)
     tbl = tables["four_disc"][0]
@@ -72,12 +79,16 @@ def run(quick=False):
         s = simulate(conv_name, table=tbl, duration=conv_dur, substeps=n).summary
         walls[n] = time.perf_counter() - t0
         maxes[n] = np.array([s["tracking_error"][a]["max"] for a in AXES])
-    change = {n: np.abs(maxes[n] - maxes[2 * n]) / maxes[2 * n] for n in (1, 2)}
+    # axes whose error is at rounding level (below 1 um or 1e-5 rad) say nothing about the step
+    floor = np.array([1e-6] * 3 + [1e-5] * 3)
+    real = maxes[4] > floor
+    change = {n: np.where(real, np.abs(maxes[n] - maxes[2 * n]) / np.maximum(maxes[2 * n], floor), 0.0) for n in (1, 2)}
     notes.append(
-        f"Integration step ({conv_name}, {'small table' if quick else 'paper table'}, max tracking error per axis "
-        f"x..yaw): h = 1 ms vs 0.5 ms changes it by at most {100 * change[1].max():.3f} %, h = 0.5 ms (the default) vs "
+        f"Integration step ({conv_name}, {'small table' if quick else 'paper table'}, max tracking error per axis): "
+        f"h = 1 ms vs 0.5 ms changes it by at most {100 * change[1].max():.3f} %, h = 0.5 ms (the default) vs "
         f"0.25 ms by at most {100 * change[2].max():.3f} % (per axis: "
-        + ", ".join(f"{a} {100 * c:.3f} %" for a, c in zip(AXES, change[2])) + "). Wall time of this "
+        + ", ".join(f"{a} {100 * c:.3f} %" if r else f"{a} -" for a, c, r in zip(AXES, change[2], real))
+        + "; '-': error below 1 um / 1e-5 rad, rounding level). Wall time of this "
         f"{s['simulated_s']:.2f} s run: {walls[1]:.1f} s (h = 1 ms), {walls[2]:.1f} s (0.5 ms), {walls[4]:.1f} s (0.25 ms).")
     if not quick:
         _log("closed-loop: a 2 s run ...")

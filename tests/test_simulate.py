@@ -133,6 +133,10 @@ def test_amplifier_5a_bandwidth_matches_the_thesis_measurement():
 def test_currents_off_the_mover_falls_at_g_and_is_lost_when_it_touches():
     zero = {"kp": [0] * 6, "ki": [0] * 6, "kd": [0] * 6}
     r = simulate("paper-single-rollpitch", decoupling="exact", gains=zero, gravity_feedforward=0.0, duration=0.2)
+    lost = r.summary["lost"]   # first: the z shut-off, 10 mm below the reference
+    assert "|z - z_ref|" in lost["reason"] and lost["time_s"] == math.ceil(math.sqrt(2 * 0.010 / G) * 1e3) / 1e3
+    r = simulate("paper-single-rollpitch", decoupling="exact", gains=zero, gravity_feedforward=0.0, duration=0.2,
+                 limits={"z": 0.1})
     lost = r.summary["lost"]
     assert lost and "touched the coils" in lost["reason"]
     gap0 = 0.030 - 0.5 * 0.0127   # the disc's lower face

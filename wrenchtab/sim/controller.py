@@ -35,7 +35,11 @@ AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 NATURAL_FREQUENCY = 6.0     # Hz
 DAMPING_RATIO = 0.8
 INTEGRAL_RATIO = 1.0 / 7.0  # integral zero / natural frequency
-KICK_THRESHOLD = (2.0, 2.0, 2.0, 8.0, 8.0, 8.0)  # m/s x3, rad/s x3: above every ramp rate used
+# Derivative-kick threshold on |de/dt| (m/s x3, rad/s x3): a reference change of more than 0.1 mm
+# or 0.057 deg within one 1 ms cycle counts as a step (its kick, kd * 0.1 m/s, is a few N at the
+# designed gains). Smooth references (the trapezoid profiles here) change de/dt far less per
+# cycle, and during a ramp |de/dt| < |dx/dt|, so ramps keep the reference rate.
+KICK_THRESHOLD = (0.1, 0.1, 0.1, 1.0, 1.0, 1.0)
 
 # Paper Table 2 (our reading of its columns: P, I, D per DOF; N/m, N/(m s), N s/m for x, y, z and
 # N m/rad, N m/(rad s), N m s/rad for roll, pitch, yaw).

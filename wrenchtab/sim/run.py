@@ -187,7 +187,10 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     mover : str or Mover, optional
         Defaults to the experiment's mover; must agree with it and with the table.
     stator : str or Stator, optional
-        Defaults to the table's stator, else the experiment's (``proto64`` for a trajectory).
+        The plant's stator. Defaults to the table's, else the experiment's (``proto64`` for a
+        trajectory). With a table it must be the table's stator, and may carry measured coil
+        positions (``Stator.with_coil_positions``): the plant then has the coils where they are,
+        the controller what the table believes.
     decoupling : {"table", "exact"}
         The controller's K: the table at the measured pose, or the direct model there (the
         plant's own physics, the best any table can do).
@@ -208,7 +211,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     derivative_time_constant : float, optional
         T (s) of the derivative filter; default 2 ms (4 ms on the MagFloor), thesis 4.2.2.
     kick_threshold : array-like (6,)
-        Derivative-kick threshold (m/s, rad/s), thesis Algorithm 4.1; default 2 m/s, 8 rad/s.
+        Derivative-kick threshold (m/s, rad/s), thesis Algorithm 4.1; default 0.1 m/s, 1 rad/s.
     gravity_feedforward : float
         Fraction of m g fed forward on Fz (default 1).
     delay : float, optional
@@ -289,8 +292,11 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         st = tbl.stator
         if exp is not None and st.name != exp.stator:
             raise TableError(f"table {tbl.path!r} is for the stator {st.name!r}; {name} runs on {exp.stator!r}")
-        if stator is not None and get_stator(stator).name != st.name:
-            raise TableError(f"table {tbl.path!r} is for the stator {st.name!r}; got stator {get_stator(stator).name!r}")
+        if stator is not None:  # the plant's stator, e.g. with measured coil positions
+            given = get_stator(stator)
+            if (given.name, given.n_columns, given.n_rows, given.pitch) != (st.name, st.n_columns, st.n_rows, st.pitch):
+                raise TableError(f"table {tbl.path!r} is for the stator {st.name!r}; got stator {given.name!r}")
+            st = given
     else:
         st = get_stator(stator if stator is not None else (exp.stator if exp is not None else "proto64"))
 
