@@ -62,6 +62,19 @@ def test_constant_wrench_gives_the_analytic_motion():
     np.testing.assert_allclose(y[10:13], [0, 0, Tz / inertia[2] * t], atol=1e-9)
 
 
+def test_linear_damping_decays_exponentially():
+    m, inertia, c = 0.99, np.array([0.0012, 0.0012, 0.0024]), np.array([3.0, 0, 0, 0, 0, 0.01])
+    body = RigidBody(m, inertia, gravity=0.0, damping=c)
+    y = body.state([0, 0, 0.02, 0, 0, 0.4], velocity=(0.2, 0, 0), angular_velocity=(0, 0, 5.0))
+    h, n = 1e-3, 300
+    for _ in range(n):
+        y = body.rk4_step(y, h, lambda stage, pose: np.zeros(6))
+    t = h * n
+    assert y[3] == pytest.approx(0.2 * math.exp(-c[0] / m * t), rel=1e-9)
+    assert y[0] == pytest.approx(0.2 * m / c[0] * (1 - math.exp(-c[0] / m * t)), rel=1e-9)
+    assert y[12] == pytest.approx(5.0 * math.exp(-c[5] / inertia[2] * t), rel=1e-8)
+
+
 def test_torque_free_symmetric_top_precesses_analytically():
     I1, I3 = 0.0012, 0.0024
     body = RigidBody(0.99, (I1, I1, I3), gravity=0.0)
@@ -279,10 +292,15 @@ def test_bad_input_is_refused_before_the_run(tables, tmp_path):
 def test_csv_trajectory_flies(tables, tmp_path):
     f = tmp_path / "traj.csv"
     f.write_text("t_s,x_mm,y_mm,z_mm,roll_deg\n0,10,0,30,0\n0.05,12,0,30,1\n")
-    r = simulate(trajectory=f, mover="single_disc", table=tables["single_disc"])
+    r = simulate(trajectory=f, mover="single_disc", table=tables["single_disc"], allocation="optimal",
+                 noise="proto64-cameras", seed=3)
     assert not r.lost and r.summary["experiment"] == "trajectory" and len(r.t) == 50
+    assert r.summary["allocation"] == "optimal" and set(r.status) <= {"ok", "saturated"}
     np.testing.assert_allclose(r.reference[25, [0, 3]], [0.011, 0.5 * DEG])
     assert "yaw" in r.summary["free_axes"] and "yaw" not in r.summary["tracking_error"]
+    noise = r.measured[:, :5] - r.actual[:, :5]   # no delay: the measurement is the true pose plus noise
+    sigma = np.array(wrenchtab.sim.NOISE_PRESETS["proto64-cameras"][:5])
+    np.testing.assert_allclose(noise.std(axis=0) / sigma, 1.0, atol=0.35)
 
 
 # ---- command line --------------------------------------------------------------------------------
@@ -296,6 +314,11 @@ def test_cli_simulate_json_log_and_errors(tables, tmp_path):
     d = json.loads(r.stdout)
     assert d["experiment"] == "paper-four-rollpitch" and d["lost"] is False and d["simulated_s"] == pytest.approx(0.03)
     assert len(log.read_text().splitlines()) == 31
+    r = CliRunner().invoke(main, ["simulate", "--mover", "four_disc", "--table", path, "--experiment",
+                                  "paper-four-translation", "--param", "stroke=0.05", "--duration", "0.02",
+                                  "--allocation", "recalc", "--damping", "1,1,1,0,0,0", "--delay-ms", "2"])
+    assert r.exit_code == 0, r.output
+    assert "paper-four-translation: four_disc on proto64" in r.output and "not lost" in r.output
     r = CliRunner().invoke(main, ["simulate", "--mover", "four_disc", "--table", path, "--experiment", "nope"])
     assert r.exit_code == 2 and "unknown experiment 'nope'" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(main, ["simulate", "--mover", "single_disc", "--table", path, "--experiment",

@@ -475,7 +475,8 @@ def simulate(mover, table_path, experiment, trajectory, params, duration, exact,
             click.echo(f"    {a:<6}      {e['rms'] * k:>9.4f}  {e['max'] * k:>9.4f} {u}")
         c, sat = s["currents"], s["saturation"]
         click.echo(f"  coil current: peak {c['peak_A']:.2f} A, RMS {c['rms_A']:.2f} A; saturated cycles "
-                   f"{sat['cycles']} in {sat['events']} events; clamped to the table {s['table_edge']['clamped_cycles']}")
+                   f"{sat['cycles']} in {sat['events']} events; clamped to the table {s['table_edge']['clamped_cycles']}; "
+                   f"active array changes {s['active_array_changes']}")
         click.echo(f"  lost at t = {s['lost']['time_s']:.4f} s: {s['lost']['reason']}" if s["lost"] else "  not lost")
         for f in ([s["log"]] if log_path else []) + s.get("plots", []):
             click.echo(f"  wrote {f}")

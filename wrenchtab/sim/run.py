@@ -355,6 +355,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     rec_c = np.zeros((N, n_coils))
     rec_status = np.empty(N, dtype=object)
     rec_clamped = np.zeros(N, dtype=bool)
+    rec_array = np.zeros(N, dtype=np.int64)  # first (top-left) coil of the active array
     hist = np.zeros((N * substeps + 1, 6))
     y = body.state(ref[0])
     hist[0] = body.pose(y)
@@ -419,6 +420,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
             lost = {"time_s": float(t[k]), "reason": f"the controller cannot decouple the measured pose: {exc}"}
             n = k
             break
+        rec_array[k] = coils[0]
         cmd = np.zeros(n_coils)
         cmd[coils] = a.currents
         rec_c[k] = np.clip(cmd, -amplifier.current_limit, amplifier.current_limit)
@@ -483,6 +485,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         "loss_limits": lim,
         "lost": lost,
         "table_edge_first": clamp_first,
+        "active_array_changes": int(np.count_nonzero(np.diff(rec_array[:n]))) if n > 1 else 0,
         "K_true_evaluations": {"plant": plant.k_evaluations - controller_k, "controller": controller_k},
         "wall_time_s": time.perf_counter() - wall0,
     }, amplifier.current_limit, axes_on)
