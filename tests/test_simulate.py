@@ -314,11 +314,21 @@ def test_cli_simulate_json_log_and_errors(tables, tmp_path):
     d = json.loads(r.stdout)
     assert d["experiment"] == "paper-four-rollpitch" and d["lost"] is False and d["simulated_s"] == pytest.approx(0.03)
     assert len(log.read_text().splitlines()) == 31
+    gfile = tmp_path / "gains.toml"
+    gfile.write_text("kp = [1200, 1200, 1200, 1.5, 1.5, 2.0]\nki = [6000, 6000, 6000, 8, 8, 8]\n"
+                     "kd = [60, 60, 60, 0.07, 0.07, 0.07]\n")
     r = CliRunner().invoke(main, ["simulate", "--mover", "four_disc", "--table", path, "--experiment",
                                   "paper-four-translation", "--param", "stroke=0.05", "--duration", "0.02",
-                                  "--allocation", "recalc", "--damping", "1,1,1,0,0,0", "--delay-ms", "2"])
+                                  "--allocation", "recalc", "--damping", "1,1,1,0,0,0", "--delay-ms", "2",
+                                  "--amplifier-voltage", "0", "--gains", str(gfile)])
     assert r.exit_code == 0, r.output
     assert "paper-four-translation: four_disc on proto64" in r.output and "not lost" in r.output
+    r = CliRunner().invoke(main, ["simulate", "--mover", "four_disc", "--table", path, "--experiment",
+                                  "paper-four-translation", "--param", "stroke=0.05", "--duration", "0.005", "--json",
+                                  "--amplifier-voltage", "0", "--gains", str(gfile), "-q"])
+    d = json.loads(r.stdout)
+    assert d["plant"]["amplifier"]["voltage_V"] is None and d["controller"]["gains"]["kp"][0] == 1200
+    assert d["controller"]["gains"]["source"] == "file gains.toml"
     r = CliRunner().invoke(main, ["simulate", "--mover", "four_disc", "--table", path, "--experiment", "nope"])
     assert r.exit_code == 2 and "unknown experiment 'nope'" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(main, ["simulate", "--mover", "single_disc", "--table", path, "--experiment",

@@ -396,8 +396,13 @@ def _params(items):
               help="The controller's current limit (A).  [default: the experiment's, 9 A]")
 @click.option("--amplifier-limit", default=None, type=float, metavar="A",
               help="The amplifiers' current limit (A).  [default: 9 A paper, 10 A thesis]")
-@click.option("--gains", default="design", show_default=True, type=click.Choice(["design", "paper", "thesis"]),
-              help="design: from mass and inertia at --bandwidth-hz; paper: Table 2; thesis: Table 4.1.")
+@click.option("--amplifier-bandwidth-hz", default=None, type=float, metavar="HZ",
+              help="Small-signal bandwidth of the amplifiers' first-order lag.  [default: 756 Hz, thesis 3.3.2]")
+@click.option("--amplifier-voltage", default=None, type=float, metavar="V",
+              help="The amplifiers' output voltage saturation; 0 for a pure lag.  [default: 73 V, thesis 3.3.1]")
+@click.option("--gains", default="design", show_default=True, metavar="design|paper|thesis|FILE",
+              help="design: from mass and inertia at --bandwidth-hz; paper: Table 2; thesis: Table 4.1; or a "
+              "JSON/TOML file with kp, ki, kd (6 values each: N/m, N m/rad; N/(m s), N m/(rad s); N s/m, N m s/rad).")
 @click.option("--bandwidth-hz", default=6.0, show_default=True, type=float,
               help="Natural frequency (Hz) of each axis' PD pair for the designed gains.")
 @click.option("--damping-ratio", default=0.8, show_default=True, type=float, help="Damping ratio of the designed gains.")
@@ -421,16 +426,24 @@ def _params(items):
               help="Write the per-cycle log as CSV.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def simulate(mover, table_path, experiment, trajectory, params, duration, exact, allocation, current_limit,
-             amplifier_limit, gains, bandwidth_hz, damping_ratio, delay_ms, noise, seed, damping, substeps,
+             amplifier_limit, amplifier_bandwidth_hz, amplifier_voltage, gains, bandwidth_hz, damping_ratio, delay_ms, noise, seed, damping, substeps,
              strict_range, as_json, plots, log_path, quiet):
     """Fly an experiment in closed loop: 1 kHz PIDs, the table's decoupling, the exact physics as plant.
 
     Reports per-axis RMS and max tracking error, coil current peak and RMS, saturation and whether
     (and when, and why) the mover was lost. Exit status 1 when it was lost.
     """
-    from ..sim import Amplifier, simulate as _simulate
+    from ..sim import Amplifier, get_experiment, simulate as _simulate
     if (experiment is None) == (trajectory is None):
         raise click.UsageError("give --experiment NAME or --trajectory FILE.csv (one of them)")
+    amp = None
+    amp_kw = {k: v for k, v in (("bandwidth", amplifier_bandwidth_hz), ("voltage", amplifier_voltage)) if v is not None}
+    if amp_kw.get("voltage") == 0:
+        amp_kw["voltage"] = None
+    if amplifier_limit is not None or amp_kw:
+        lim = amplifier_limit if amplifier_limit is not None else (
+            get_experiment(experiment).amplifier_limit if experiment is not None else 9.0)
+        amp = Amplifier(lim, **amp_kw)
     noise_v = noise
     if noise is not None and "," in noise:
         noise_v = _floats(noise, 6, "--noise")
@@ -448,7 +461,7 @@ def simulate(mover, table_path, experiment, trajectory, params, duration, exact,
     try:
         res = _simulate(experiment, table_path, trajectory=trajectory, mover=mover,
                         decoupling="exact" if exact else "table", allocation=allocation, current_limit=current_limit,
-                        amplifier=Amplifier(amplifier_limit) if amplifier_limit is not None else None,
+                        amplifier=amp,
                         duration=duration, params=_params(params) or None, gains=None if gains == "design" else gains,
                         natural_frequency=bandwidth_hz, damping_ratio=damping_ratio,
                         delay=None if delay_ms is None else delay_ms * 1e-3, noise=noise_v, seed=seed,

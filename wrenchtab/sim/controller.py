@@ -26,6 +26,7 @@ thesis' 10000 and 350 (Table 4.1). ``gains="paper"`` and ``gains="thesis"`` give
 """
 from dataclasses import dataclass
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -153,11 +154,13 @@ def resolve_gains(gains, mover, stator, **design):
         return design_gains(mover, **design)
     if isinstance(gains, Gains):
         return gains
+    if isinstance(gains, (str, Path)) and str(gains).lower().endswith((".json", ".toml")):
+        gains = _read_gains(gains)
     if isinstance(gains, dict):
         missing = {"kp", "ki", "kd"} - set(gains)
         if missing:
             raise InputError(f"gains has no {sorted(missing)}; expected a dict with kp, ki, kd (6 values each)")
-        return Gains(gains["kp"], gains["ki"], gains["kd"], "user")
+        return Gains(gains["kp"], gains["ki"], gains["kd"], str(gains.get("source", "user")))
     if gains == "paper":
         if mover.name not in PAPER_GAINS:
             raise InputError(f"gains = 'paper' exist for the movers {sorted(PAPER_GAINS)}, not {mover.name!r}; "
@@ -171,7 +174,23 @@ def resolve_gains(gains, mover, stator, **design):
         g = THESIS_GAINS[stator.name]
         return Gains(g["kp"], g["ki"], g["kd"], f"thesis Table 4.1 ({stator.name}, cameras)")
     raise InputError(f"gains = {gains!r}; expected None / 'design', 'paper', 'thesis', a dict with kp, ki, kd, "
-                     "or a wrenchtab.sim.Gains")
+                     "a JSON / TOML file with them, or a wrenchtab.sim.Gains")
+
+
+def _read_gains(path):
+    """{kp, ki, kd, source} from a JSON or TOML file with kp, ki, kd (6 values each, SI)."""
+    import json
+    import tomllib
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"gains file {str(path)!r} does not exist; expected a JSON or TOML file with kp, ki, kd")
+    try:
+        d = json.loads(p.read_text()) if p.suffix.lower() == ".json" else tomllib.loads(p.read_text())
+    except ValueError as exc:
+        raise InputError(f"gains file {str(path)!r} is not valid {p.suffix[1:].upper()}: {exc}") from None
+    if not isinstance(d, dict):
+        raise InputError(f"gains file {str(path)!r} holds {type(d).__name__}; expected a table with kp, ki, kd")
+    return {**d, "source": f"file {p.name}"}
 
 
 def derivative_time_constant_for(stator):
