@@ -415,16 +415,16 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                     if clamp_first is None:
                         clamp_first = {"time_s": float(t[k]), "reason": str(exc)}
                 coils, K = d.coils, d.K
-            a = allocate_currents(K, w, rows, limit, allocation)
+            alloc = allocate_currents(K, w, rows, limit, allocation)
         except PoseError as exc:
             lost = {"time_s": float(t[k]), "reason": f"the controller cannot decouple the measured pose: {exc}"}
             n = k
             break
         rec_array[k] = coils[0]
         cmd = np.zeros(n_coils)
-        cmd[coils] = a.currents
+        cmd[coils] = alloc.currents
         rec_c[k] = np.clip(cmd, -amplifier.current_limit, amplifier.current_limit)
-        rec_status[k] = a.status
+        rec_status[k] = alloc.status
         if k == 0:
             i_now[:] = rec_c[0]
         rec_i[k] = i_now
