@@ -26,5 +26,6 @@ def test_benchmark_smoke():
 def test_benchmark_suite_runs_quick():
     out = _run()
     for title in ("wrench matrix K", "table build", "decouple latency", "off-grid accuracy",
-                  "K error against grid resolution", "current allocation", "measured coil locations"):
+                  "K error against grid resolution", "current allocation", "measured coil locations",
+                  "closed-loop tracking"):
         assert title in out
