@@ -17,7 +17,9 @@ from scipy.interpolate import RegularGridInterpolator
 from wrenchtab.errors import PoseError
 from wrenchtab.mover import ROW_NAMES
 
-from .tables import get_table
+from wrenchtab.runtime import load
+
+from .tables import REPO, get_table
 
 
 def _stream_kernel():
@@ -193,6 +195,32 @@ class CDecoupler:
         return np.fromfile(pout, dtype="<f8") / 1e3
 
 
+def _tables(quick):
+    """(name, Table, description) of the tables to time: the paper tables, and the planned accurate
+    ones when they are built (full runs)."""
+    out = []
+    for mover in ("four_disc", "single_disc"):
+        tbl, what = get_table(mover, quick)
+        out.append((mover, tbl, what))
+        acc = REPO / "tables" / f"{mover}_accurate.h5"
+        if not quick and acc.exists():
+            out.append((f"{mover}_accurate", load(acc), f"{acc.name} (planned, {'/'.join(load(acc).interpolation)})"))
+    return out
+
+
+def _per_call_into(tbl, poses):
+    """``Table.decouple_into`` per call (us): the allocation-free path of a control loop."""
+    buf, ibuf = tbl.buffers()
+    ns = np.empty(len(poses))
+    clock = time.perf_counter_ns
+    for k, p in enumerate(poses):
+        buf[0:6] = p
+        t = clock()
+        tbl.decouple_into(buf, ibuf)
+        ns[k] = clock() - t
+    return ns / 1e3
+
+
 def run(quick=False):
     import shutil
     import tempfile
@@ -202,48 +230,55 @@ def run(quick=False):
     rows = []
     notes = []
     ratios = {}
-    for mover in ("four_disc", "single_disc"):
-        tbl, what = get_table(mover, quick)
-        base = ScipyDecoupler(tbl)
+    for name_t, tbl, what in _tables(quick):
+        linear = set(tbl.interpolation) == {"linear"}
+        base = ScipyDecoupler(tbl) if linear else None
         n_traj = 2000 if quick else 20000
         n_rand = 500 if quick else 5000
         traj = trajectory(tbl, n_traj)
         rand = random_poses(tbl, n_rand, rng)
-        cdec = CDecoupler(tbl, os.path.join(tmp.name, mover)) if have_cc else None
-        # agreement of the baseline with the fast path
-        diff = 0.0
-        for p in rand[:50]:
-            d = tbl.decouple(p)
-            c, K, P = base.decouple(p)
-            assert np.array_equal(c, d.coils)
-            diff = max(diff, np.abs(K - d.K).max() / np.abs(K).max(), np.abs(P - d.K_pinv).max() / np.abs(P).max())
-        if not diff <= 1e-10:
-            raise AssertionError(f"{mover}: the runtime and the scipy baseline differ by {diff:.2e} (K, K+ max rel.)")
+        cdec = CDecoupler(tbl, os.path.join(tmp.name, name_t)) if have_cc else None
+        diff = None
+        if base is not None:  # agreement of the baseline with the fast path
+            diff = 0.0
+            for p in rand[:50]:
+                d = tbl.decouple(p)
+                c, K, P = base.decouple(p)
+                assert np.array_equal(c, d.coils)
+                diff = max(diff, np.abs(K - d.K).max() / np.abs(K).max(), np.abs(P - d.K_pinv).max() / np.abs(P).max())
+            if not diff <= 1e-10:
+                raise AssertionError(f"{name_t}: the runtime and the scipy baseline differ by {diff:.2e} (K, K+ max rel.)")
         for name, poses in (("trajectory", traj), ("random", rand)):
             _per_call(tbl.decouple, poses[:200])
             fast = _per_call(tbl.decouple, poses)
-            slow = _per_call(base.decouple, poses[:: (10 if not quick else 5)])
-            med_f, med_s = np.median(fast), np.median(slow)
+            into = _per_call_into(tbl, poses)
+            med_f = np.median(fast)
+            if base is not None:
+                med_s = np.median(_per_call(base.decouple, poses[:: (10 if not quick else 5)]))
+                ratios[(name_t, name)] = med_s / med_f
             c = cdec.per_call(poses) if cdec else np.full(1, np.nan)
-            rows.append([mover, name, f"{np.median(fast):.2f}", f"{np.percentile(fast, 99):.2f}",
-                         f"{fast.max():.1f}", f"{med_s:.0f}", f"{med_s / med_f:.0f}",
+            rows.append([name_t, name, f"{med_f:.2f}", f"{np.percentile(fast, 99):.2f}", f"{fast.max():.1f}",
+                         f"{np.median(into):.2f} / {np.percentile(into, 99):.2f}",
+                         f"{med_s:.0f}" if base is not None else "-",
+                         f"{med_s / med_f:.0f}" if base is not None else "-",
                          f"{np.median(c):.2f}", f"{np.percentile(c, 99):.2f}"])
-            ratios[(mover, name)] = med_s / med_f
-        n_corners = 2 ** len(tbl.axes)
+        n_corners = tbl.packed.layout.n_corners
         floor = interpolation_floor_us(n_corners, 6 * tbl.n_coils)
-        notes.append(f"{mover}: Step 3 alone reads {n_corners} corners x {6 * tbl.n_coils} float64 = "
-                     f"{n_corners * 6 * tbl.n_coils * 8 / 1024:.0f} KiB; summing that much in-cache data "
-                     f"with nothing else takes {floor:.2f} us here (the floor of any float64 lookup)")
+        notes.append(f"{name_t}: Step 3 reads {n_corners} corners x {6 * tbl.n_coils} {tbl.packed.coeffs.dtype} = "
+                     f"{n_corners * 6 * tbl.n_coils * tbl.packed.coeffs.itemsize / 1024:.0f} KiB; summing that many "
+                     f"in-cache float64 corners with nothing else takes {floor:.2f} us here")
         cold = "not measured with --quick" if quick else "%.1f s" % _cold_compile_seconds(tbl.path)[1]
-        notes.append(f"{mover}: {what}; load {tbl.load_seconds * 1e3:.0f} ms (read + checksum), hot-path "
+        agree = f"scipy baseline agrees to {diff:.1e} (K, K+ max rel.)" if diff is not None else \
+            "cubic axes: no scipy RGI baseline (tests/test_cubic.py checks it against scipy splines)"
+        notes.append(f"{name_t}: {what}; load {tbl.load_seconds * 1e3:.0f} ms (read + checksum), hot-path "
                      f"warm-up {tbl.compile_seconds * 1e3:.0f} ms from the Numba cache, {cold} with an empty "
-                     f"cache (compile); scipy baseline agrees to {diff:.1e} (K, K+ max rel.)")
+                     f"cache (compile); {agree}")
     return {
         "section": "decouple",
         "title": "decouple latency per call from Python, `Table.decouple(pose)` -> coils, K, K+ (us)",
         "rows": rows,
-        "header": ["mover", "poses", "median", "p99", "max", "scipy RGI + pinv median", "faster by",
-                   "C median", "C p99"],
+        "header": ["table", "poses", "median", "p99", "max", "decouple_into median / p99",
+                   "scipy RGI + pinv median", "faster by", "C median", "C p99"],
         "notes": "\n".join(notes + ["C: the exported decoupler (`wrenchtab export --target c`, gcc -std=c99 -O3, the Makefile's default, no -march), "
                                      "same poses, a nanosecond clock around each `wt_decouple` call"
                                      + ("" if have_cc else " - not measured: no gcc on this machine")]),

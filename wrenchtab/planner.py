@@ -36,10 +36,10 @@ CUBIC_WINDOW = 12           # nodes of the local spline that stands for a long c
 GROUPS = (("x", "y"), ("z",), ("roll", "pitch"), ("yaw",))
 FLOAT32_RTOL = 6e-8         # relative rounding of float32 storage (2^-24)
 _DEFAULT_COUNTS = {          # candidate node counts per group (for the ranges of the paper's tables)
-    ("x", "y"): (5, 6, 9, 11, 14, 17, 21, 26, 33, 41),
-    ("z",): (3, 4, 5, 6, 8, 11, 15, 22, 29),
-    ("roll", "pitch"): (3, 5, 7, 9, 11, 13, 17, 21),
-    ("yaw",): (4, 5, 6, 7, 9, 10, 13, 16, 19, 25),   # nodes over one period, the last one the first again
+    ("x", "y"): (5, 6, 7, 8, 9, 11, 13, 14, 17, 21, 26, 33, 41),
+    ("z",): (3, 4, 5, 6, 7, 8, 9, 11, 15, 22, 29),
+    ("roll", "pitch"): (3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 15, 17, 21),
+    ("yaw",): (4, 5, 6, 7, 8, 9, 10, 11, 13, 16, 19, 25),  # nodes over one period, the last one the first again
 }
 
 
@@ -226,12 +226,13 @@ def _corners(choice):
     return c
 
 
-def search(m, median_error=None, max_error=None, memory_bytes=None, max_corners=None, dtypes=("float64", "float32")):
+def search(m, median_error=None, max_error=None, memory_bytes=None, max_corners=None, dtypes=("float64", "float32"),
+           orders=("linear", "cubic")):
     """Candidates meeting the constraints, best first: the least memory when an error target is
-    given, else the least median error."""
+    given, else the least median error. ``orders`` limits the interpolation orders considered."""
     groups = list(m.options)
     found = []
-    for combo in itertools.product(*(m.options[g] for g in groups)):
+    for combo in itertools.product(*([o for o in m.options[g] if o.order in orders] for g in groups)):
         choice = dict(zip(groups, combo))
         corners = _corners(choice)
         if max_corners is not None and corners > max_corners:

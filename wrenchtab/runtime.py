@@ -115,8 +115,7 @@ class Table:
         self.n_coils = data.K.shape[-1]
         self._ideal = pack(data, data.K.dtype)
         self._use(self._ideal)
-        # node values: the packed coefficients themselves when every axis is linear
-        self._nodes = None if set(self.interpolation) == {"linear"} else data.K.reshape(-1, 6, self.n_coils)
+        self._nodes = None  # node values of a table with cubic axes, read on demand (``K``)
         lay = self._ideal.layout
         n = self.n_coils
         self._bshape = (lay.buf_size // (6 * n), 6, n)  # decouple's buffer: blocks of (6, n)
@@ -148,7 +147,16 @@ class Table:
 
     @property
     def K(self):
-        return self._nodes if self._nodes is not None else self._ideal.coefficients
+        """The node values (poses, 6, n): for an all-linear table a view of the coefficients the
+        lookup reads; for one with cubic axes read from the file when first asked for (the
+        runtime holds only the spline coefficients)."""
+        if set(self.interpolation) == {"linear"}:
+            return self._ideal.coefficients
+        if self._nodes is None:
+            import h5py
+            with h5py.File(self.path, "r") as f:
+                self._nodes = f["K"][...].reshape(-1, 6, self.n_coils)
+        return self._nodes
 
     @property
     def packed(self):
