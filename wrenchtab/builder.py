@@ -54,10 +54,32 @@ def compute_chunk(job, k):
     s = k * job.chunk_size
     e = min(job.spec.n_computed, s + job.chunk_size)
     poses = job.spec.computed_poses(s, e)
-    coils = job.spec.local_coil_centers()[None]
     if not job.serial:
         numba.set_num_threads(max(1, min(job.threads, numba.config.NUMBA_NUM_THREADS)))
+    if job.spec.kind == "coil":
+        return k, coil_frame_wrenches(wm, poses, serial=job.serial)
+    coils = job.spec.local_coil_centers()[None]
     return k, wm.compute(poses, coils, serial=job.serial)
+
+
+def coil_frame_wrenches(wm, nodes, serial=False):
+    """W (P, 6, 1): the wrench per ampere, in the mover frame with the torque about the mover
+    origin, of one coil whose top centre sits at ``nodes[:, 0:3]`` in the mover frame with the
+    orientation Q = Rx Ry Rz(``nodes[:, 3:6]``) there. Computed as the mover at the origin with
+    R = Q^T and the coil (axes along the system's) at R c."""
+    from .rotation import rotation_matrices
+    Q = rotation_matrices(nodes[:, 3:6])
+    R = np.transpose(Q, (0, 2, 1))
+    pitch = np.arcsin(np.clip(R[:, 0, 2], -1.0, 1.0))
+    roll = np.arctan2(-R[:, 1, 2], R[:, 2, 2])
+    yaw = np.arctan2(-R[:, 0, 1], R[:, 0, 0])
+    poses = np.column_stack([np.zeros((len(nodes), 3)), roll, pitch, yaw])
+    coil = np.einsum("pij,pj->pi", R, nodes[:, 0:3])[:, None, :]
+    K = wm.compute(poses, coil, serial=serial)  # system frame
+    W = np.empty_like(K)
+    W[:, 0:3] = np.einsum("pji,pjc->pic", R, K[:, 0:3])
+    W[:, 3:6] = np.einsum("pji,pjc->pic", R, K[:, 3:6])
+    return W
 
 
 def resolve_spec(mover=None, spec=None, dtype=None):

@@ -54,20 +54,29 @@ class PackedTable:
         return int(self.ints[L.I_KOFF])
 
     @property
+    def is_coil_table(self):
+        return int(self.ints[L.I_KIND]) == 1
+
+    @property
     def n_header_floats(self):
         """Length of the float parameters and sections before any measured coil offsets."""
+        if self.is_coil_table:
+            return int(self.ints[L.I_STATOR]) + 3 * int(self.ints[L.I_NSTATOR])
         return int(self.ints[L.I_MAGS]) + L.MAG_STRIDE * int(self.ints[L.I_NMAG])
 
     @property
     def n_header_ints(self):
         """Length of the int parameters and sections (what the C decoupler reads)."""
+        if self.is_coil_table:
+            return L.I_HEADER
         return int(self.ints[L.I_COILOFF]) + self.n_coils
 
     @property
     def coefficients(self):
-        """The coefficients as (poses, 6, n) (a view, whatever the memory order)."""
+        """The coefficients as (poses, 6, n) (a view, whatever the memory order; n = 1 for a coil
+        table)."""
         n_poses = int(np.prod(self.coefficient_shape))
-        nc = self.n_coils
+        nc = 1 if self.is_coil_table else self.n_coils
         if self.coil_major:
             KC = self.coeffs[self.koff:self.koff + n_poses * nc * KC_LANES].reshape(n_poses, nc, KC_LANES)
             return KC[:, :, :6].transpose(0, 2, 1)
@@ -101,6 +110,8 @@ def pack(data, dtype=np.float64):
     """PackedTable of a TableData: the node values along linear axes, the interpolating cubic
     B-spline's coefficients along cubic ones (``wrenchtab.splines``), stored as ``dtype``
     (float64, or float32 for half the memory)."""
+    if data.kind == "coil":
+        return pack_coil(data, dtype)
     names = list(data.axes)
     nd = len(names)
     st = data.stator
@@ -217,3 +228,111 @@ def decouple_many(packed, poses, clamp=False):
     _lookup.decouple_batch(P, clamp, *packed.arrays, buf, ibuf, out["coils"], out["K"], out["K_pinv"],
                            out["status"])
     return out
+
+
+def _axis_params(data, periodic, fl, it):
+    """Axis slots (origins, steps, sizes, coefficient counts, orders, strides) of a TableData;
+    returns (orders, coefficient shape, the coefficients as float64)."""
+    names = list(data.axes)
+    nd = len(names)
+    orders = tuple(INTERPOLATION_ORDERS[o] for o in data.interpolation)
+    cubic = [d for d in range(nd) if orders[d] == L.ORDER_CUBIC]
+    for d in cubic:
+        if len(data.axes[names[d]]) < (4 if periodic[d] else 3):
+            raise TableError(f"{data.path!r}: axis {names[d]!r} has {len(data.axes[names[d]])} nodes; a cubic "
+                             f"axis needs at least {4 if periodic[d] else 3}")
+    coef_shape = tuple(coefficient_count(len(data.axes[a]), periodic[d]) if d in cubic else len(data.axes[a])
+                       for d, a in enumerate(names))
+    for d, a in enumerate(names):
+        v = data.axes[a]
+        fl[L.F_ORIGIN + d] = float(v[0])
+        fl[L.F_STEP + d] = float(v[1] - v[0]) if len(v) > 1 else 0.0
+        it[L.I_SIZE + d] = len(v)
+        it[L.I_NCOEF + d] = coef_shape[d]
+        it[L.I_ORDER + d] = orders[d]
+        it[L.I_PERIODIC + d] = int(periodic[d])
+    it[L.I_STRIDE:L.I_STRIDE + nd] = np.cumprod((1,) + coef_shape[::-1])[:-1][::-1]
+    it[L.I_NDIM] = nd
+    coefficients = spline_coefficients(data.K, cubic, periodic) if cubic else data.K
+    eff = tuple(o if len(data.axes[a]) > 1 else L.ORDER_LINEAR for o, a in zip(orders, names))
+    return eff, coef_shape, coefficients
+
+
+def _magnet_records(mover):
+    recs = []
+    for m in mover.magnets:
+        q, half = m.kernel_frame()
+        rec = np.zeros(L.MAG_STRIDE)
+        rec[L.MAG_CENTER:L.MAG_CENTER + 3] = m.center
+        rec[L.MAG_AXES:L.MAG_AXES + 9] = q.ravel()
+        rec[L.MAG_HALF:L.MAG_HALF + 3] = half
+        rec[L.MAG_IS_DISC] = 1.0 if m.shape == "disc" else 0.0
+        recs.append(rec)
+    return recs
+
+
+def pack_coil(data, dtype=np.float64, stator_xyz=None):
+    """PackedTable of a coil table (``wrenchtab.kernels.coiltable``): the coefficients held as
+    (nodes, KC_LANES) from a 64-byte boundary, the stator's coil positions (``stator_xyz``: the
+    ideal grid by default, measured ones when given) and the activation square."""
+    from .spec import COIL_PERIOD
+    names = list(data.axes)
+    st = data.stator
+    half, slots = data.activation
+    periodic = [a == "yaw" for a in names]
+    fl = np.zeros(L.F_HEADER)
+    it = np.zeros(L.I_HEADER, dtype=np.int64)
+    orders, coef_shape, coefficients = _axis_params(data, periodic, fl, it)
+    lay = L.Layout(slots, orders)
+    fl[L.F_YAW_PERIOD] = COIL_PERIOD
+    fl[L.F_TOL] = 1e-9
+    fl[L.F_HALF_SIDE] = half
+    x = st.column_x()
+    y = st.row_y()
+    fl[L.F_STATOR_X0] = x[0]
+    fl[L.F_STATOR_Y0] = y[0]
+    fl[L.F_PITCH] = st.pitch
+    ideal = st.ideal_coil_centers()
+    xyz = ideal if stator_xyz is None else np.asarray(stator_xyz, dtype=np.float64)
+    fl[L.F_MARGIN] = float(np.abs(xyz - ideal).max()) if stator_xyz is not None else 0.0
+    mags = _magnet_records(data.mover)
+    it[L.I_KIND] = 1
+    it[L.I_NCOIL] = slots
+    it[L.I_ARRAY] = 1
+    it[L.I_NCOLUMNS] = st.n_columns
+    it[L.I_NROWS_ST] = st.n_rows
+    it[L.I_NSTATOR] = st.n_coils
+    it[L.I_NXG] = it[L.I_NYG] = 0
+    it[L.I_NROWS] = len(data.controlled_rows)
+    for j, r in enumerate(data.controlled_rows):
+        it[L.I_ROWS + j] = ROW_NAMES.index(r)
+    it[L.I_NMAG] = len(mags)
+    it[L.I_QSIGN] = int(data.quarter_sign)
+    it[L.I_NCORNER] = lay.n_corners
+    it[L.I_NANGLE] = lay.n_angle_corners
+    it[L.I_GRIDS] = L.F_HEADER
+    it[L.I_MAGS] = L.F_HEADER
+    it[L.I_STATOR] = L.F_HEADER + L.MAG_STRIDE * len(mags)
+    it[L.I_CAL] = 0
+    it[L.I_PERM] = L.I_HEADER
+    it[L.I_COILOFF] = L.I_HEADER
+    for name, off in lay.buffer_offsets().items():
+        it[getattr(L, "I_" + name)] = off
+    head = np.concatenate([fl] + mags + [xyz.ravel()])
+    n_nodes = int(np.prod(coef_shape))
+    item = np.dtype(dtype).itemsize
+    coeffs = np.zeros(64 // item + n_nodes * KC_LANES, dtype=dtype)
+    koff = (-(coeffs.ctypes.data // item)) % (64 // item)
+    coeffs[koff:koff + n_nodes * KC_LANES].reshape(n_nodes, KC_LANES)[:, :6] = coefficients.reshape(n_nodes, 6)
+    it[L.I_KOFF] = koff
+    return PackedTable(head, it, coeffs, lay, coef_shape, coil_major=True)
+
+
+def with_stator_positions(packed, xyz):
+    """A coil table's ``packed`` with the stator's coil top centres ``xyz`` (stator coils, 3), m
+    (measured positions, or the ideal grid): each active coil is looked up at its own pose."""
+    floats = packed.floats.copy()
+    at = int(packed.ints[L.I_STATOR])
+    ideal = floats[at:at + xyz.size].reshape(-1, 3)
+    floats[at:at + xyz.size] = np.asarray(xyz, dtype=np.float64).ravel()
+    return replace(packed, floats=floats), ideal

@@ -15,7 +15,7 @@ from .errors import GeometryError, InputError, OutOfTableError, PoseError, Table
 from .kernels import layout as L
 from .kernels import lookup as _fast
 from .mover import ROW_NAMES
-from .packing import decouple_many as _decouple_many, pack, with_coil_offsets
+from .packing import decouple_many as _decouple_many, pack, with_coil_offsets, with_stator_positions
 from .tablefile import read_table
 
 DEFAULT_TABLE_ENV = "WRENCHTAB_TABLE"
@@ -111,12 +111,16 @@ class Table:
         self.controlled_rows = data.controlled_rows
         self.yaw_period = data.yaw_period
         self.interpolation = data.interpolation
+        self.kind = data.kind
         self.grid_shape = data.K.shape[:-2]
-        self.n_coils = data.K.shape[-1]
         self._ideal = pack(data, data.K.dtype)
         self._use(self._ideal)
         self._nodes = None  # node values of a table with cubic axes, read on demand (``K``)
         lay = self._ideal.layout
+        #: K's columns per decoupling: the active array's coils, or a coil table's slots
+        self.n_coils = lay.n_coils
+        #: a coil table's activation: (half side of the square (m), slots); None for an array table
+        self.activation = data.activation
         n = self.n_coils
         self._bshape = (lay.buf_size // (6 * n), 6, n)  # decouple's buffer: blocks of (6, n)
         self._kblock = lay.k_block                     # K, then K+^T in the next block
@@ -126,16 +130,18 @@ class Table:
         self._all_rows = r == 6
         # the active coils of each array (decouple_pose returns the array's number)
         ints = self._ideal.ints
-        offs = ints[int(ints[L.I_COILOFF]):int(ints[L.I_COILOFF]) + n]
-        n_xg = int(ints[L.I_NXG])
-        ids = np.arange(n_xg * int(ints[L.I_NYG]))
-        first = (ids // n_xg) * self.stator.n_columns + ids % n_xg
         self._coil_sets = []
-        for f0 in first:
-            c = (f0 + offs).astype(np.int64)
-            c.setflags(write=False)
-            self._coil_sets.append(c)
+        if self.kind == "array":
+            offs = ints[int(ints[L.I_COILOFF]):int(ints[L.I_COILOFF]) + n]
+            n_xg = int(ints[L.I_NXG])
+            ids = np.arange(n_xg * int(ints[L.I_NYG]))
+            first = (ids // n_xg) * self.stator.n_columns + ids % n_xg
+            for f0 in first:
+                c = (f0 + offs).astype(np.int64)
+                c.setflags(write=False)
+                self._coil_sets.append(c)
         b = lay.buffer_offsets()
+        self._coil_slice = slice(b["B_COILS"], b["B_COILS"] + n)
         #: flat offsets in ``buf`` for ``decouple_into``: pose, K (6, n), K+ transposed (6, n)
         self.layout = {"pose": slice(L.B_POSE, L.B_POSE + 6), "K": slice(b["B_K"], b["B_K"] + 6 * n),
                        "K_pinv_T": slice(b["B_KPT"], b["B_KPT"] + 6 * n),
@@ -196,6 +202,10 @@ class Table:
             positions = read_coil_positions(positions)
         st = ideal.with_coil_positions(positions)
         off = st.coil_offsets()
+        if self.kind == "coil":  # every coil is looked up at its own pose anyway: new coil positions
+            self._use(with_stator_positions(self._ideal, st.coil_centers())[0] if np.any(off) else self._ideal)
+            self.stator = st
+            return
         lim_xy, lim_z = self.coil_offset_limits()
         for d, lim in ((0, lim_xy), (1, lim_xy), (2, lim_z)):
             worst = int(np.argmax(np.abs(off[:, d])))
@@ -215,6 +225,8 @@ class Table:
     @property
     def measured(self):
         """True when decoupling uses measured coil positions."""
+        if self.kind == "coil":
+            return self._packed is not self._ideal
         return self._packed.coil_major
 
     def buffers(self):
@@ -225,8 +237,12 @@ class Table:
 
     def _warm_up(self):
         """Compile (or load from cache) the hot path now, not in the first control cycle."""
-        xg, yg = self.stator.array_centers()
-        pose = np.array([xg[0], yg[0], float(self.axes["z"][-1]), 0.0, 0.0, 0.0])
+        if self.kind == "coil":
+            z = self.axes["z"]
+            pose = np.array([0.0, 0.0, -0.5 * float(z[0] + z[-1]), 0.0, 0.0, 0.0])
+        else:
+            xg, yg = self.stator.array_centers()
+            pose = np.array([xg[0], yg[0], float(self.axes["z"][-1]), 0.0, 0.0, 0.0])
         buf, ibuf = self.buffers()
         buf[:6] = pose
         self.decouple_into(buf, ibuf)
@@ -273,8 +289,9 @@ class Table:
         if code & 15:
             raise self._error(code & 15, np.array([x, y, z, roll, pitch, yaw]))
         kb = self._kblock
-        return Decoupling(self._coil_sets[code >> 4], buf[kb],
-                          buf[kb + 1].T if self._all_rows else buf[kb + 1][self._prows].T, self.controlled_rows)
+        coils = self._coil_sets[code >> 4] if self._coil_sets else buf.reshape(-1)[self._coil_slice].astype(np.int64)
+        return Decoupling(coils, buf[kb], buf[kb + 1].T if self._all_rows else buf[kb + 1][self._prows].T,
+                          self.controlled_rows)
 
     def decouple_many(self, poses, clamp=False):
         """Batched ``decouple`` for offline analysis.
@@ -306,7 +323,50 @@ class Table:
         """A sentence saying what status code ``status`` means for ``pose``."""
         return str(self._error(status, np.asarray(pose, dtype=float)))
 
+    def coil_poses(self, pose):
+        """A coil table's active coils at ``pose``: (stator indices (m,), their top centres in the
+        mover frame (m, 3), m), the rotating-square rule of the table, in slot order."""
+        from .rotation import rotation_matrix
+        p = np.asarray(pose, dtype=float)
+        R = rotation_matrix(*p[3:6])
+        c = (self.stator.coil_centers() - p[:3]) @ R  # rows: R^T (c_j - p)
+        half = self.activation[0]
+        idx = np.flatnonzero((np.abs(c[:, 0]) <= half) & (np.abs(c[:, 1]) <= half))
+        return idx, c[idx]
+
+    def _coil_error(self, status, pose):
+        half, slots = self.activation
+        if status == _fast.ERR_OFF_STATOR:
+            x, y = self.stator.column_x(), self.stator.row_y()
+            h = 0.5 * self.stator.pitch
+            return OutOfTableError(f"pose (x, y) = ({pose[0]:.6g}, {pose[1]:.6g}) m is beyond the stator's coils; "
+                                   f"expected x in [{x[0] - h:.6g}, {x[-1] + h:.6g}] m and y in "
+                                   f"[{y[-1] - h:.6g}, {y[0] + h:.6g}] m")
+        if status == _fast.ERR_SLOTS:
+            n = len(self.coil_poses(pose)[0])
+            return OutOfTableError(f"{n} coils lie in the activation square at this pose; the table has {slots} slots")
+        idx, c = self.coil_poses(pose)
+        d = _STATUS_AXIS.get(status)
+        if d == 2:
+            v = self.axes["z"]
+            worst = int(np.argmax(np.maximum(v[0] - c[:, 2], c[:, 2] - v[-1])))
+            return OutOfTableError(
+                f"at pose z = {pose[2]:.6g} m (roll {pose[3]:.4g}, pitch {pose[4]:.4g} rad) coil {idx[worst]}'s top is at "
+                f"z = {c[worst, 2]:.6g} m in the mover frame, outside the table range [{v[0]:.6g}, {v[-1]:.6g}] m")
+        if d in (3, 4):
+            v = self.axes[AXIS_NAMES[d]]
+            return OutOfTableError(
+                f"pose roll = {pose[3]:.6g}, pitch = {pose[4]:.6g} rad tilts the coils in the mover frame beyond the "
+                f"table's {AXIS_NAMES[d]} range [{v[0]:.6g}, {v[-1]:.6g}] rad")
+        if d in (0, 1):
+            v = self.axes[AXIS_NAMES[d]]
+            return OutOfTableError(f"an active coil's {AXIS_NAMES[d]} in the mover frame is outside the table range "
+                                   f"[{v[0]:.6g}, {v[-1]:.6g}] m (measured coil positions beyond the table's margin)")
+        return PoseError(f"decoupling failed with status {status}")
+
     def _error(self, status, pose):
+        if self.kind == "coil" and status not in (_fast.ERR_NONFINITE, _fast.ERR_IMPOSSIBLE, _fast.ERR_SINGULAR):
+            return self._coil_error(status, pose)
         if status == _fast.ERR_NONFINITE:
             k = int(np.flatnonzero(~np.isfinite(pose))[0])
             return PoseError(f"pose {AXIS_NAMES[k]} = {pose[k]} is not finite; expected a finite number")

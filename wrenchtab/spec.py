@@ -110,6 +110,9 @@ class TableSpec:
     axes: tuple
     dtype: str
     source: dict  # the spec as read (JSON-able)
+    kind: str = "array"        # "array": K of the active n x n array; "coil": one coil's wrench (mover frame)
+    activation: tuple = None   # coil tables: (half side of the activation square (m), slots)
+    quarter_sign: int = 0      # coil tables: W(Rz90 c, Rz90 Q) = s Rz90 W(c, Q) with s = +-1; 0 = none
 
     @property
     def shape(self):
@@ -121,7 +124,8 @@ class TableSpec:
 
     @property
     def n_coils(self):
-        return self.stator.array_size ** 2
+        """Columns per grid node: the active array's coils, or 1 (one coil) for a coil table."""
+        return 1 if self.kind == "coil" else self.stator.array_size ** 2
 
     @property
     def interpolation(self):
@@ -163,7 +167,10 @@ class TableSpec:
 
     def local_coil_centers(self):
         """(n_coils, 3) centres of the active array's coils relative to its centre (m), row-major
-        from the top-left coil: the columns of the table's K."""
+        from the top-left coil: the columns of the table's K (a coil table: its one coil, at the
+        origin of its own frame)."""
+        if self.kind == "coil":
+            return np.zeros((1, 3))
         n = self.stator.array_size
         off = (np.arange(n) - 0.5 * (n - 1)) * self.stator.pitch
         xx, yy = np.meshgrid(off, off[::-1])
@@ -212,7 +219,11 @@ def spec_from_dict(d, where="spec", dtype=None):
     src["dtype"] = dt
     src["model"] = model.describe()
     src["array_size"] = n
-    names = AXES_6 if mover.yaw_period is not None else AXES_5
+    kind = d.get("kind", "array")
+    if kind not in ("array", "coil"):
+        raise TableError(f"{where}: kind = {kind!r}; expected 'array' (the paper's table of the active array) "
+                         "or 'coil' (one coil's wrench against its pose in the mover frame)")
+    names = AXES_6 if (mover.yaw_period is not None or kind == "coil") else AXES_5
     axes_d = d["axes"]
     if not isinstance(axes_d, dict):
         raise TableError(f"{where}: axes must be a table of axis tables")
@@ -225,6 +236,8 @@ def spec_from_dict(d, where="spec", dtype=None):
         why = (" (mover %r has no yaw axis)" % mover.name) if "yaw" in extra else ""
         raise TableError(f"{where}: unexpected axes {extra}{why}; expected {list(names)}")
     axes = tuple(_axis(a, axes_d[a], where) for a in names)
+    if kind == "coil":
+        return _coil_spec(d, where, src, mover, stator, model, axes, dt)
     x, y = axes[0].values, axes[1].values
     if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=1e-12) or axes[0].interpolation != axes[1].interpolation:
         raise TableError(f"{where}: axes x and y must be identical, interpolation included (the quadrant "
@@ -245,6 +258,52 @@ def spec_from_dict(d, where="spec", dtype=None):
     if axes[2].values.min() <= 0:
         raise TableError(f"{where}: z must be above the coil top (> 0); got z from {axes[2].values.min()} m")
     return TableSpec(str(d["name"]), mover, stator, model, axes, dt, src)
+
+
+COIL_PERIOD = 0.5 * math.pi  # a square coil is the same part after a quarter turn about its axis
+
+
+def _coil_spec(d, where, src, mover, stator, model, axes, dt):
+    """The checks of a coil-frame table: its axes are the coil's top centre in the mover frame and
+    the x-y-z Euler angles of its orientation there, reduced by the quarter-turn symmetry of the
+    mover (when it has one) and by the coil's own (yaw modulo 90 deg)."""
+    from .symmetry import quarter_turn_sign
+    act = d.get("activation", {})
+    if not isinstance(act, dict):
+        raise TableError(f"{where}: activation must be a table with side, units, slots")
+    units = act.get("units", "mm")
+    if units not in LENGTH_UNITS:
+        raise TableError(f"{where}: activation units = {units!r}; expected one of {sorted(LENGTH_UNITS)}")
+    try:
+        side = float(act.get("side", 406.4 if units == "mm" else 0.4064)) * LENGTH_UNITS[units]
+        slots = act.get("slots", 36)
+    except (TypeError, ValueError):
+        raise TableError(f"{where}: activation side must be a number") from None
+    if not (math.isfinite(side) and side > 0) or not (isinstance(slots, int) and 1 <= slots <= 64):
+        raise TableError(f"{where}: activation side = {side} m, slots = {slots!r}; expected a side > 0 and "
+                         "1 to 64 slots")
+    src["activation"] = {"side": side, "units": "m", "slots": slots}
+    src["kind"] = "coil"
+    sign = quarter_turn_sign(mover)
+    x, y = axes[0].values, axes[1].values
+    if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=1e-12) or axes[0].interpolation != axes[1].interpolation:
+        raise TableError(f"{where}: axes x and y must be identical, interpolation included (quarter turns swap "
+                         f"them); got x {axes[0].source} and y {axes[1].source}")
+    half = 0.5 * side
+    lo = 0.0 if sign else -half
+    if x[0] > lo + 1e-12 or x[-1] < half - 1e-12:
+        what = ("the first quadrant, 0 .." if sign else f"{-half:.6g} ..")
+        raise TableError(f"{where}: x and y must cover {what} {half:.6g} m (every coil in the activation "
+                         f"square{'' if not sign else ', turned into the first quadrant'}); got {x[0]:.6g} .. "
+                         f"{x[-1]:.6g} m")
+    yaw = axes[5].values
+    if not (math.isclose(yaw[0], 0.0, abs_tol=1e-12) and math.isclose(yaw[-1], COIL_PERIOD, rel_tol=1e-9)):
+        raise TableError(f"{where}: yaw axis must span the coil's quarter turn, 0 .. {COIL_PERIOD:.6g} rad; got "
+                         f"{yaw[0]:.6g} .. {yaw[-1]:.6g} rad")
+    if axes[2].values.max() >= 0:
+        raise TableError(f"{where}: z is the coil top in the mover frame and must be below the mover origin "
+                         f"(< 0); got up to {axes[2].values.max():.6g} m")
+    return TableSpec(str(d["name"]), mover, stator, model, axes, dt, src, "coil", (half, slots), sign)
 
 
 def load_spec(path, dtype=None):

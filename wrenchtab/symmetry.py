@@ -160,3 +160,27 @@ class GridSources:
         whether it is mirrored."""
         src, mirrored = self._image(np.arange(start, stop))
         return self._rank[src], mirrored
+
+
+QUARTER_TURN = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def quarter_turn_sign(mover):
+    """s = +1 when a quarter turn about the mover's z axis maps its magnets onto themselves, -1
+    when onto themselves with every magnetisation reversed (a 2-D Halbach array of 6 x 6 poles),
+    0 otherwise. Checked magnet by magnet (place, shape, size, remanence, magnetisation axis)."""
+    frames = [(m, *m.kernel_frame()) for m in mover.magnets]
+    signs = set()
+    for m, rot, half in frames:
+        c = QUARTER_TURN @ m.center
+        axes = QUARTER_TURN @ rot
+        found = None
+        for sign in (1.0, -1.0):
+            flipped = axes * np.array([1.0, sign, sign])  # the same box, magnetised the other way when -1
+            if any(_same_magnet(m, c, flipped, half, p, prot, phalf) for p, prot, phalf in frames):
+                found = sign
+                break
+        if found is None:
+            return 0
+        signs.add(found)
+    return int(signs.pop()) if len(signs) == 1 else 0

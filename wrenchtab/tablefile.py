@@ -63,7 +63,7 @@ def write_table(path, spec, description, blocks, clearance_of):
     with h5py.File(path, "w", track_order=True) as f:
         cubic = any(o != "linear" for o in spec.interpolation)
         f.attrs["format"] = FORMAT
-        f.attrs["format_version"] = FORMAT_VERSION if cubic else 1
+        f.attrs["format_version"] = FORMAT_VERSION if (cubic or spec.kind == "coil") else 1
         f.attrs["wrenchtab_version"] = __version__
         f.attrs["created"] = creation_time()
         f.attrs["name"] = spec.name
@@ -71,6 +71,10 @@ def write_table(path, spec, description, blocks, clearance_of):
         f.attrs["description"] = json.dumps(description, sort_keys=True)
         f.attrs["axes"] = json.dumps([a.name for a in spec.axes])
         f.attrs["array_size"] = spec.stator.array_size
+        if spec.kind == "coil":
+            f.attrs["kind"] = "coil"
+            f.attrs["activation"] = json.dumps({"half_side_m": spec.activation[0], "slots": spec.activation[1]})
+            f.attrs["quarter_turn_sign"] = int(spec.quarter_sign)
         f.attrs["controlled_rows"] = json.dumps(list(spec.mover.controlled_rows))
         f.attrs["yaw_period_rad"] = json.dumps(spec.mover.yaw_period)
         if cubic:
@@ -84,7 +88,8 @@ def write_table(path, spec, description, blocks, clearance_of):
         cc = f.create_dataset("coil_centers", data=spec.local_coil_centers(), track_times=False)
         cc.attrs["units"] = "m"
         cc.attrs["description"] = ("coil top-centre positions relative to the active array centre, "
-                                   "in the order of K's last axis")
+                                   "in the order of K's last axis" if spec.kind == "array" else
+                                   "the coil of a coil table, at the origin of its own frame")
         K = f.create_dataset("K", shape=shape + (6, spec.n_coils), dtype=dtype, track_times=False,
                              fillvalue=0.0)
         K[(0,) * K.ndim] = 0.0  # allocate the contiguous storage now
@@ -93,7 +98,11 @@ def write_table(path, spec, description, blocks, clearance_of):
         K.attrs["layout"] = ("C order [" + ", ".join(a.name for a in spec.axes) +
                              ", row, coil]: wrench per ampere of each active coil at each grid pose "
                              "(relative to the active array centre), system frame, torque about the "
-                             "mover origin")
+                             "mover origin" if spec.kind == "array" else
+                             "C order [" + ", ".join(a.name for a in spec.axes) + ", row, 1]: wrench per "
+                             "ampere on the mover of one coil whose top centre is at (x, y, z) in the "
+                             "mover frame with the orientation Rx(roll) Ry(pitch) Rz(yaw) there, in the "
+                             "mover frame, torque about the mover origin")
         K.attrs["sha256"] = "0" * 64
         v = f.create_dataset("valid", shape=shape, dtype=np.uint8, track_times=False)
         v.attrs["description"] = ("1 where the mover is physically possible (every magnet point at "
@@ -184,6 +193,9 @@ def describe_file(path, verify=True):
                 "copied_poses": json.loads(f.attrs.get("copied_poses", "null")),
                 "interpolation": json.loads(f.attrs.get("interpolation", "null")) or
                 ["linear"] * len(json.loads(f.attrs["axes"])),
+                "kind": str(f.attrs.get("kind", "array")),
+                "activation": json.loads(f.attrs.get("activation", "null")),
+                "quarter_turn_sign": int(f.attrs.get("quarter_turn_sign", 0)),
                 "complete": True,
                 "K_sha256": str(K.attrs["sha256"]),
             }
@@ -220,6 +232,9 @@ class TableData:
     controlled_rows: tuple
     yaw_period: object      # rad, or None
     interpolation: tuple    # per axis "linear" or "cubic"
+    kind: str = "array"     # "array" or "coil"
+    activation: tuple = None  # coil tables: (half side (m), slots)
+    quarter_sign: int = 0   # coil tables: the mover's quarter-turn sign
 
 
 def read_table(path, verify=True):
@@ -255,6 +270,13 @@ def read_table(path, verify=True):
         raise TableError(f"{str(path)!r}: interpolation = {interp}; expected one of "
                          f"{sorted(INTERPOLATION_ORDERS)} per axis {names}")
     n = stator.array_size
+    kind = info["kind"]
+    if kind == "coil":
+        act = info["activation"]
+        K = K.astype(K.dtype.newbyteorder("="), copy=False)
+        return TableData(str(path), info, mover, stator, axes, K, valid_raw.astype(bool), coils, rows, yaw_period,
+                         tuple(interp), "coil", (float(act["half_side_m"]), int(act["slots"])),
+                         info["quarter_turn_sign"])
     if coils.shape != (n * n, 3) or K.shape[-2:] != (6, n * n):
         raise TableError(f"{str(path)!r}: K has shape {K.shape} and coil_centers {coils.shape}; expected "
                          f"(..., 6, {n * n}) and ({n * n}, 3) for a {n} x {n} active array")

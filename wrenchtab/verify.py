@@ -24,6 +24,14 @@ REGION_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 def workspace(table):
     """The sampling box of a table: {axis: (lo, hi)} in SI."""
+    if table.kind == "coil":  # the mover anywhere over the stator; its height and tilt from the coils' axes
+        x, y = table.stator.column_x(), table.stator.row_y()
+        z = table.axes["z"]
+        return {"x": (float(x[0]), float(x[-1])), "y": (float(y[-1]), float(y[0])),
+                "z": (-float(z[-1]), -float(z[0])),
+                "roll": (float(table.axes["roll"][0]), float(table.axes["roll"][-1])),
+                "pitch": (float(table.axes["pitch"][0]), float(table.axes["pitch"][-1])),
+                "yaw": (-math.pi, math.pi)}
     xg, yg = table.stator.array_centers()
     reach = float(table.axes["x"][-1])
     box = {"x": (xg.min() - reach, xg.max() + reach), "y": (yg.min() - reach, yg.max() + reach),

@@ -52,6 +52,8 @@ ERR_ROLL_RANGE = STATUS.add("ERR_ROLL_RANGE", 1, "first-quadrant roll outside th
 ERR_PITCH_RANGE = STATUS.add("ERR_PITCH_RANGE", 1, "first-quadrant pitch outside the table")
 ERR_IMPOSSIBLE = STATUS.add("ERR_IMPOSSIBLE", 1, "a magnet would cut through the coil top")
 ERR_SINGULAR = STATUS.add("ERR_SINGULAR", 1, "K K^T is (numerically) singular on the controlled rows")
+ERR_SLOTS = STATUS.add("ERR_SLOTS", 1, "coil table: more coils in the activation square than the table has slots")
+ERR_OFF_STATOR = STATUS.add("ERR_OFF_STATOR", 1, "coil table: the mover centre is beyond the stator's coils")
 STATUS_CODES = {name: off for name, off, _, _ in STATUS.entries}
 
 # ---- int parameters (ti) -----------------------------------------------------------------------
@@ -88,6 +90,11 @@ I_B_PINV = INTS.add("B_PINV", 1, "offset in buf of the pseudoinverse scratch")
 I_B_CORNERS = INTS.add("B_CORNERS", 1, "offset in buf of the corner weights, then corner offsets")
 I_B_MEASURED = INTS.add("B_MEASURED", 1, "offset in buf of the measured-coil scratch")
 I_BUF_SIZE = INTS.add("BUF_SIZE", 1, "length of buf")
+I_KIND = INTS.add("KIND", 1, "table kind: 0 array (K of the active array), 1 coil (one coil's wrench in the mover frame)")
+I_QSIGN = INTS.add("QSIGN", 1, "coil table: s with W(Rz90 c, Rz90 Q) = s Rz90 W(c, Q) (+1, -1), 0 = no quarter-turn reduction")
+I_NSTATOR = INTS.add("NSTATOR", 1, "coil table: stator coils")
+I_NROWS_ST = INTS.add("NROWS_ST", 1, "coil table: stator rows (coil index = row * NCOLUMNS + column)")
+I_STATOR = INTS.add("STATOR", 1, "coil table: offset in tf of the stator coil top centres (NSTATOR, 3), m")
 I_HEADER = INTS.size
 
 # ---- float parameters (tf) ---------------------------------------------------------------------
@@ -97,6 +104,11 @@ F_STEP = FLOATS.add("STEP", MAX_AXES, "step of each axis (0 for a one-node axis)
 F_YAW_PERIOD = FLOATS.add("YAW_PERIOD", 1, "the mover's yaw period (rad); <= 0: no yaw axis")
 F_TOL = FLOATS.add("TOL", 1, "tolerance (fraction of a step) at the range ends and for snapping to nodes")
 F_RESERVED = FLOATS.add("RESERVED", 2, "0")
+F_HALF_SIDE = FLOATS.add("HALF_SIDE", 1, "coil table: half side of the activation square (m), centred on the mover, turning with it")
+F_STATOR_X0 = FLOATS.add("STATOR_X0", 1, "coil table: x of the stator's column 0 (m)")
+F_STATOR_Y0 = FLOATS.add("STATOR_Y0", 1, "coil table: y of the stator's row 0 (m, the largest y)")
+F_PITCH = FLOATS.add("PITCH", 1, "coil table: coil pitch (m)")
+F_MARGIN = FLOATS.add("MARGIN", 1, "coil table: largest distance (m) of a coil from its ideal place (candidate search)")
 F_HEADER = FLOATS.size
 
 # one magnet (for the clearance check)

@@ -7,24 +7,22 @@ problems are reported by the returned status code, so the kernels are ``realtime
 (compiled without reference counting).
 """
 
-from .interpolate import axis_taps, corners, interpolate, tap_arrays, table_taps, taps_of
+from .interpolate import KC_LANES, axis_taps, corners, interpolate, interpolate_column, tap_arrays, table_taps, taps_of
 from .jit import realtime_kernel
 from .layout import (  # noqa: F401  (the status codes are re-exported: lookup.ERR_X_RANGE, ...)
-    ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_PITCH_RANGE, ERR_ROLL_RANGE, ERR_SINGULAR, ERR_X_RANGE, ERR_Y_RANGE,
-    ERR_Z_RANGE, OK)
+    ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_PITCH_RANGE, ERR_ROLL_RANGE, ERR_SINGULAR, ERR_SLOTS,
+    ERR_X_RANGE, ERR_Y_RANGE, ERR_Z_RANGE, OK)
 from .layout import (B_POSE, I_B_ACC, I_B_COILS, I_B_CORNERS, I_B_K, I_B_KPT, I_B_MEASURED,
                      I_B_PINV, I_B_SCRATCH, I_B_TAPS, I_CAL, I_COILOFF, I_KOFF, I_NANGLE, I_NCOIL,
-                     I_NCOLUMNS, I_NCORNER, I_NDIM, I_NXG, I_PERM, IB_CLAMP, IB_COILS, IB_STATUS,
+                     I_KIND, I_NCOLUMNS, I_NCORNER, I_NDIM, I_NXG, I_PERM, IB_CLAMP, IB_COILS, IB_STATUS,
                      M_ANG, M_HAVE, M_NANG, M_STATUS, MAX_TAPS, S_INFO, S_Q, TAPS_SIZE)
+from .coiltable import decouple_coil_buf
 from .pinv import pinv_rows
 from .quadrant import (active_array, array_center, back_rotation, boundary_alternative, boundary_eps,
                        mover_clearance, pose_is_finite, q1_angles, q1_pose, q1_pose_at, quadrant,
                        rotate_xy, xy_reach)
-from .simd import LANES, lane_sum8
 
 
-KC_LANES = LANES  # values per (pose, coil) in the coil-major K of the measured-coil path: the six
-                  # rows, then two zeros, so that one coil at one pose is one 64-byte cache line
 
 
 @realtime_kernel
@@ -59,7 +57,10 @@ def _taps_with_alternative(tf, ti, pose, clamp, q, info, taps):
 
 @realtime_kernel
 def decouple_buf(tf, ti, tk, buf, clamp):
-    """The whole control-cycle computation on ``buf`` (pose in, K and K+^T out); returns a status."""
+    """The whole control-cycle computation on ``buf`` (pose in, K and K+^T out); returns a status.
+    A coil table (I_KIND 1) goes to ``coiltable.decouple_coil_buf``."""
+    if ti[I_KIND] == 1:
+        return decouple_coil_buf(tf, ti, tk, buf, clamp)
     nc = ti[I_NCOIL]
     pose = buf[B_POSE:B_POSE + 6]
     s = ti[I_B_SCRATCH]
@@ -123,8 +124,8 @@ def decouple_packed(tf, ti, tk, buf, ibuf):
 def decouple_pose(tf, ti, tk, buf3, x, y, z, roll, pitch, yaw, clamp):
     """``decouple_buf`` with the pose and clamp flag as arguments and ``buf`` as its (blocks, 6,
     n) view: the cheapest call from Python (no pose copy, no index buffer). Returns the status,
-    plus 16 * the active array's number (iy * n_x_centres + ix) when it is OK: its coils are the
-    same for every pose, so the caller looks them up."""
+    plus, for an array table, 16 * the active array's number (iy * n_x_centres + ix) when it is OK:
+    its coils are the same for every pose, so the caller looks them up."""
     buf = buf3.reshape(buf3.size)
     buf[B_POSE] = x
     buf[B_POSE + 1] = y
@@ -133,7 +134,7 @@ def decouple_pose(tf, ti, tk, buf3, x, y, z, roll, pitch, yaw, clamp):
     buf[B_POSE + 4] = pitch
     buf[B_POSE + 5] = yaw
     status = decouple_buf(tf, ti, tk, buf, clamp)
-    if status != OK:
+    if status != OK or ti[I_KIND] == 1:  # a coil table's coils change with the pose: the caller reads them
         return status
     s = ti[I_B_SCRATCH] + S_INFO
     return 16 * (int(buf[s + 1]) * ti[I_NXG] + int(buf[s]))
@@ -211,39 +212,6 @@ def _position_taps(tf, ti, dx, dy, z, k, clamp, taps, ms):
         return ERR_Z_RANGE
     nt[2] = n
     return int(ms[8 * ti[I_NANGLE] + M_STATUS + k])
-
-
-@realtime_kernel
-def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale):
-    """Step 3 for one table column: its interpolated (Fx .. Tz). ``tk`` holds K coil-major,
-    (poses, n, KC_LANES): the six rows of one coil at one pose in one 64-byte line (two zero
-    lanes of padding); ``at`` is the flat index in ``tk`` of the column's first value at pose 0.
-    The corners are the position taps in ``taps`` (x fastest; offsets in poses, ``scale`` values
-    per pose) times the ``nac`` angle corners at ms[aw_at] (weights) and ms[ao_at] (offsets in
-    values). Per position corner the angle corners are summed as 8-lane vectors, then weighted.
-    Position corners of zero weight are skipped; angle corners of zero weight add exact zeros
-    (every corner is inside the table)."""
-    tw, to, nt = tap_arrays(taps)
-    a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
-    for iz in range(int(nt[2])):
-        wz = tw[2 * MAX_TAPS + iz]
-        oz = to[2 * MAX_TAPS + iz]
-        for iy in range(int(nt[1])):
-            wy = tw[MAX_TAPS + iy]
-            oyz = to[MAX_TAPS + iy] + oz
-            for ix in range(int(nt[0])):
-                wp = (tw[ix] * wy) * wz
-                if wp == 0.0:
-                    continue
-                o = at + int(to[ix] + oyz) * scale
-                s = lane_sum8(tk, o, ms, aw_at, ao_at, nac)
-                a0 += wp * s[0]
-                a1 += wp * s[1]
-                a2 += wp * s[2]
-                a3 += wp * s[3]
-                a4 += wp * s[4]
-                a5 += wp * s[5]
-    return a0, a1, a2, a3, a4, a5
 
 
 @realtime_kernel

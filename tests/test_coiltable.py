@@ -1,0 +1,204 @@
+"""Coil-frame tables (thesis Section 4.3): one coil's wrench against its pose in the mover frame,
+assembled for every coil of the rotating activation square. Checked against the direct model at
+nodes, against an independent implementation (scipy) off the nodes, for the quarter-turn
+symmetry, and for the activation rule (including the floor's edges)."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import wrenchtab
+from wrenchtab.builder import build
+from wrenchtab.mover import ROW_NAMES
+from wrenchtab.spec import spec_from_dict
+from wrenchtab.verify import sample_poses
+
+from test_lookup_reference import Reference
+
+DEG = math.pi / 180
+
+
+def _ax(a, b, st, u, interp="linear"):
+    return dict(start=a, stop=b, step=st, units=u, interpolation=interp)
+
+
+def _coil_spec(name, mover="halbach", xy=(0.0, 210.0, 30.0), yaw_interp="linear", extra=None):
+    d = {"name": name, "kind": "coil", "mover": mover, "stator": "magfloor",
+         "activation": {"side": 406.4, "units": "mm", "slots": 36},
+         "model": {"quadrature_order": [1, 1, 1]},
+         "axes": {"x": _ax(*xy, "mm"), "y": _ax(*xy, "mm"), "z": _ax(-31.0, -14.0, 8.5, "mm"),
+                  "roll": _ax(-2.0, 2.0, 2.0, "deg"), "pitch": _ax(-2.0, 2.0, 2.0, "deg"),
+                  "yaw": _ax(0.0, 90.0, 22.5, "deg", yaw_interp)}}
+    d.update(extra or {})
+    return spec_from_dict(d)
+
+
+@pytest.fixture(scope="module")
+def coil_tables(tmp_path_factory):
+    d = tmp_path_factory.mktemp("coil")
+    out = {}
+    for name, spec in (("linear", _coil_spec("hb_linear")), ("cubic", _coil_spec("hb_cubic", yaw_interp="cubic"))):
+        build(spec, d / f"{name}.h5")
+        out[name] = wrenchtab.load(d / f"{name}.h5")
+    return out
+
+
+def _direct(tbl):
+    m = tbl.info["description"]["model"]
+    return wrenchtab.WrenchModel(tbl.mover, tbl.stator.with_coil_positions(None),
+                                 wrenchtab.FieldModel(m["field"], m["nodes_per_face"], tuple(m["quadrature_order"])))
+
+
+def test_spec_records_the_quarter_turn_antisymmetry(coil_tables):
+    tbl = coil_tables["linear"]
+    assert tbl.kind == "coil" and tbl.n_coils == 36 and tbl.info["quarter_turn_sign"] == -1
+    assert tbl.activation == pytest.approx((0.2032, 36))
+    assert tbl.info["format_version"] == 2
+
+
+def test_columns_equal_the_direct_model_when_the_coil_sits_on_a_node(coil_tables):
+    """Place the mover so that one coil's pose in the mover frame is a table node, turned by k
+    quarter turns (so the runtime has to undo the turn and the sign): its column is the direct
+    model's."""
+    tbl = coil_tables["linear"]
+    wm = _direct(tbl)
+    rng = np.random.default_rng(41)
+    axes = [tbl.axes[a] for a in ("x", "y", "z", "roll", "pitch", "yaw")]
+    stator = tbl.stator.coil_centers()
+    checked = 0
+    for trial in range(150):
+        node = np.array([a[rng.integers(len(a) - (1 if d == 5 else 0))] for d, a in enumerate(axes)])
+        # inside the square, and off the quadrant boundaries x = 0, y = 0 (there the other quarter
+        # turn is as valid, and lands off the nodes when roll and pitch are both non-zero)
+        if not (0 < node[0] <= 0.2032 and 0 < node[1] <= 0.2032):
+            continue
+        k = trial % 4
+        T = Rotation.from_euler("z", k * math.pi / 2)
+        c = T.apply(node[:3])
+        Q = T * Rotation.from_euler("XYZ", node[3:6])
+        R = Q.inv()
+        j = int(rng.integers(len(stator)))
+        p = stator[j] - R.apply(c)
+        pose = np.array([*p, *R.as_euler("XYZ")])
+        try:
+            d = tbl.decouple(pose, clamp=True)  # the other coils may sit beyond the (tiny) table
+        except wrenchtab.PoseError:
+            continue
+        m = int(np.flatnonzero(d.coils == j)[0])
+        ref = wm.wrench_matrix(pose, coils=[j])[:, 0]
+        assert np.abs(d.K[:, m] - ref).max() <= 1e-10 * np.abs(ref).max(), (trial, k)
+        checked += 1
+    assert checked >= 20, checked
+
+
+class CoilReference:
+    """The coil table's lookup written plainly: the rotating square with numpy, the quarter-turn
+    reduction with scipy's Rotation, the node values interpolated by the array-table reference's
+    tensor product (RegularGridInterpolator or 1-D CubicSpline), K+ by numpy.linalg.pinv."""
+
+    def __init__(self, tbl):
+        self.tbl = tbl
+        self.interp = Reference(tbl)  # reads axes and node values from the file
+        self.interp.period = math.pi / 2  # the coil's own quarter turn
+        self.sign = tbl.info["quarter_turn_sign"]
+        self.rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
+
+    def active(self, pose):
+        R = Rotation.from_euler("XYZ", pose[3:6])
+        c = R.inv().apply(self.tbl.stator.coil_centers() - pose[:3])
+        idx = np.flatnonzero((np.abs(c[:, 0]) <= 0.2032) & (np.abs(c[:, 1]) <= 0.2032))
+        return idx, c[idx], R
+
+    def decouple(self, pose):
+        idx, c, R = self.active(pose)
+        K = np.zeros((6, 36))
+        for m, (j, cm) in enumerate(zip(idx, c)):
+            k = 0 if cm[0] >= 0 and cm[1] >= 0 else 1 if cm[0] < 0 <= cm[1] else 2 if cm[0] < 0 else 3
+            S = Rotation.from_euler("z", -k * math.pi / 2)
+            q = S.apply(cm)
+            angles = (S * R.inv()).as_euler("XYZ")
+            node = np.array([q[0], q[1], q[2], angles[0], angles[1], angles[2] % (math.pi / 2)])
+            W = self.interp.rgi(node[None])[0][:, 0]
+            St = S.inv().as_matrix()
+            W = self.sign ** k * np.concatenate([St @ W[:3], St @ W[3:]])
+            Rm = R.as_matrix()
+            K[:, m] = np.concatenate([Rm @ W[:3], Rm @ W[3:]])
+        coils = np.full(36, -1)
+        coils[:len(idx)] = idx
+        return coils, K, np.linalg.pinv(K[self.rows])
+
+
+@pytest.mark.parametrize("which", ["linear", "cubic"])
+def test_coil_table_equals_an_independent_implementation_off_grid(coil_tables, which):
+    tbl = coil_tables[which]
+    ref = CoilReference(tbl)
+    poses = sample_poses(tbl, 60, seed=42)
+    many = tbl.decouple_many(poses)
+    assert (many["status"] == 0).all()
+    worst_k = worst_p = 0.0
+    for p, coils, K, Kp in zip(poses, many["coils"], many["K"], many["K_pinv"]):
+        c, Kr, Pr = ref.decouple(p)
+        np.testing.assert_array_equal(coils, c)
+        worst_k = max(worst_k, np.abs(K - Kr).max() / np.abs(Kr).max())
+        worst_p = max(worst_p, np.abs(Kp - Pr).max() / np.abs(Pr).max())
+    assert worst_k <= 1e-12, worst_k
+    assert worst_p <= 1e-10, worst_p
+
+
+def test_quarter_turn_antisymmetry_holds_off_grid(coil_tables):
+    """The Halbach pattern is its own negative after a quarter turn: K(yaw + 90 deg) = -K(yaw),
+    same coils (the square turns onto itself), to rounding, off the nodes."""
+    tbl = coil_tables["cubic"]
+    poses = sample_poses(tbl, 40, seed=43)
+    for p in poses:
+        a = tbl.decouple(p)
+        b = tbl.decouple(p + [0, 0, 0, 0, 0, math.pi / 2])
+        assert set(a.coils) == set(b.coils)
+        order = [int(np.flatnonzero(b.coils == c)[0]) for c in a.coils if c >= 0]
+        np.testing.assert_allclose(b.K[:, order], -a.K[:, :len(order)], rtol=0, atol=1e-12 * np.abs(a.K).max())
+
+
+def test_activation_is_the_rotating_square_up_to_the_floors_edges(coil_tables):
+    tbl = coil_tables["linear"]
+    st = tbl.stator
+    centers = st.coil_centers()
+    rng = np.random.default_rng(44)
+    counts = []
+    half_x = 0.5 * (st.n_columns) * st.pitch
+    half_y = 0.5 * (st.n_rows) * st.pitch
+    for _ in range(300):
+        pose = np.array([rng.uniform(-half_x, half_x), rng.uniform(-half_y, half_y), 0.025,
+                         *rng.uniform(-1.5, 1.5, 2) * DEG, rng.uniform(-math.pi, math.pi)])
+        yaw = pose[5]
+        # the square in the mover frame, from the mover's full rotation
+        Rm = Rotation.from_euler("XYZ", pose[3:6]).as_matrix()
+        c = (centers - pose[:3]) @ Rm
+        want = np.flatnonzero((np.abs(c[:, 0]) <= 0.2032) & (np.abs(c[:, 1]) <= 0.2032))
+        d = tbl.decouple(pose, clamp=True)
+        got = d.coils[d.coils >= 0]
+        np.testing.assert_array_equal(got, want)
+        assert not d.K[:, len(got):].any()
+        counts.append(len(got))
+        del yaw
+    assert max(counts) == 36 and min(counts) < 20  # full sets inside, fewer at the floor's edges and corners
+    with pytest.raises(wrenchtab.OutOfTableError, match=r"beyond the stator's coils"):
+        tbl.decouple([half_x + 0.05, 0.0, 0.025, 0, 0, 0])
+
+
+def test_at_most_36_coils_in_the_square_at_any_angle():
+    """The 406.4 mm square holds at most 6 x 6 coil centres of the 76.2 mm grid, at every angle
+    and offset (so 36 slots always suffice)."""
+    pitch = 0.0762
+    g = (np.arange(-6, 7) * pitch)
+    X, Y = np.meshgrid(g, g)
+    pts = np.column_stack([X.ravel(), Y.ravel()])
+    rng = np.random.default_rng(45)
+    best = 0
+    for _ in range(4000):
+        a = rng.uniform(0, math.pi / 2)
+        off = rng.uniform(0, pitch, 2)
+        R = np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
+        u = (pts - off) @ R.T
+        best = max(best, int(((np.abs(u) <= 0.2032).all(axis=1)).sum()))
+    assert best == 36

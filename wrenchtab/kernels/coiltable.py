@@ -1,0 +1,202 @@
+"""Real-time decoupling from a coil-frame table: one coil's wrench as a function of its pose in
+the mover frame, assembled into K for every active coil (thesis Section 4.3).
+
+All coils are the same part, so the wrench on the mover of coil j (top centre c_j, axes along the
+system's) at the mover pose (p, R) depends only on the coil's pose relative to the mover:
+c = R^T (c_j - p) and Q = R^T. The table holds W(c, Q), the wrench per ampere in the mover frame
+(torque about the mover origin), over c = (x, y, z) and the x-y-z Euler angles of Q. Per call:
+
+1. the active coils: every stator coil whose centre lies inside the square of half side
+   F_HALF_SIDE centred on the mover and turning with it (|c_x|, |c_y| <= half side), in stator
+   index order, into the table's SLOTS columns (empty slots: coil -1, zero column);
+2. per coil, when the mover maps onto s times itself under a quarter turn (I_QSIGN = s = +-1),
+   the rotation S = Rz(-k 90 deg) that brings (c_x, c_y) into the first quadrant:
+   W(c, Q) = s^k blkdiag(S^T, S^T) W(S c, S Q) (the angles of S Q are the same for every coil
+   under one k, so they and their corners are computed once per k);
+3. the coil's own four-fold symmetry: W(c, Q Rz(90 deg)) = W(c, Q), so the yaw of S Q is taken
+   modulo 90 deg (F_YAW_PERIOD);
+4. interpolation (``interpolate``'s taps; angle corners summed as 8-lane vectors per position
+   corner, the table held as (nodes, KC_LANES): six values and two zeros per node);
+5. K's column = blkdiag(R, R) W in the system frame; K+ as for any table (``pinv``).
+
+Nothing is allocated; problems are reported by the returned status.
+"""
+import math
+
+from .interpolate import KC_LANES, axis_taps, corners, interpolate_column, tap_arrays, taps_of
+from .jit import realtime_kernel
+from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_SLOTS, ERR_X_RANGE, ERR_Y_RANGE,
+                     ERR_Z_RANGE, F_HALF_SIDE, F_MARGIN, F_PITCH, F_STATOR_X0, F_STATOR_Y0, F_YAW_PERIOD,
+                     I_B_COILS, I_B_K, I_B_KPT, I_B_MEASURED, I_B_PINV, I_B_CORNERS, I_B_TAPS, I_KOFF,
+                     I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NDIM, I_NROWS_ST, I_QSIGN, I_STATOR, M_ANG, M_HAVE, M_NANG,
+                     M_STATUS, MAX_TAPS, OK, TAPS_SIZE)
+from .pinv import pinv_rows
+from .quadrant import back_rotation, mover_clearance, pose_is_finite, quadrant, rotate_xy
+from .rotation import rotation_entries
+
+
+@realtime_kernel
+def coil_angles(r, k, period, out):
+    """Roll, pitch, yaw (out[0:3]) of S R^T, S = Rz(-k 90 deg), R's entries ``r`` row-major: the
+    orientation of a coil (axes along the system's) in the mover frame, turned into the first
+    quadrant; yaw modulo the coil's ``period``."""
+    if k == 0:
+        q00, q01, q02, q12 = r[0], r[3], r[6], r[7]
+    elif k == 1:   # rows (row 1, -row 0) of R^T
+        q00, q01, q02, q12 = r[1], r[4], r[7], -r[6]
+    elif k == 2:
+        q00, q01, q02, q12 = -r[0], -r[3], -r[6], -r[7]
+    else:          # rows (-row 1, row 0)
+        q00, q01, q02, q12 = -r[1], -r[4], -r[7], r[6]
+    out[0] = math.atan2(-q12, r[8])
+    out[1] = math.asin(min(1.0, max(-1.0, q02)))
+    yaw = math.atan2(-q01, q00) % period
+    if yaw >= period:  # rounding of the modulo
+        yaw -= period
+    out[2] = yaw
+
+
+@realtime_kernel
+def _angle_corners(tf, ti, r, k, clamp, taps, ms):
+    """The angle part of every coil's cell under rotation k (``lookup._angle_corners`` for the
+    coil table): angles of S R^T, their taps and corners (offsets in the (nodes, KC_LANES) table)."""
+    nd = ti[I_NDIM]
+    a = ti[I_NANGLE]
+    tail = 8 * a
+    ang = ms[tail + M_ANG:tail + M_ANG + 3]
+    coil_angles(r, k, tf[F_YAW_PERIOD], ang)
+    tw, to, nt = tap_arrays(taps)
+    st = taps_of(tf, ti, ang, 3, nd, clamp, tw, to, nt)
+    if st == OK:
+        aw = ms[a * k:a * k + a]
+        ao = ms[4 * a + a * k:4 * a + a * k + a]
+        nang = corners(tw, to, nt, 3, nd, aw, ao)
+        for c in range(nang):
+            ao[c] *= KC_LANES
+        ms[tail + M_NANG + k] = nang
+    ms[tail + M_STATUS + k] = st
+    ms[tail + M_HAVE + k] = 1.0
+
+
+@realtime_kernel
+def _position_taps(tf, ti, x, y, z, clamp, taps):
+    tw, to, nt = tap_arrays(taps)
+    n = axis_taps(tf, ti, 0, x, clamp, tw, to, 0)
+    if n < 0:
+        return ERR_X_RANGE
+    nt[0] = n
+    n = axis_taps(tf, ti, 1, y, clamp, tw, to, MAX_TAPS)
+    if n < 0:
+        return ERR_Y_RANGE
+    nt[1] = n
+    n = axis_taps(tf, ti, 2, z, clamp, tw, to, 2 * MAX_TAPS)
+    if n < 0:
+        return ERR_Z_RANGE
+    nt[2] = n
+    return OK
+
+
+@realtime_kernel
+def candidate_range(p, lo, hi, first, step, n):
+    """Indices i in [0, n) with first + i step within [p + lo, p + hi] (step may be negative)."""
+    a = (p + lo - first) / step
+    b = (p + hi - first) / step
+    if a > b:
+        a, b = b, a
+    i0 = max(0, int(math.ceil(a)))
+    i1 = min(n - 1, int(math.floor(b)))
+    return i0, i1
+
+
+@realtime_kernel
+def coil_columns(tf, ti, tk, pose, clamp, coils, Kout, taps, ms):
+    """Steps 1-4 and the columns of K (system frame) for the active coils; returns a status."""
+    slots = ti[I_NCOIL]
+    r = rotation_entries(pose[3], pose[4], pose[5])
+    a = ti[I_NANGLE]
+    tail = 8 * a
+    for k in range(4):
+        ms[tail + M_HAVE + k] = 0.0
+    half = tf[F_HALF_SIDE]
+    pitch = tf[F_PITCH]
+    ncol = ti[I_NCOLUMNS]
+    nrow = ti[I_NROWS_ST]
+    x0 = tf[F_STATOR_X0]
+    y0 = tf[F_STATOR_Y0]
+    # the mover centre must be over the stator's coils (within half a pitch of the outermost ones)
+    if pose[0] < x0 - 0.5 * pitch or pose[0] > x0 + (ncol - 0.5) * pitch:
+        return ERR_OFF_STATOR
+    if pose[1] > y0 + 0.5 * pitch or pose[1] < y0 - (nrow - 0.5) * pitch:
+        return ERR_OFF_STATOR
+    reach = half * math.sqrt(2.0) + tf[F_MARGIN] + 0.05 * pitch
+    c0, c1 = candidate_range(pose[0], -reach, reach, x0, pitch, ncol)
+    r0, r1 = candidate_range(pose[1], -reach, reach, y0, -pitch, nrow)
+    qsign = ti[I_QSIGN]
+    st_at = ti[I_STATOR]
+    koff = ti[I_KOFF]
+    slot = 0
+    for row in range(r0, r1 + 1):
+        for col in range(c0, c1 + 1):
+            j = row * ncol + col
+            o = st_at + 3 * j
+            dx = tf[o] - pose[0]
+            dy = tf[o + 1] - pose[1]
+            dz = tf[o + 2] - pose[2]
+            cx = r[0] * dx + r[3] * dy + r[6] * dz   # c = R^T (c_j - p)
+            cy = r[1] * dx + r[4] * dy + r[7] * dz
+            if abs(cx) > half or abs(cy) > half:
+                continue
+            if slot == slots:
+                return ERR_SLOTS
+            cz = r[2] * dx + r[5] * dy + r[8] * dz
+            k = quadrant(cx, cy) if qsign != 0 else 0
+            qx, qy = rotate_xy(cx, cy, k)
+            if ms[tail + M_HAVE + k] == 0.0:
+                _angle_corners(tf, ti, r, k, clamp, taps, ms)
+            status = _position_taps(tf, ti, qx, qy, cz, clamp, taps)
+            if status == OK:
+                status = int(ms[tail + M_STATUS + k])
+            if status != OK:
+                return status
+            w0, w1, w2, w3, w4, w5 = interpolate_column(tk, koff, ms, a * k, 4 * a + a * k,
+                                                        int(ms[tail + M_NANG + k]), taps, KC_LANES)
+            c_, s_ = back_rotation(k)  # S^T = [[c, s], [-s, c]]
+            sign = 1.0 if (qsign >= 0 or k % 2 == 0) else -1.0
+            f0 = sign * (c_ * w0 + s_ * w1)
+            f1 = sign * (-s_ * w0 + c_ * w1)
+            f2 = sign * w2
+            t0 = sign * (c_ * w3 + s_ * w4)
+            t1 = sign * (-s_ * w3 + c_ * w4)
+            t2 = sign * w5
+            coils[slot] = j
+            Kout[slot] = r[0] * f0 + r[1] * f1 + r[2] * f2                  # blkdiag(R, R) W
+            Kout[slots + slot] = r[3] * f0 + r[4] * f1 + r[5] * f2
+            Kout[2 * slots + slot] = r[6] * f0 + r[7] * f1 + r[8] * f2
+            Kout[3 * slots + slot] = r[0] * t0 + r[1] * t1 + r[2] * t2
+            Kout[4 * slots + slot] = r[3] * t0 + r[4] * t1 + r[5] * t2
+            Kout[5 * slots + slot] = r[6] * t0 + r[7] * t1 + r[8] * t2
+            slot += 1
+    for m in range(slot, slots):
+        coils[m] = -1.0
+        for row6 in range(6):
+            Kout[row6 * slots + m] = 0.0
+    return OK
+
+
+@realtime_kernel
+def decouple_coil_buf(tf, ti, tk, buf, clamp):
+    """The control-cycle computation of a coil table on ``buf``; returns a status."""
+    slots = ti[I_NCOIL]
+    pose = buf[B_POSE:B_POSE + 6]
+    if not pose_is_finite(pose):
+        return ERR_NONFINITE
+    if mover_clearance(pose, tf, ti) < 0.0:
+        return ERR_IMPOSSIBLE
+    coils = buf[ti[I_B_COILS]:ti[I_B_COILS] + slots]
+    Kout = buf[ti[I_B_K]:ti[I_B_K] + 6 * slots]
+    Kp = buf[ti[I_B_KPT]:ti[I_B_KPT] + 6 * slots]
+    taps = buf[ti[I_B_TAPS]:ti[I_B_TAPS] + TAPS_SIZE]
+    status = coil_columns(tf, ti, tk, pose, clamp, coils, Kout, taps, buf[ti[I_B_MEASURED]:])
+    if status != OK:
+        return status
+    return pinv_rows(Kout, slots, ti, Kp, buf[ti[I_B_PINV]:ti[I_B_CORNERS]])
