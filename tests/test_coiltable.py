@@ -202,3 +202,42 @@ def test_at_most_36_coils_in_the_square_at_any_angle():
         u = (pts - off) @ R.T
         best = max(best, int(((np.abs(u) <= 0.2032).all(axis=1)).sum()))
     assert best == 36
+
+
+@pytest.mark.parametrize("which", ["linear", "cubic"])
+def test_coil_table_c_export_is_bit_identical(coil_tables, which, tmp_path):
+    import shutil
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc")
+    from wrenchtab.export import check_export, export_c
+    tbl = coil_tables[which]
+    export_c(tbl.path, tmp_path, table=tbl)
+    res = check_export(tbl, tmp_path, n=200, seed=7)
+    assert res["ok"] and res["status_mismatch"] == 0 and res["coil_mismatch"] == 0
+    assert res["K_rel_max"] == 0.0 and res["K_pinv_rel_max"] == 0.0
+
+
+def test_measured_coil_positions_are_native(coil_tables):
+    """A coil table looks every coil up at its own pose, so measured positions need no extra
+    layout: each column is the table's at that coil's measured place (checked against the same
+    table with the stator moved by hand)."""
+    tbl = coil_tables["linear"]
+    ideal = tbl.stator
+    rng = np.random.default_rng(46)
+    off = np.column_stack([rng.uniform(-2e-3, 2e-3, (ideal.n_coils, 2)), rng.uniform(-2e-3, 2e-3, ideal.n_coils)])
+    poses = sample_poses(tbl, 30, seed=47, box={"x": (-0.5, 0.5), "y": (-0.4, 0.4), "z": (0.018, 0.026),
+                                                 "roll": (-0.01, 0.01), "pitch": (-0.01, 0.01), "yaw": (-3, 3)})
+    ref = CoilReference(tbl)
+    tbl.set_coil_positions(ideal.coil_centers() + off)
+    try:
+        assert tbl.measured
+        ref.tbl = tbl  # the reference reads the measured centres from the table's stator
+        many = tbl.decouple_many(poses)
+        assert (many["status"] == 0).all()
+        for p, coils, K in zip(poses, many["coils"], many["K"]):
+            c, Kr, _ = ref.decouple(p)
+            np.testing.assert_array_equal(coils, c)
+            assert np.abs(K - Kr).max() <= 1e-12 * np.abs(Kr).max()
+    finally:
+        tbl.set_coil_positions(None)
+    assert not tbl.measured

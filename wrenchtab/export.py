@@ -53,9 +53,9 @@ _CSRC = Path(__file__).resolve().parent / "csrc"
 
 def table_image_parts(table, dtype):
     """(header, ints, floats, K) byte strings / arrays of the binary image of ``table``."""
-    if table.measured:
-        raise TableError("the C decoupler does not support measured coil positions yet; export the table "
-                         "without set_coil_positions")
+    if table.measured and table.kind != "coil":  # a coil table carries the coil positions themselves
+        raise TableError("the C decoupler does not support measured coil positions with an array table yet; "
+                         "export the table without set_coil_positions")
     packed = table.packed
     ti = packed.ints[:packed.n_header_ints].copy()
     ti[L.I_KOFF] = 0  # the file's K follows the floats
@@ -64,6 +64,7 @@ def table_image_parts(table, dtype):
     ints = ti.astype("<i4")
     floats = np.ascontiguousarray(packed.floats[:packed.n_header_floats], dtype="<f8")
     K = np.ascontiguousarray(packed.coefficients.reshape(-1), dtype=np.dtype(dtype).newbyteorder("<"))
+    # (a coil table's coefficients go out as 6 values per node: its runtime's two padding lanes stay behind)
     flt_off = (HEADER_BYTES + 4 * len(ints) + 7) // 8 * 8
     size = flt_off + 8 * len(floats) + K.nbytes + 4
     header = MAGIC + struct.pack("<IIIIQQII", BINARY_VERSION, K.itemsize, len(ints), len(floats),

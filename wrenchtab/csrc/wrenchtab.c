@@ -102,22 +102,51 @@ static int parse_header(const unsigned char *h, layout *L)
     return WT_OK;
 }
 
-/* the parameters must describe a table the decoupler can index without going out of bounds */
-static int check_params(const int32_t *ip, const double *fp, const layout *L)
+static int check_axes(const int32_t *ip, const double *fp, int32_t *ncorner_out, int32_t *nangle_out,
+                      uint64_t *nodes_out);
+
+/* a coil table (I_KIND 1): one coil's wrench per node, the stator's coils, the activation square */
+static int check_coil_params(const int32_t *ip, const double *fp, const layout *L)
 {
-    int32_t nd = ip[I_NDIM], nc = ip[I_NCOIL], n = ip[I_ARRAY], d, j, ncorner = 1, nangle = 1, taps;
-    uint64_t stride = 1;
-    if (nd != 5 && nd != 6)
+    int32_t ncorner, nangle, j;
+    uint64_t nodes;
+    int st;
+    if (ip[I_NDIM] != 6 || ip[I_NCOIL] < 1 || ip[I_NCOLUMNS] < 1 || ip[I_NROWS_ST] < 1 ||
+        ip[I_NSTATOR] != ip[I_NCOLUMNS] * ip[I_NROWS_ST] || ip[I_NROWS] < 1 || ip[I_NROWS] > 6 ||
+        ip[I_NMAG] < 0 || ip[I_NMAG] > 100000 || ip[I_QSIGN] < -1 || ip[I_QSIGN] > 1)
         return WT_ERR_FORMAT;
-    if (n < 1 || nc != n * n || ip[I_NXG] < 1 || ip[I_NYG] < 1 || ip[I_NCOLUMNS] < n ||
-        ip[I_NROWS] < 1 || ip[I_NROWS] > 6 || ip[I_NMAG] < 0 || ip[I_NMAG] > 100000)
-        return WT_ERR_FORMAT;
-    if (nc > WT_MAX_COILS)
+    if (ip[I_NCOIL] > WT_MAX_COILS)
         return WT_ERR_UNSUPPORTED;
-    if (L->n_int != (uint32_t)(I_HEADER + 5 * nc) || ip[I_PERM] != I_HEADER || ip[I_COILOFF] != I_HEADER + 4 * nc ||
-        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
-        L->n_flt != (uint32_t)(ip[I_MAGS] + MAG_STRIDE * ip[I_NMAG]))
+    if (L->n_int != (uint32_t)I_HEADER || ip[I_MAGS] != F_HEADER || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
+        ip[I_STATOR] != F_HEADER + MAG_STRIDE * ip[I_NMAG] ||
+        L->n_flt != (uint32_t)(ip[I_STATOR] + 3 * ip[I_NSTATOR]))
         return WT_ERR_FORMAT;
+    st = check_axes(ip, fp, &ncorner, &nangle, &nodes);
+    if (st != WT_OK)
+        return st;
+    if (nangle > 64 || !ip[I_PERIODIC + 5])
+        return nangle > 64 ? WT_ERR_UNSUPPORTED : WT_ERR_FORMAT;
+    if (nodes * 6u != L->n_values)
+        return WT_ERR_FORMAT;
+    for (j = 0; j < ip[I_NROWS]; j++)
+        if (ip[I_ROWS + j] < 0 || ip[I_ROWS + j] > 5)
+            return WT_ERR_FORMAT;
+    for (j = 0; j < (int32_t)L->n_flt; j++)
+        if (!isfinite(fp[j]))
+            return WT_ERR_FORMAT;
+    if (!(fp[F_TOL] >= 0.0) || !(fp[F_YAW_PERIOD] > 0.0) || !(fp[F_HALF_SIDE] > 0.0) || !(fp[F_PITCH] > 0.0) ||
+        !(fp[F_MARGIN] >= 0.0))
+        return WT_ERR_FORMAT;
+    return WT_OK;
+}
+
+/* sizes, strides, orders and coefficient counts of the axes; the corner counts and the nodes of
+ * the coefficient grid */
+static int check_axes(const int32_t *ip, const double *fp, int32_t *ncorner_out, int32_t *nangle_out,
+                      uint64_t *nodes_out)
+{
+    int32_t nd = ip[I_NDIM], d, ncorner = 1, nangle = 1, taps;
+    uint64_t stride = 1;
     for (d = nd - 1; d >= 0; d--) {
         int32_t size = ip[I_SIZE + d], ncoef = ip[I_NCOEF + d], order = ip[I_ORDER + d], per = ip[I_PERIODIC + d];
         if (size < 1 || (uint64_t)ip[I_STRIDE + d] != stride || (per != 0 && per != 1))
@@ -139,10 +168,37 @@ static int check_params(const int32_t *ip, const double *fp, const layout *L)
         if (d >= 3)
             nangle *= taps;
     }
-    (void)nangle;
     if (ncorner > WT_MAX_CORNERS)
         return WT_ERR_UNSUPPORTED;
-    if (stride * 6u * (uint64_t)nc != L->n_values)
+    *ncorner_out = ncorner;
+    *nangle_out = nangle;
+    *nodes_out = stride;
+    return WT_OK;
+}
+
+/* the parameters must describe a table the decoupler can index without going out of bounds */
+static int check_params(const int32_t *ip, const double *fp, const layout *L)
+{
+    int32_t nd = ip[I_NDIM], nc = ip[I_NCOIL], n = ip[I_ARRAY], j, ncorner, nangle;
+    uint64_t nodes;
+    int st;
+    if (ip[I_KIND] == 1)
+        return check_coil_params(ip, fp, L);
+    if (ip[I_KIND] != 0 || (nd != 5 && nd != 6))
+        return WT_ERR_FORMAT;
+    if (n < 1 || nc != n * n || ip[I_NXG] < 1 || ip[I_NYG] < 1 || ip[I_NCOLUMNS] < n ||
+        ip[I_NROWS] < 1 || ip[I_NROWS] > 6 || ip[I_NMAG] < 0 || ip[I_NMAG] > 100000)
+        return WT_ERR_FORMAT;
+    if (nc > WT_MAX_COILS)
+        return WT_ERR_UNSUPPORTED;
+    if (L->n_int != (uint32_t)(I_HEADER + 5 * nc) || ip[I_PERM] != I_HEADER || ip[I_COILOFF] != I_HEADER + 4 * nc ||
+        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
+        L->n_flt != (uint32_t)(ip[I_MAGS] + MAG_STRIDE * ip[I_NMAG]))
+        return WT_ERR_FORMAT;
+    st = check_axes(ip, fp, &ncorner, &nangle, &nodes);
+    if (st != WT_OK)
+        return st;
+    if (nodes * 6u * (uint64_t)nc != L->n_values)
         return WT_ERR_FORMAT;
     for (j = 0; j < ip[I_NROWS]; j++)
         if (ip[I_ROWS + j] < 0 || ip[I_ROWS + j] > 5)
@@ -288,6 +344,8 @@ const char *wt_strerror(int status)
     case WT_ERR_PITCH_RANGE: return "the first-quadrant pitch is outside the table range";
     case WT_ERR_IMPOSSIBLE: return "at this pose a magnet would cut through the coil top";
     case WT_ERR_SINGULAR: return "K K^T is numerically singular on the controlled rows";
+    case WT_ERR_SLOTS: return "more coils in the activation square than the table has slots";
+    case WT_ERR_OFF_STATOR: return "the mover centre is beyond the stator's coils";
     case WT_ERR_ARGUMENT: return "invalid argument (NULL pointer or unknown flag)";
     case WT_ERR_IO: return "the table file cannot be opened or read";
     case WT_ERR_MAGIC: return "not a wrenchtab table (wrong magic); export one with `wrenchtab export`";
@@ -581,15 +639,16 @@ static int table_taps(const double *fp, const int32_t *ip, const double *q, int 
     return WT_OK;
 }
 
-/* the corners of the cell: the tensor product of the axes' taps, the first axis running fastest */
-static int corners(const double *tw, const long long *to, const int *nt, int nd, double *cw, long long *co)
+/* the corners of the cell over axes d0 .. d1-1: the tensor product of their taps, the first axis
+ * running fastest */
+static int corners(const double *tw, const long long *to, const int *nt, int d0, int d1, double *cw, long long *co)
 {
     int m = 1, d, c, j;
     double w;
     long long o;
     cw[0] = 1.0;
     co[0] = 0;
-    for (d = 0; d < nd; d++) {
+    for (d = d0; d < d1; d++) {
         for (c = 0; c < m; c++) {
             w = cw[c];
             o = co[c];
@@ -722,6 +781,188 @@ static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
     return WT_OK;
 }
 
+/* ---- coil tables: one coil's wrench in the mover frame, every coil of the activation square ----- */
+
+/* roll, pitch, yaw of S R^T, S = Rz(-k 90 deg): a coil's orientation in the mover frame, turned
+ * into the first quadrant; yaw modulo the coil's period */
+static void coil_angles(const double *r, int k, double period, double *out)
+{
+    double q00, q01, q02, q12, s, yaw;
+    switch (k) {
+    case 0: q00 = r[0]; q01 = r[3]; q02 = r[6]; q12 = r[7]; break;
+    case 1: q00 = r[1]; q01 = r[4]; q02 = r[7]; q12 = -r[6]; break;
+    case 2: q00 = -r[0]; q01 = -r[3]; q02 = -r[6]; q12 = -r[7]; break;
+    default: q00 = -r[1]; q01 = -r[4]; q02 = -r[7]; q12 = r[6]; break;
+    }
+    out[0] = atan2(-q12, r[8]);
+    s = q02 < -1.0 ? -1.0 : (q02 > 1.0 ? 1.0 : q02);
+    out[1] = asin(s);
+    yaw = fmod(atan2(-q01, q00), period); /* Python's floored modulo */
+    if (yaw != 0.0 && yaw < 0.0)
+        yaw += period;
+    if (yaw >= period)
+        yaw -= period;
+    out[2] = yaw;
+}
+
+/* indices i in [0, n) with first + i step within [p + lo, p + hi] */
+static void candidate_range(double p, double lo, double hi, double first, double step, int n, int *i0, int *i1)
+{
+    double a = (p + lo - first) / step, b = (p + hi - first) / step, t;
+    if (a > b) {
+        t = a;
+        a = b;
+        b = t;
+    }
+    *i0 = (int)ceil(a) > 0 ? (int)ceil(a) : 0;
+    *i1 = (int)floor(b) < n - 1 ? (int)floor(b) : n - 1;
+}
+
+typedef struct {
+    int have[4], status[4], nang[4];
+    double aw[4][64];
+    long long ao[4][64];
+} angle_cache;
+
+static void coil_angle_corners(const double *fp, const int32_t *ip, const double *r, int k, int clamp, angle_cache *ac)
+{
+    double ang[3], tw[6 * MAX_TAPS], cw[64];
+    long long to[6 * MAX_TAPS], co[64];
+    int nt[6], d, kk, c, m;
+    coil_angles(r, k, fp[F_YAW_PERIOD], ang);
+    ac->status[k] = WT_OK;
+    for (d = 3; d < 6; d++) {
+        kk = axis_taps(fp, ip, d, ang[d - 3], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+        if (kk < 0) {
+            ac->status[k] = WT_ERR_X_RANGE + d;
+            break;
+        }
+        nt[d] = kk;
+    }
+    if (ac->status[k] == WT_OK) {
+        m = corners(tw, to, nt, 3, 6, cw, co);
+        for (c = 0; c < m; c++) {
+            ac->aw[k][c] = cw[c];
+            ac->ao[k][c] = co[c] * 6;
+        }
+        ac->nang[k] = m;
+    }
+    ac->have[k] = 1;
+}
+
+static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *coils, double *K, double *K_pinv)
+{
+    const int32_t *ip = t->ip;
+    const double *fp = t->fp;
+    double r[9], tw[6 * MAX_TAPS], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
+    double y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], s8[6], ca, sa, sign, f0, f1, f2, t0, t1, t2;
+    long long to[6 * MAX_TAPS];
+    int nt[6], slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST], qsign = ip[I_QSIGN];
+    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, c, lane, m;
+    angle_cache ac;
+    for (k = 0; k < 4; k++)
+        ac.have[k] = 0;
+    rotation_entries(pose[3], pose[4], pose[5], r);
+    if (pose[0] < x0 - 0.5 * pitch || pose[0] > x0 + (ncol - 0.5) * pitch)
+        return WT_ERR_OFF_STATOR;
+    if (pose[1] > y0 + 0.5 * pitch || pose[1] < y0 - (nrow - 0.5) * pitch)
+        return WT_ERR_OFF_STATOR;
+    reach = half * sqrt(2.0) + fp[F_MARGIN] + 0.05 * pitch;
+    candidate_range(pose[0], -reach, reach, x0, pitch, ncol, &c0, &c1);
+    candidate_range(pose[1], -reach, reach, y0, -pitch, nrow, &r0, &r1);
+    for (row = r0; row <= r1; row++) {
+        for (col = c0; col <= c1; col++) {
+            const double *o;
+            j = row * ncol + col;
+            o = fp + ip[I_STATOR] + 3 * j;
+            dx = o[0] - pose[0];
+            dy = o[1] - pose[1];
+            dz = o[2] - pose[2];
+            cx = r[0] * dx + r[3] * dy + r[6] * dz;
+            cy = r[1] * dx + r[4] * dy + r[7] * dz;
+            if (fabs(cx) > half || fabs(cy) > half)
+                continue;
+            if (slot == slots)
+                return WT_ERR_SLOTS;
+            cz = r[2] * dx + r[5] * dy + r[8] * dz;
+            if (qsign != 0) {
+                if (cx >= 0.0 && cy >= 0.0)
+                    k = 0;
+                else if (cx < 0.0 && cy >= 0.0)
+                    k = 1;
+                else
+                    k = cx < 0.0 ? 2 : 3;
+            } else {
+                k = 0;
+            }
+            rotate_xy(cx, cy, k, &qx, &qy);
+            if (!ac.have[k])
+                coil_angle_corners(fp, ip, r, k, clamp, &ac);
+            for (d = 0; d < 3; d++) {
+                kk = axis_taps(fp, ip, d, d == 0 ? qx : (d == 1 ? qy : cz), clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+                if (kk < 0)
+                    return WT_ERR_X_RANGE + d;
+                nt[d] = kk;
+            }
+            if (ac.status[k] != WT_OK)
+                return ac.status[k];
+            for (lane = 0; lane < 6; lane++)
+                w[lane] = 0.0;
+            /* position corners (x fastest), each summing the angle corners in order, as the Python runtime */
+            for (iz = 0; iz < nt[2]; iz++) {
+                double wz = tw[2 * MAX_TAPS + iz];
+                long long oz = to[2 * MAX_TAPS + iz];
+                for (iy = 0; iy < nt[1]; iy++) {
+                    double wy = tw[MAX_TAPS + iy];
+                    long long oyz = to[MAX_TAPS + iy] + oz;
+                    for (ix = 0; ix < nt[0]; ix++) {
+                        double wp = (tw[ix] * wy) * wz;
+                        long long base = (to[ix] + oyz) * 6;
+                        if (wp == 0.0)
+                            continue;
+                        for (lane = 0; lane < 6; lane++)
+                            s8[lane] = 0.0;
+                        for (c = 0; c < ac.nang[k]; c++) {
+                            double wc = ac.aw[k][c];
+                            long long at = base + ac.ao[k][c];
+                            if (t->k64 != NULL)
+                                for (lane = 0; lane < 6; lane++)
+                                    s8[lane] = s8[lane] + wc * t->k64[at + lane];
+                            else
+                                for (lane = 0; lane < 6; lane++)
+                                    s8[lane] = s8[lane] + wc * (double)t->k32[at + lane];
+                        }
+                        for (lane = 0; lane < 6; lane++)
+                            w[lane] += wp * s8[lane];
+                    }
+                }
+            }
+            back_rotation(k, &ca, &sa);
+            sign = (qsign >= 0 || k % 2 == 0) ? 1.0 : -1.0;
+            f0 = sign * (ca * w[0] + sa * w[1]);
+            f1 = sign * (-sa * w[0] + ca * w[1]);
+            f2 = sign * w[2];
+            t0 = sign * (ca * w[3] + sa * w[4]);
+            t1 = sign * (-sa * w[3] + ca * w[4]);
+            t2 = sign * w[5];
+            coils[slot] = j;
+            K[slot] = r[0] * f0 + r[1] * f1 + r[2] * f2;
+            K[slots + slot] = r[3] * f0 + r[4] * f1 + r[5] * f2;
+            K[2 * slots + slot] = r[6] * f0 + r[7] * f1 + r[8] * f2;
+            K[3 * slots + slot] = r[0] * t0 + r[1] * t1 + r[2] * t2;
+            K[4 * slots + slot] = r[3] * t0 + r[4] * t1 + r[5] * t2;
+            K[5 * slots + slot] = r[6] * t0 + r[7] * t1 + r[8] * t2;
+            slot++;
+        }
+    }
+    for (m = slot; m < slots; m++) {
+        coils[m] = -1;
+        for (d = 0; d < 6; d++)
+            K[d * slots + m] = 0.0;
+    }
+    return pinv_rows(K, slots, ip, K_pinv);
+}
+
 /* ---- the whole control cycle -------------------------------------------------------------------- */
 
 int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int *coils, double *K,
@@ -740,6 +981,11 @@ int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int 
     for (k = 0; k < 6; k++)
         if (!isfinite(pose[k]))
             return WT_ERR_NONFINITE;
+    if (ip[I_KIND] == 1) {
+        if (mover_clearance(pose, fp, ip) < 0.0)
+            return WT_ERR_IMPOSSIBLE;
+        return coil_decouple(t, pose, clamp, coils, K, K_pinv);
+    }
     ix = nearest(fp + ip[I_GRIDS], ip[I_NXG], pose[0]);
     iy = nearest(fp + ip[I_GRIDS] + ip[I_NXG], ip[I_NYG], pose[1]);
     status = q1_pose_at(pose, fp, ip, ix, iy, -1, clamp, q, info);
@@ -760,7 +1006,7 @@ int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int 
     }
     if (mover_clearance(pose, fp, ip) < 0.0)
         return WT_ERR_IMPOSSIBLE;
-    n = corners(tw, to, nt, ip[I_NDIM], cw, co);
+    n = corners(tw, to, nt, 0, ip[I_NDIM], cw, co);
     accumulate(t, n, cw, co, acc);
     /* rows back by S^T, columns remapped (paper eqs. 25-26) */
     k = info[2];
