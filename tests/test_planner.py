@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
 import wrenchtab
 from wrenchtab import planner as PL
@@ -95,3 +96,44 @@ def test_cli_plan_writes_a_spec_and_refuses_what_it_cannot_meet(tmp_path):
     assert bad.exit_code == 2 and "no grid meets" in bad.output and "the best is median" in bad.output
     bad = CliRunner().invoke(main, ["plan", "--spec", str(tmp_path / "template.toml")])
     assert bad.exit_code == 2 and "give an error target" in bad.output
+
+
+def test_coil_table_samples_are_the_active_coils_wrenches():
+    """For a coil table the planner measures each active coil at its own first-quadrant
+    coil-frame pose. The quarter turn and the sign it undoes leave each coil's force and torque
+    magnitudes alone, so these equal, slot by slot, those of the direct model's K for the same
+    mover poses over the stator (an independent route: the world-frame model, coils at their
+    stator positions)."""
+    spec = spec_from_dict({"name": "plan_coil", "kind": "coil", "mover": "halbach", "stator": "magfloor",
+                           "activation": {"side": 406.4, "units": "mm", "slots": 36},
+                           "model": {"quadrature_order": [1, 1, 1]},
+                           "axes": {"x": _ax(0.0, 210.0, 30.0), "y": _ax(0.0, 210.0, 30.0),
+                                    "z": _ax(-31.0, -14.0, 8.5), "roll": _ax(-2.2, 2.2, 2.2, "deg"),
+                                    "pitch": _ax(-2.2, 2.2, 2.2, "deg"), "yaw": _ax(0.0, 90.0, 30.0, "deg")}})
+    rng = np.random.default_rng(5)
+    poses, points, owner, slot = PL.coil_samples(spec, 3, rng)
+    wm = wrenchtab.WrenchModel(spec.mover, spec.stator, spec.model)
+    m = PL.measure(spec, samples=3, seed=5, counts={("x", "y"): (8,), ("z",): (3,), ("roll", "pitch"): (3,),
+                                                    ("yaw",): (4,)})
+    np.testing.assert_array_equal(m.poses, poses)
+    centers = spec.stator.ideal_coil_centers()
+    checked = 0
+    for p, pose in enumerate(poses):
+        R = Rotation.from_euler("XYZ", pose[3:6]).as_matrix()
+        c = (centers - pose[:3]) @ R
+        act = np.flatnonzero((np.abs(c[:, 0]) <= 0.2032) & (np.abs(c[:, 1]) <= 0.2032))
+        want = wm.compute(pose[None], centers[act][None])[0]  # (6, n active)
+        got = m.K[p].reshape(-1, 6)
+        assert len(act) == np.count_nonzero(owner == p) and np.all(got[len(act):] == 0)
+        for s in range(len(act)):
+            for rows in (slice(0, 3), slice(3, 6)):
+                assert np.linalg.norm(got[s, rows]) == pytest.approx(np.linalg.norm(want[rows, s]), rel=1e-9, abs=1e-15)
+                checked += 1
+    assert checked >= 3 * 2 * 9
+    c = PL.search(m, memory_bytes=2 ** 30)[0]
+    planned = spec_from_dict(json.loads(json.dumps(PL.spec_dict(spec, c, "planned_coil"))), "planned")
+    assert planned.kind == "coil" and planned.activation == spec.activation
+
+
+def _ax(a, b, st, units="mm"):
+    return dict(start=a, stop=b, step=st, units=units)

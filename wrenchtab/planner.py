@@ -113,23 +113,42 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
 
     Returns Measurements with, for every axis group, node count and order, the error vectors at
     ``samples`` random valid poses. ``counts`` overrides the candidate node counts per group.
+    For a coil table a pose's error vector holds one block of 6 per active coil (each at its own
+    coil-frame pose), so its norm is that of K's error, as ``verify`` measures it.
     """
     rng = np.random.default_rng(seed)
     names = [a.name for a in spec.axes]
     ranges = {a.name: (float(a.values[0]), float(a.values[-1])) for a in spec.axes}
-    if "yaw" in ranges:
-        ranges["yaw"] = (0.0, float(spec.mover.yaw_period))
     wm = WrenchModel(spec.mover, spec.stator, spec.model)
-    coils = spec.local_coil_centers()[None]
-    poses = random_q1_poses(spec, samples, rng)
     t0 = time.perf_counter()
     n_eval = [0]
+    if spec.kind == "coil":
+        from .builder import coil_frame_wrenches
+        poses, points, owner, slot = coil_samples(spec, samples, rng)
 
-    def direct(P):
-        n_eval[0] += len(P)
-        return wm.compute(P, coils).reshape(len(P), -1)
+        def direct(P):
+            n_eval[0] += len(P)
+            return coil_frame_wrenches(wm, P).reshape(len(P), 6)
 
-    K = direct(poses)
+        def gather(E):  # (coil samples, 6) -> (poses, slots * 6)
+            out = np.zeros((len(poses), spec.activation[1] * 6))
+            for r in range(6):
+                out[owner, slot * 6 + r] = E[:, r]
+            return out
+    else:
+        if "yaw" in ranges:
+            ranges["yaw"] = (0.0, float(spec.mover.yaw_period))
+        coils = spec.local_coil_centers()[None]
+        poses = points = random_q1_poses(spec, samples, rng)
+
+        def direct(P):
+            n_eval[0] += len(P)
+            return wm.compute(P, coils).reshape(len(P), -1)
+
+        def gather(E):
+            return E
+    Kp = direct(points)
+    K = gather(Kp)
     options = {}
     counts = counts or {g: _DEFAULT_COUNTS[g] for g in GROUPS}
     for group in GROUPS:
@@ -143,16 +162,61 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
                     continue
                 if hi == lo:
                     continue
-                err = np.zeros_like(K)
+                err = np.zeros_like(Kp)
                 for a in group:
                     d = names.index(a)
-                    err += _axis_errors(direct, poses, K, d, _axis_nodes(lo, hi, n_nodes), order, a == "yaw")
-                opts.append(Option(group, n_nodes, order, err))
+                    err += _axis_errors(direct, points, Kp, d, _axis_nodes(lo, hi, n_nodes), order, a == "yaw")
+                opts.append(Option(group, n_nodes, order, gather(err)))
                 if progress:
                     progress(group, n_nodes, order)
         options[group] = opts
     secs = (time.perf_counter() - t0) / max(1, n_eval[0])
     return Measurements(spec, poses, K, options, secs)
+
+
+def coil_samples(spec, n, rng):
+    """Random valid mover poses for a coil table over the middle of the stator, and each active
+    coil's first-quadrant coil-frame pose: (poses (P, 6), points (S, 6), pose of each point (S,),
+    its slot (S,)). A pose is kept when the mover is physically possible and every active coil's
+    pose lies inside the table's box."""
+    from .rotation import rotation_matrices
+    lo = np.array([a.values[0] for a in spec.axes])
+    hi = np.array([a.values[-1] for a in spec.axes])
+    half, slots = spec.activation
+    st = spec.stator
+    centers = st.ideal_coil_centers()
+    poses, points, owner, slot = [], [], [], []
+    for _ in range(200):
+        cand = np.column_stack([rng.uniform(-2 * st.pitch, 2 * st.pitch, (4 * n, 2)),
+                                rng.uniform(-hi[2], -lo[2], 4 * n), rng.uniform(lo[3], hi[3], (4 * n, 2)) * 0.7,
+                                rng.uniform(-math.pi, math.pi, 4 * n)])
+        cand = cand[spec.mover.lowest_points(cand) >= 0.0]
+        for p, R in zip(cand, rotation_matrices(cand[:, 3:6])):
+            c = (centers - p[:3]) @ R
+            act = np.flatnonzero((np.abs(c[:, 0]) <= half) & (np.abs(c[:, 1]) <= half))
+            if len(act) == 0 or len(act) > slots:
+                continue
+            pts = []
+            for j in act:
+                cx, cy = c[j, 0], c[j, 1]
+                k = (0 if cx >= 0 and cy >= 0 else 1 if cx < 0 <= cy else 2 if cx < 0 else 3) if spec.quarter_sign else 0
+                S = np.array([[math.cos(k * math.pi / 2), math.sin(k * math.pi / 2), 0.0],
+                              [-math.sin(k * math.pi / 2), math.cos(k * math.pi / 2), 0.0], [0.0, 0.0, 1.0]])
+                Q = S @ R.T
+                ang = [math.atan2(-Q[1, 2], Q[2, 2]), math.asin(max(-1.0, min(1.0, Q[0, 2]))),
+                       math.atan2(-Q[0, 1], Q[0, 0]) % (0.5 * math.pi)]
+                pts.append([*(S @ c[j]), *ang])
+            pts = np.array(pts)
+            if ((pts < lo - 1e-12) | (pts > hi + 1e-12)).any():
+                continue
+            k = len(poses)
+            poses.append(p)
+            points.extend(pts)
+            owner.extend([k] * len(pts))
+            slot.extend(range(len(pts)))
+            if len(poses) >= n:
+                return np.array(poses), np.array(points), np.array(owner), np.array(slot)
+    raise TableError("could not find enough valid poses whose coils all lie inside the table's box")
 
 
 def _axis_errors(direct, poses, K, d, nodes, order, periodic):
@@ -268,8 +332,9 @@ def lookup_cost_us(spec, candidate, poses=3000, seed=0):
     if "yaw" in names:
         K[(slice(None),) * 5 + (-1,)] = K[(slice(None),) * 5 + (0,)]
     interp = tuple(candidate.choice[g].order for a in names for g in candidate.choice if a in g)
-    data = TableData("synthetic", {}, spec.mover, spec.stator, axes, K, np.ones(shape, bool),
-                     spec.local_coil_centers(), spec.mover.controlled_rows, spec.mover.yaw_period, interp)
+    data = TableData("synthetic", {}, spec.mover, spec.stator, axes, K.astype(candidate.dtype), np.ones(shape, bool),
+                     spec.local_coil_centers(), spec.mover.controlled_rows, spec.mover.yaw_period, interp,
+                     spec.kind, spec.activation, spec.quarter_sign)
     packed = pack(data, np.dtype(candidate.dtype))
     P = control_path(spec, poses)
     buf = np.zeros(packed.layout.buf_size)
@@ -291,7 +356,13 @@ def control_path(spec, n, dt=1e-3):
     t = np.arange(n) * dt
     lo = {a.name: float(a.values[0]) for a in spec.axes}
     hi = {a.name: float(a.values[-1]) for a in spec.axes}
-    xg, yg = spec.stator.array_centers()
+    if spec.kind == "coil":  # the mover's height and tilt from the coils' axes; the middle of the stator
+        lo["z"], hi["z"] = -hi["z"], -lo["z"]
+        for a in ("roll", "pitch"):
+            lo[a], hi[a] = 0.6 * lo[a], 0.6 * hi[a]
+        xg = yg = np.zeros(1)
+    else:
+        xg, yg = spec.stator.array_centers()
     span = 1.5 * spec.stator.pitch
     mid = lambda a: 0.5 * (lo[a] + hi[a])
     amp = lambda a: 0.4 * (hi[a] - lo[a])
@@ -305,6 +376,13 @@ def control_path(spec, n, dt=1e-3):
     return P[ok]
 
 
+def yaw_span(spec):
+    """The yaw axis' span (rad): the coil's quarter turn for a coil table, else the mover's
+    symmetry period."""
+    from .spec import COIL_PERIOD
+    return COIL_PERIOD if spec.kind == "coil" else float(spec.mover.yaw_period)
+
+
 def spec_axes(spec, candidate):
     """Axis name -> node values (SI) of the candidate grid."""
     out = {}
@@ -312,7 +390,7 @@ def spec_axes(spec, candidate):
         g = next(g for g in candidate.choice if a.name in g)
         lo, hi = float(a.values[0]), float(a.values[-1])
         if a.name == "yaw":
-            lo, hi = 0.0, float(spec.mover.yaw_period)
+            lo, hi = 0.0, yaw_span(spec)
         out[a.name] = _axis_nodes(lo, hi, candidate.choice[g].nodes)
     return out
 
@@ -329,7 +407,7 @@ def spec_dict(spec, candidate, name):
         scale = {"m": 1.0, "mm": 1e-3, "rad": 1.0, "deg": math.pi / 180}[units]
         lo, hi = float(a.values[0]) / scale, float(a.values[-1]) / scale
         if a.name == "yaw":
-            lo, hi = 0.0, float(spec.mover.yaw_period) / scale
+            lo, hi = 0.0, yaw_span(spec) / scale
         s.update(start=_nice(lo), stop=_nice(hi), step=_nice((hi - lo) / (o.nodes - 1)), units=units)
         if o.order != "linear":
             s["interpolation"] = o.order

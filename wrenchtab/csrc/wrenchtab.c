@@ -855,10 +855,10 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
     const int32_t *ip = t->ip;
     const double *fp = t->fp;
     double r[9], tw[6 * MAX_TAPS], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
-    double y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], s8[6], ca, sa, sign, f0, f1, f2, t0, t1, t2;
+    double y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], r8[6], s8[6], ca, sa, sign, f0, f1, f2, t0, t1, t2;
     long long to[6 * MAX_TAPS];
     int nt[6], slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST], qsign = ip[I_QSIGN];
-    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, c, lane, m;
+    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, c, lane, m, np8;
     angle_cache ac;
     for (k = 0; k < 4; k++)
         ac.have[k] = 0;
@@ -906,9 +906,14 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
             }
             if (ac.status[k] != WT_OK)
                 return ac.status[k];
-            for (lane = 0; lane < 6; lane++)
+            for (lane = 0; lane < 6; lane++) {
                 w[lane] = 0.0;
-            /* position corners (x fastest), each summing the angle corners in order, as the Python runtime */
+                r8[lane] = 0.0;
+            }
+            /* position corners (x fastest), each summing the angle corners in order; eight position
+               corners make a chunk whose weighted sum starts from zero and is then added to the
+               column, as the Python runtime does */
+            np8 = 0;
             for (iz = 0; iz < nt[2]; iz++) {
                 double wz = tw[2 * MAX_TAPS + iz];
                 long long oz = to[2 * MAX_TAPS + iz];
@@ -918,8 +923,6 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
                     for (ix = 0; ix < nt[0]; ix++) {
                         double wp = (tw[ix] * wy) * wz;
                         long long base = (to[ix] + oyz) * 6;
-                        if (wp == 0.0)
-                            continue;
                         for (lane = 0; lane < 6; lane++)
                             s8[lane] = 0.0;
                         for (c = 0; c < ac.nang[k]; c++) {
@@ -933,10 +936,20 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
                                     s8[lane] = s8[lane] + wc * (double)t->k32[at + lane];
                         }
                         for (lane = 0; lane < 6; lane++)
-                            w[lane] += wp * s8[lane];
+                            r8[lane] = r8[lane] + wp * s8[lane];
+                        if (++np8 == 8) {
+                            for (lane = 0; lane < 6; lane++) {
+                                w[lane] += r8[lane];
+                                r8[lane] = 0.0;
+                            }
+                            np8 = 0;
+                        }
                     }
                 }
             }
+            if (np8 > 0)
+                for (lane = 0; lane < 6; lane++)
+                    w[lane] += r8[lane];
             back_rotation(k, &ca, &sa);
             sign = (qsign >= 0 || k % 2 == 0) ? 1.0 : -1.0;
             f0 = sign * (ca * w[0] + sa * w[1]);

@@ -28,7 +28,7 @@ from .jit import realtime_kernel
 from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_SLOTS, ERR_X_RANGE, ERR_Y_RANGE,
                      ERR_Z_RANGE, F_HALF_SIDE, F_MARGIN, F_PITCH, F_STATOR_X0, F_STATOR_Y0, F_YAW_PERIOD,
                      I_B_COILS, I_B_K, I_B_KPT, I_B_MEASURED, I_B_PINV, I_B_CORNERS, I_B_TAPS, I_KOFF,
-                     I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NDIM, I_NROWS_ST, I_QSIGN, I_STATOR, M_ANG, M_HAVE, M_NANG,
+                     I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NDIM, I_NROWS_ST, I_QSIGN, I_STATOR, M_ANG, M_HAVE, M_NANG, M_POS,
                      M_STATUS, MAX_TAPS, OK, TAPS_SIZE)
 from .pinv import pinv_rows
 from .quadrant import back_rotation, mover_clearance, pose_is_finite, quadrant, rotate_xy
@@ -159,7 +159,7 @@ def coil_columns(tf, ti, tk, pose, clamp, coils, Kout, taps, ms):
             if status != OK:
                 return status
             w0, w1, w2, w3, w4, w5 = interpolate_column(tk, koff, ms, a * k, 4 * a + a * k,
-                                                        int(ms[tail + M_NANG + k]), taps, KC_LANES)
+                                                        int(ms[tail + M_NANG + k]), taps, KC_LANES, tail + M_POS)
             c_, s_ = back_rotation(k)  # S^T = [[c, s], [-s, c]]
             sign = 1.0 if (qsign >= 0 or k % 2 == 0) else -1.0
             f0 = sign * (c_ * w0 + s_ * w1)

@@ -18,7 +18,7 @@ either end, and values within it of a node snap to it). Nothing here allocates.
 import math
 
 from .jit import realtime_kernel
-from .simd import LANES, lane_sum8
+from .simd import LANES, POSITIONS, cell_sum8
 from .layout import (ERR_X_RANGE, F_ORIGIN, F_STEP, F_TOL, I_KOFF, I_NCOEF, I_NCOIL, I_NDIM, I_ORDER,
                      I_PERIODIC, I_SIZE, I_STRIDE, MAX_TAPS, OK, ORDER_LINEAR, TAP_N, TAP_O, TAP_W)
 
@@ -197,17 +197,19 @@ KC_LANES = LANES  # values per (pose, column) of a table held column-major (meas
 
 
 @realtime_kernel
-def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale):
-    """Step 3 for one table column: its interpolated (Fx .. Tz). ``tk`` holds K coil-major,
-    (poses, n, KC_LANES): the six rows of one coil at one pose in one 64-byte line (two zero
-    lanes of padding); ``at`` is the flat index in ``tk`` of the column's first value at pose 0.
-    The corners are the position taps in ``taps`` (x fastest; offsets in poses, ``scale`` values
-    per pose) times the ``nac`` angle corners at ms[aw_at] (weights) and ms[ao_at] (offsets in
-    values). Per position corner the angle corners are summed as 8-lane vectors, then weighted.
-    Position corners of zero weight are skipped; angle corners of zero weight add exact zeros
-    (every corner is inside the table)."""
+def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale, pos_at):
+    """Step 3 for one table column: its interpolated (Fx .. Tz). ``tk`` holds K column-major,
+    (poses, columns, KC_LANES): the six rows of one column at one pose in one 64-byte line (two
+    zero lanes of padding); ``at`` is the flat index in ``tk`` of the column's first value at pose
+    0. The corners are the position taps in ``taps`` (x fastest; offsets in poses, ``scale``
+    values per pose) times the ``nac`` angle corners at ms[aw_at] (weights) and ms[ao_at]
+    (offsets in values). The position corners go, eight at a time (``simd.cell_sum8``, through
+    the 16 values of scratch at ms[pos_at]), into one pass over the angle corners each; a chunk's
+    weighted sum starts from zero and is added to the column's. Unused places of the last chunk
+    get weight 0 (they add exact zeros)."""
     tw, to, nt = tap_arrays(taps)
-    a0 = a1 = a2 = a3 = a4 = a5 = 0.0  # in registers: six independent chains
+    a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+    p = 0
     for iz in range(int(nt[2])):
         wz = tw[2 * MAX_TAPS + iz]
         oz = to[2 * MAX_TAPS + iz]
@@ -215,15 +217,27 @@ def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale):
             wy = tw[MAX_TAPS + iy]
             oyz = to[MAX_TAPS + iy] + oz
             for ix in range(int(nt[0])):
-                wp = (tw[ix] * wy) * wz
-                if wp == 0.0:
-                    continue
-                o = at + int(to[ix] + oyz) * scale
-                s = lane_sum8(tk, o, ms, aw_at, ao_at, nac)
-                a0 += wp * s[0]
-                a1 += wp * s[1]
-                a2 += wp * s[2]
-                a3 += wp * s[3]
-                a4 += wp * s[4]
-                a5 += wp * s[5]
+                ms[pos_at + p] = (tw[ix] * wy) * wz
+                ms[pos_at + POSITIONS + p] = at + (to[ix] + oyz) * scale
+                p += 1
+                if p == POSITIONS:
+                    s = cell_sum8(tk, ms, pos_at, aw_at, ao_at, nac)
+                    a0 += s[0]
+                    a1 += s[1]
+                    a2 += s[2]
+                    a3 += s[3]
+                    a4 += s[4]
+                    a5 += s[5]
+                    p = 0
+    if p > 0:
+        for q in range(p, POSITIONS):
+            ms[pos_at + q] = 0.0
+            ms[pos_at + POSITIONS + q] = ms[pos_at + POSITIONS]
+        s = cell_sum8(tk, ms, pos_at, aw_at, ao_at, nac)
+        a0 += s[0]
+        a1 += s[1]
+        a2 += s[2]
+        a3 += s[3]
+        a4 += s[4]
+        a5 += s[5]
     return a0, a1, a2, a3, a4, a5

@@ -146,6 +146,7 @@ M_NANG = MEASURED_TAIL.add("NANG", 4, "angle corners of rotation k")
 M_STATUS = MEASURED_TAIL.add("STATUS", 4, "status of the angles under rotation k")
 M_HAVE = MEASURED_TAIL.add("HAVE", 4, "1 once rotation k's angle corners are computed")
 M_ANG = MEASURED_TAIL.add("ANG", 3, "roll, pitch, yaw of S R")
+M_POS = MEASURED_TAIL.add("POS", 16, "a column's position corners, 8 at a time: weights, then offsets (values)")
 
 
 def measured_offsets(a):

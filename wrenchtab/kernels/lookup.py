@@ -15,7 +15,7 @@ from .layout import (  # noqa: F401  (the status codes are re-exported: lookup.E
 from .layout import (B_POSE, I_B_ACC, I_B_COILS, I_B_CORNERS, I_B_K, I_B_KPT, I_B_MEASURED,
                      I_B_PINV, I_B_SCRATCH, I_B_TAPS, I_CAL, I_COILOFF, I_KOFF, I_NANGLE, I_NCOIL,
                      I_KIND, I_NCOLUMNS, I_NCORNER, I_NDIM, I_NXG, I_PERM, IB_CLAMP, IB_COILS, IB_STATUS,
-                     M_ANG, M_HAVE, M_NANG, M_STATUS, MAX_TAPS, S_INFO, S_Q, TAPS_SIZE)
+                     M_ANG, M_HAVE, M_NANG, M_POS, M_STATUS, MAX_TAPS, S_INFO, S_Q, TAPS_SIZE)
 from .coiltable import decouple_coil_buf
 from .pinv import pinv_rows
 from .quadrant import (active_array, array_center, back_rotation, boundary_alternative, boundary_eps,
@@ -267,7 +267,7 @@ def _measured_columns(tf, ti, tk, pose, clamp, ix, iy, coils, Kout, taps, ms):
             k = alt
         at = koff + ti[perm + k * nc + m] * KC_LANES
         r0, r1, r2, r3, r4, r5 = interpolate_column(tk, at, ms, a * k, 4 * a + a * k,
-                                                    int(ms[tail + M_NANG + k]), taps, scale)
+                                                    int(ms[tail + M_NANG + k]), taps, scale, tail + M_POS)
         c_, s_ = back_rotation(k)  # Step 4: rows back by S^T
         column_back(Kout, nc, m, c_, s_, r0, r1, r2, r3, r4, r5)
     return OK
