@@ -136,14 +136,56 @@ def trajectory(tbl, n, dt=1e-3):
                             0.05 * np.cos(2 * math.pi * 0.23 * t), 0.8 * t])
 
 
+def _ramp(t, length, v_max, accel):
+    """Position along a back-and-forth point-to-point move of ``length`` (m) with a trapezoidal
+    velocity profile (peak ``v_max`` m/s, ``accel`` m/s^2), from 0 out and back, repeated."""
+    t_acc = v_max / accel
+    t_move = length / v_max + t_acc  # one move: accelerate, cruise, decelerate
+    s = np.empty_like(t)
+    ph = np.mod(t, 2 * t_move)
+    for k, tau in enumerate(ph):
+        back = tau >= t_move
+        u = tau - t_move if back else tau
+        if u < t_acc:
+            d = 0.5 * accel * u * u
+        elif u < t_move - t_acc:
+            d = 0.5 * accel * t_acc ** 2 + v_max * (u - t_acc)
+        else:
+            r = t_move - u
+            d = length - 0.5 * accel * r * r
+        s[k] = length - d if back else d
+    return s
+
+
+def thesis_trajectory(tbl, n, dt=1e-3):
+    """Thesis-like motion at 1 kHz for a coil table: 500 mm/s point-to-point ramps (5 m/s^2) in x
+    and in y across the middle of the floor, a continuous 75 deg/s yaw turn, the height
+    breathing over the middle of the table's gap range, gentle roll and pitch."""
+    t = np.arange(n) * dt
+    z = -tbl.axes["z"][::-1]  # the mover's height range over the coils
+    zc, za = 0.5 * (z[0] + z[-1]), 0.2 * (z[-1] - z[0])
+    tilt = 0.3 * min(-tbl.axes["roll"][0], tbl.axes["roll"][-1])
+    x = _ramp(t, 0.6, 0.5, 5.0) - 0.3
+    y = _ramp(t + 0.35, 0.4, 0.5, 5.0) - 0.2
+    return np.column_stack([x, y, zc + za * np.sin(2 * math.pi * 0.5 * t), tilt * np.sin(2 * math.pi * 0.3 * t),
+                            tilt * np.cos(2 * math.pi * 0.23 * t), np.radians(75.0) * t])
+
+
 def random_poses(tbl, n, rng):
-    xg, yg = tbl.stator.array_centers()
-    span = min(xg.max(), yg.max()) + 0.035
-    z = tbl.axes["z"]
+    if tbl.kind == "coil":  # anywhere over the floor that keeps the activation square on it
+        sx = 0.5 * tbl.stator.n_columns * tbl.stator.pitch - tbl.activation[0]
+        sy = 0.5 * tbl.stator.n_rows * tbl.stator.pitch - tbl.activation[0]
+        z = -tbl.axes["z"][::-1]
+        tilt = 0.5 * min(-tbl.axes["roll"][0], tbl.axes["roll"][-1])
+    else:
+        xg, yg = tbl.stator.array_centers()
+        sx = sy = min(xg.max(), yg.max()) + 0.035
+        z = tbl.axes["z"]
+        tilt = 0.15
     out = []
     while len(out) < n:
-        p = np.array([rng.uniform(-span, span), rng.uniform(-span, span), rng.uniform(z[0], z[-1]),
-                      rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(-math.pi, math.pi)])
+        p = np.array([rng.uniform(-sx, sx), rng.uniform(-sy, sy), rng.uniform(z[0], z[-1]),
+                      rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), rng.uniform(-math.pi, math.pi)])
         try:
             tbl.decouple(p)
         except PoseError:
@@ -205,6 +247,11 @@ def _tables(quick):
         acc = REPO / "tables" / f"{mover}_accurate.h5"
         if not quick and acc.exists():
             out.append((f"{mover}_accurate", load(acc), f"{acc.name} (planned, {'/'.join(load(acc).interpolation)})"))
+    hb = REPO / "tables" / "halbach.h5"
+    if not quick and hb.exists():
+        t = load(hb)
+        out.append(("halbach", t, f"{hb.name} (coil table, {t.n_coils} slots, {'/'.join(t.interpolation)}, "
+                                  f"{t.packed.coeffs.dtype})"))
     return out
 
 
@@ -235,7 +282,7 @@ def run(quick=False):
         base = ScipyDecoupler(tbl) if linear else None
         n_traj = 2000 if quick else 20000
         n_rand = 500 if quick else 5000
-        traj = trajectory(tbl, n_traj)
+        traj = thesis_trajectory(tbl, n_traj) if tbl.kind == "coil" else trajectory(tbl, n_traj)
         rand = random_poses(tbl, n_rand, rng)
         cdec = CDecoupler(tbl, os.path.join(tmp.name, name_t)) if have_cc else None
         diff = None
@@ -248,7 +295,7 @@ def run(quick=False):
                 diff = max(diff, np.abs(K - d.K).max() / np.abs(K).max(), np.abs(P - d.K_pinv).max() / np.abs(P).max())
             if not diff <= 1e-10:
                 raise AssertionError(f"{name_t}: the runtime and the scipy baseline differ by {diff:.2e} (K, K+ max rel.)")
-        for name, poses in (("trajectory", traj), ("random", rand)):
+        for name, poses in (("thesis motion" if tbl.kind == "coil" else "trajectory", traj), ("random", rand)):
             _per_call(tbl.decouple, poses[:200])
             fast = _per_call(tbl.decouple, poses)
             into = _per_call_into(tbl, poses)
@@ -262,6 +309,10 @@ def run(quick=False):
                          f"{med_s:.0f}" if base is not None else "-",
                          f"{med_s / med_f:.0f}" if base is not None else "-",
                          f"{np.median(c):.2f}", f"{np.percentile(c, 99):.2f}"])
+        if tbl.kind == "coil":
+            notes.append(f"{name_t}: thesis motion = 500 mm/s point-to-point ramps (5 m/s^2) in x and y, a "
+                         f"continuous 75 deg/s yaw turn, breathing height, gentle tilt; random = anywhere over "
+                         f"the floor, any yaw; every call assembles all {tbl.n_coils} slots")
         n_corners = tbl.packed.layout.n_corners
         floor = interpolation_floor_us(n_corners, 6 * tbl.n_coils)
         notes.append(f"{name_t}: Step 3 reads {n_corners} corners x {6 * tbl.n_coils} {tbl.packed.coeffs.dtype} = "

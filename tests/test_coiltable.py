@@ -3,6 +3,7 @@ assembled for every coil of the rotating activation square. Checked against the 
 nodes, against an independent implementation (scipy) off the nodes, for the quarter-turn
 symmetry, and for the activation rule (including the floor's edges)."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -241,3 +242,44 @@ def test_measured_coil_positions_are_native(coil_tables):
     finally:
         tbl.set_coil_positions(None)
     assert not tbl.measured
+
+
+def test_cli_decouple_prints_every_slot_and_verify_maps_the_floor(coil_tables, tmp_path):
+    """`wrenchtab decouple` lists the 36 slots (empty ones as coil -1 with a zero column) with
+    the currents for a wrench; the verify maps of a coil table are over the middle of the
+    floor, where every pose is valid, and their hover currents are those of K+ of the direct
+    model's K."""
+    import json
+    from click.testing import CliRunner
+    from wrenchtab import verify as V
+    from wrenchtab.cli.main import main
+    tbl = coil_tables["linear"]
+    pose = "0.01,0.02,0.022,0.001,-0.002,0.7"
+    r = CliRunner().invoke(main, ["decouple", str(tbl.path), "--pose", pose, "--wrench", "0,0,60,0,0,0"])
+    assert r.exit_code == 0, r.output
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 + 36 and lines[0].split()[:3] == ["slot", "coil", "Fx"]
+    d = tbl.decouple([float(v) for v in pose.split(",")])
+    for m, line in enumerate(lines[1:]):
+        f = line.split()
+        assert int(f[0]) == m and int(f[1]) == d.coils[m]
+        np.testing.assert_allclose([float(v) for v in f[2:8]], d.K[:, m], atol=6e-5)
+    assert (d.coils == -1).sum() > 0  # at this yaw fewer than 36 coils are inside the square
+    j = json.loads(CliRunner().invoke(main, ["decouple", str(tbl.path), "--pose", pose, "--json"]).output)
+    assert len(j["coils"]) == 36 and np.array(j["K"]).shape == (6, 36)
+    at = {"z": 0.022, "roll": 0.0, "pitch": 0.0, "yaw": math.radians(45)}
+    x, y, maps = V.xy_maps(tbl, at, n=3)
+    assert x[0] == pytest.approx(-2 * tbl.stator.pitch) and y[-1] == pytest.approx(2 * tbl.stator.pitch)
+    assert np.isfinite(maps["hover_max_A"]).all() and np.isfinite(maps["error"]).all()
+    wm = _direct(tbl)
+    w = V.hover_wrench(tbl.mover, tbl.controlled_rows)
+    pose_c = np.array([x[1], y[1], 0.022, 0.0, 0.0, math.radians(45)])
+    dd = tbl.decouple(pose_c)
+    act = dd.coils[dd.coils >= 0]
+    Kd = wm.compute(pose_c[None], tbl.stator.coil_centers()[act][None])[0]
+    i_ref = np.linalg.pinv(Kd) @ w
+    assert maps["hover_max_A"][1, 1] == pytest.approx(np.abs(i_ref).max(), rel=0.05)
+    files = V.write_plots(tbl, tmp_path, at, maps["error"].ravel(), n=3, limit=10.0)
+    assert len(files) == 4 and all(Path(f).stat().st_size > 0 for f in files)
+    bad = CliRunner().invoke(main, ["verify", str(tbl.path), "--samples", "1", "--current-limit", "-1"])
+    assert bad.exit_code == 2 and "--current-limit" in bad.output

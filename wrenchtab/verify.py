@@ -128,7 +128,9 @@ def pose_metrics(table, poses, progress=None):
     for k in range(n):
         coils = many["coils"][k]
         Kt, Pt = many["K"][k], many["K_pinv"][k]
-        Kd = wm.wrench_matrix(poses[k], coils)
+        used = coils >= 0  # a coil table's empty slots (-1) are zero columns
+        Kd = np.zeros_like(Kt)
+        Kd[:, used] = wm.wrench_matrix(poses[k], coils[used])
         m["row_error"][k] = np.linalg.norm(Kt - Kd, axis=1) / np.linalg.norm(Kd, axis=1)
         m["error"][k] = np.linalg.norm(Kt - Kd) / np.linalg.norm(Kd)
         m["decoupling"][k] = np.linalg.norm(Kd[rows] @ Pt - np.eye(len(rows)), 2)
@@ -185,15 +187,20 @@ def verify_table(table, samples=1000, seed=0, region=None, progress=None):
 
 
 def xy_maps(table, at, n=41, progress=None):
-    """Maps over x-y of one active array's neighbourhood at fixed z, roll, pitch, yaw.
+    """Maps over x-y of one active array's neighbourhood (for a coil table: of the middle of the
+    stator) at fixed z, roll, pitch, yaw.
 
     Returns (x (n,), y (n,), dict of (n, n) maps: error, cond, hover_max_A); NaN where the table
     refuses the pose.
     """
-    xg, yg = table.stator.array_centers()
-    reach = float(table.axes["x"][-1])
-    cx = xg[len(xg) // 2]
-    cy = yg[len(yg) // 2]
+    if table.kind == "coil":  # the middle of the stator, two coil pitches each way
+        cx = cy = 0.0
+        reach = table.stator.pitch
+    else:
+        xg, yg = table.stator.array_centers()
+        reach = float(table.axes["x"][-1])
+        cx = xg[len(xg) // 2]
+        cy = yg[len(yg) // 2]
     x = np.linspace(cx - 2 * reach, cx + 2 * reach, n)
     y = np.linspace(cy - 2 * reach, cy + 2 * reach, n)
     X, Y = np.meshgrid(x, y)
@@ -208,7 +215,7 @@ def xy_maps(table, at, n=41, progress=None):
     return x, y, {k: v.reshape(X.shape) for k, v in maps.items()}
 
 
-def write_plots(table, outdir, at, report_errors, n=41, progress=None):
+def write_plots(table, outdir, at, report_errors, n=41, progress=None, limit=CURRENT_LIMIT):
     """PNG maps (interpolation error, condition number, max hover current) and a histogram."""
     import matplotlib
     matplotlib.use("Agg")
@@ -234,8 +241,9 @@ def write_plots(table, outdir, at, report_errors, n=41, progress=None):
         else:
             im = ax.pcolormesh(x * 1e3, y * 1e3, data, cmap=cmap, shading="auto")
         if key == "hover_max_A":
-            cs = ax.contour(x * 1e3, y * 1e3, data, levels=[CURRENT_LIMIT], colors="cyan", linewidths=1.2)
-            ax.clabel(cs, fmt=f"{CURRENT_LIMIT:g} A limit", fontsize=8)
+            if np.nanmin(data) < limit < np.nanmax(data):
+                cs = ax.contour(x * 1e3, y * 1e3, data, levels=[limit], colors="cyan", linewidths=1.2)
+                ax.clabel(cs, fmt=f"{limit:g} A limit", fontsize=8)
         xs = table.stator.column_x()
         ys = table.stator.row_y()
         ax.plot(*np.meshgrid(xs * 1e3, ys * 1e3), "w+", ms=6, alpha=0.7)

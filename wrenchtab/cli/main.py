@@ -3,6 +3,7 @@
 Machine-readable output (``--json``) is in SI units: m, rad, T, A, N, N m, kg.
 """
 import json
+import math
 import sys
 
 import click
@@ -317,8 +318,15 @@ def decouple(path, pose, wrench_, clamp, coil_positions, as_json):
     if as_json:
         click.echo(json.dumps(out))
         return
-    click.echo("coils " + " ".join(str(c) for c in out["coils"]))
     names = ("Fx N/A", "Fy N/A", "Fz N/A", "Tx Nm/A", "Ty Nm/A", "Tz Nm/A")
+    if len(d.coils) > 16:  # one line per slot (coil -1: an empty slot, a zero column)
+        click.echo(f"{'slot':>4} {'coil':>5} " + " ".join(f"{n:>9}" for n in names)
+                   + ("  current A" if "currents_A" in out else ""))
+        for m, c in enumerate(out["coils"]):
+            cur = f"  {out['currents_A'][m]:>9.4f}" if "currents_A" in out else ""
+            click.echo(f"{m:>4} {c:>5} " + " ".join(f"{v:>9.4f}" for v in d.K[:, m]) + cur)
+        return
+    click.echo("coils " + " ".join(str(c) for c in out["coils"]))
     for name, row in zip(names, d.K):
         click.echo(f"{name:<8} " + " ".join(f"{v:>9.4f}" for v in row))
     if "currents_A" in out:
@@ -383,21 +391,26 @@ def _fmt_stats(d, scale=1.0, fmt="{:.2e}"):
               help="Write PNG maps over x-y and an error histogram into DIR.")
 @click.option("--at", "at", default=None, metavar="z,roll,pitch,yaw",
               help="Where the x-y maps are cut: z in m, angles in rad.  [default: mid z, level, yaw 0]")
+@click.option("--current-limit", default=9.0, show_default=True, type=float, metavar="A",
+              help="Coil current limit (A) the hover currents are counted and contoured against "
+                   "(9 A: the seeds' amplifiers; the MagFloor's coils take 10 A).")
 @click.option("--max-error", default=None, type=float, metavar="E",
               help="Exit with status 1 when the maximum K relative error exceeds E (for CI gates).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-def verify(path, samples, seed, region, plots, at, max_error, as_json, quiet):
+def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_json, quiet):
     """How good a table is, and where: its K against the direct model over the workspace.
 
     Reports the relative error of K per row and overall (median / p95 / max), the decoupling
     error ||K_direct K+ - I||, the condition number of K on the controlled rows and the
-    minimum-norm hover currents against the 9 A amplifier limit.
+    minimum-norm hover currents against the coil current limit.
     """
     from ..runtime import load
     from .. import verify as V
     if max_error is not None and not max_error > 0:
         raise click.BadParameter(f"--max-error = {max_error}; expected a number > 0")
+    if not (math.isfinite(current_limit) and current_limit > 0):
+        raise click.BadParameter(f"--current-limit = {current_limit}; expected a current > 0 (A)")
     tbl = load(path)
     box = V.parse_region(region, tbl)
     if at is not None:
@@ -412,9 +425,9 @@ def verify(path, samples, seed, region, plots, at, max_error, as_json, quiet):
     finally:
         if bar:
             bar.close()
-    rep = V.summarize(tbl, poses, m, box, seed)
+    rep = V.summarize(tbl, poses, m, box, seed, limit=current_limit)
     if plots:
-        rep["plots"] = V.write_plots(tbl, plots, at_d, m["error"])
+        rep["plots"] = V.write_plots(tbl, plots, at_d, m["error"], limit=current_limit)
     failed = max_error is not None and rep["K_relative_error"]["overall"]["max"] > max_error
     rep["max_error_threshold"] = max_error
     rep["passed"] = not failed
