@@ -201,7 +201,7 @@ def test_truncated_and_corrupted_files_are_refused(tmp_path):
         describe_file(bad)
     r = CliRunner().invoke(main, ["info", str(bad)])
     assert r.exit_code == 2 and "rebuild it" in r.output
-    for attr, val, match in [("format_version", 2, "version 2.*upgrade wrenchtab"),
+    for attr, val, match in [("format_version", 3, "version 3.*upgrade wrenchtab"),
                              ("complete", False, "incomplete"), ("format", "other", "not a wrenchtab table")]:
         p = tmp_path / f"{attr}.h5"
         p.write_bytes(data)

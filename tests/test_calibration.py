@@ -141,7 +141,8 @@ def test_measured_layout_keeps_the_table_and_goes_back(tables, rng):
             tbl.set_coil_positions(None)
             raise
     tbl.set_coil_positions(None)
-    assert not tbl.packed.coil_major and tbl.packed.koff == 0
+    pk = tbl.packed
+    assert not pk.coil_major and (pk.coeffs.ctypes.data + pk.coeffs.itemsize * pk.koff) % 64 == 0
     np.testing.assert_array_equal(tbl.K, K0)
     after = tbl.decouple_many(P)
     for name in ("K", "K_pinv", "status", "coils"):

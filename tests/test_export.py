@@ -170,7 +170,8 @@ def test_c_singular_status(exported, tmp_path):
     """Exact and numerical rank loss give the singular status in C and in Python alike; a pose
     that is merely ill-conditioned (rows 1e-3 apart) still decouples."""
     from dataclasses import replace
-    from wrenchtab.packing import decouple_many
+    from wrenchtab.kernels.layout import I_KOFF
+    from wrenchtab.packing import aligned, decouple_many
     tbl, d, exe = exported["four_disc"]
     pose = np.array([[0.01, 0.01, 0.025, 0, 0, 0]])
     for name, K, want in (("zero", np.zeros(tbl.K.shape), lookup.ERR_SINGULAR),
@@ -179,7 +180,10 @@ def test_c_singular_status(exported, tmp_path):
         p = tmp_path / f"{name}.bin"
         p.write_bytes(_image(tbl, K=K.ravel()))
         assert run_check_tool(exe, p, pose)["status"][0] == want, name
-        assert decouple_many(replace(tbl.packed, coeffs=K.ravel()), pose)["status"][0] == want, name
+        coeffs, koff = aligned(K, np.float64)
+        ints = tbl.packed.ints.copy()
+        ints[I_KOFF] = koff
+        assert decouple_many(replace(tbl.packed, coeffs=coeffs, ints=ints), pose)["status"][0] == want, name
 
 
 def test_float32_export(exported, tables, tmp_path):

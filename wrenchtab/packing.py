@@ -175,9 +175,22 @@ def pack(data, dtype=np.float64):
         it[getattr(L, "I_" + name)] = off
     perm = column_maps(data.coil_centers, st.pitch).ravel()
     coil_off = np.array([(m // n) * st.n_columns + m % n for m in range(nc)], dtype=np.int64)
+    coeffs, ints_koff = aligned(coefficients, dtype)
+    it[L.I_KOFF] = ints_koff
     ints = np.concatenate([it, perm, coil_off])
-    coeffs = np.ascontiguousarray(coefficients.reshape(-1), dtype=dtype)
     return PackedTable(head, ints, coeffs, lay, coef_shape)
+
+
+def aligned(values, dtype):
+    """(array, offset): ``values`` flattened into a new ``dtype`` array from element ``offset``,
+    which starts on a 64-byte boundary (so that each corner's run of values spans the fewest
+    cache lines)."""
+    item = np.dtype(dtype).itemsize
+    n = int(np.prod(values.shape))
+    buf = np.zeros(64 // item + n, dtype=dtype)
+    koff = (-(buf.ctypes.data // item)) % (64 // item)
+    buf[koff:koff + n] = values.reshape(-1)
+    return buf, int(koff)
 
 
 def with_coil_offsets(packed, offsets):
@@ -194,10 +207,9 @@ def with_coil_offsets(packed, offsets):
     ints = packed.ints.copy()
     nc = packed.n_coils
     if offsets is None or not np.any(offsets):
-        ints[L.I_KOFF] = 0
+        coeffs, ints[L.I_KOFF] = aligned(C, C.dtype)
         ints[L.I_CAL] = 0
-        return replace(packed, floats=head.copy(), ints=ints, coeffs=np.ascontiguousarray(C.reshape(-1)),
-                       coil_major=False)
+        return replace(packed, floats=head.copy(), ints=ints, coeffs=coeffs, coil_major=False)
     off = np.ascontiguousarray(offsets, dtype=np.float64)
     lanes = KC_LANES
     n_poses = C.shape[0]
