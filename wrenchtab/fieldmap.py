@@ -728,6 +728,11 @@ def _tqdm_progress(desc):
 _LOADED = {}
 
 
+def cache_path(mover, settings, coil_height):
+    """Path of the cache file of ``mover``'s maps (it may not exist yet)."""
+    return cache_dir() / f"{map_key(map_identity(mover, settings, coil_height))[:24]}.npz"
+
+
 def load_or_build(mover, settings, coil_height, progress="tqdm", log=None):
     """The map set of ``mover`` for ``settings`` and coils of height ``coil_height`` (m): from this
     process, from the disk cache, or built (and cached). Returns a dict of map-set tuples and ``meta``."""
@@ -735,7 +740,7 @@ def load_or_build(mover, settings, coil_height, progress="tqdm", log=None):
     key = map_key(identity)
     if key in _LOADED:
         return _LOADED[key]
-    path = cache_dir() / f"{key[:24]}.npz"
+    path = cache_path(mover, settings, coil_height)
     with _Lock(path):
         maps, why = (None, "not built yet") if not path.exists() else _load(path, key)
         if maps is None:
@@ -845,7 +850,7 @@ class MapWrenchModel:
                    f"({q[3]:.6g}, {q[4]:.6g}, {q[5]:.6g}) rad")
             if c is not None:
                 cc = coil_xyz[p if coil_xyz.shape[0] != 1 else 0, c]
-                txt += f", coil {c} (top centre ({cc[0]:.6g}, {cc[1]:.6g}, {cc[2]:.6g}) m)"
+                txt += f", coil of K column {c} (top centre ({cc[0]:.6g}, {cc[1]:.6g}, {cc[2]:.6g}) m)"
             return txt
 
         bad = np.flatnonzero(tilt > s.max_tilt + 1e-12)

@@ -106,8 +106,7 @@ def pose_metrics(table, poses, progress=None):
     """Per-pose metrics: dict of arrays (errors per row and overall, decoupling error,
     condition number, hover currents)."""
     desc = table.info["description"]["model"]
-    wm = WrenchModel(table.mover, table.stator,
-                     FieldModel(desc["field"], desc["nodes_per_face"], tuple(desc["quadrature_order"])))
+    wm = WrenchModel(table.mover, table.stator, FieldModel.from_description(desc))
     rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
     w_hover = hover_wrench(table.mover, table.controlled_rows)
     many = table.decouple_many(poses)

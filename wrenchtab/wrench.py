@@ -1,7 +1,9 @@
-"""The direct wrench matrix K(pose): force and torque on the mover per ampere in each coil.
+"""The wrench matrix K(pose): force and torque on the mover per ampere in each coil.
 
-This is the validating layer over ``wrenchtab.kernels.wrench``; it resolves presets, builds the
-coil quadrature rule once per geometry and checks poses and coil indices.
+This is the validating layer over the kernels: it resolves presets, picks the field model
+(``FieldModel``: the direct quadrature over the coil volume, ``wrenchtab.kernels.wrench``, or
+field maps of a cuboid mover, ``wrenchtab.fieldmap``), builds what the model needs once and checks
+poses and coil indices.
 """
 from dataclasses import dataclass
 from typing import Optional, Tuple
@@ -10,6 +12,7 @@ import numpy as np
 
 from .coil import coil_quadrature_rule
 from .errors import GeometryError, PoseError
+from .fieldmap import MapSettings, MapWrenchModel, map_support
 from .kernels import wrench as _fast
 from .mover import pack_mover
 from .presets import get_mover, get_stator
@@ -18,31 +21,43 @@ DEFAULT_QUADRATURE = (6, 4, 6)
 DEFAULT_NODES = 60
 
 
+FIELDS = ("auto", "exact", "nodes", "map")
+
+
 @dataclass(frozen=True)
 class FieldModel:
     """How K is computed.
 
     Parameters
     ----------
-    field : {"exact", "nodes"}
-        Disc field: the exact closed form (default) or the paper's magnetic nodes. Cuboids always
-        use their (exact) eight corner nodes.
+    field : {"auto", "exact", "nodes", "map"}
+        ``"exact"``: the direct model, Gauss-Legendre quadrature of the coil volume with the exact
+        closed-form fields (disc: elliptic integrals; cuboid: its eight corner nodes).
+        ``"nodes"``: the same with the paper's magnetic-node discs. ``"map"``: field maps of a
+        cuboid mover (``wrenchtab.fieldmap``: exact integrals along the coil height, tabulated once
+        per mover; milliseconds per K for the 120-magnet Halbach array and converged at 0.5 mm
+        gaps). ``"auto"`` (default) resolves per mover: ``"map"`` for movers made of cuboids that
+        maps can serve, ``"exact"`` otherwise (discs).
     nodes_per_face : int or None
-        M for node discs (8 n + 4); None with ``field="exact"``.
+        M for node discs (8 n + 4); None unless ``field="nodes"``.
     quadrature_order : (int, int, int)
-        Gauss-Legendre points per coil section along the winding, radially, over the height.
+        Gauss-Legendre points per coil section along the winding, radially, over the height
+        (the direct models; the map model has its own column rules in ``map``).
+    map : MapSettings or None
+        Resolution and reach of the field maps (``field="map"``; default ``MapSettings()``).
     """
 
-    field: str = "exact"
+    field: str = "auto"
     nodes_per_face: Optional[int] = None
     quadrature_order: Tuple[int, int, int] = DEFAULT_QUADRATURE
+    map: Optional[MapSettings] = None
 
     def __post_init__(self):
-        if self.field not in ("exact", "nodes"):
-            raise GeometryError(f"field model = {self.field!r}; expected 'exact' or 'nodes'")
+        if self.field not in FIELDS:
+            raise GeometryError(f"field model = {self.field!r}; expected one of {', '.join(map(repr, FIELDS))}")
         if self.field == "nodes" and self.nodes_per_face is None:
             object.__setattr__(self, "nodes_per_face", DEFAULT_NODES)
-        if self.field == "exact" and self.nodes_per_face is not None:
+        if self.field != "nodes" and self.nodes_per_face is not None:
             raise GeometryError("nodes_per_face is only used with field = 'nodes'; leave it unset")
         order = tuple(self.quadrature_order)
         if len(order) != 3 or not all(isinstance(v, (int, np.integer)) and 1 <= v <= 64 for v in order):
@@ -50,10 +65,45 @@ class FieldModel:
                 f"quadrature_order = {list(order)}; expected three integers in 1 .. 64 "
                 "(along, radial, height)")
         object.__setattr__(self, "quadrature_order", tuple(int(v) for v in order))
+        m = self.map
+        if isinstance(m, dict):
+            m = MapSettings.from_dict(m)
+        if m is not None and not isinstance(m, MapSettings):
+            raise GeometryError(f"map = {self.map!r}; expected a wrenchtab.fieldmap.MapSettings or its dict")
+        if self.field == "map" and m is None:
+            m = MapSettings()
+        if self.field in ("exact", "nodes") and m is not None:
+            raise GeometryError(f"map settings are only used with field = 'map' (or 'auto'); got field = {self.field!r}")
+        object.__setattr__(self, "map", m)
+
+    def resolve(self, mover):
+        """The concrete model for ``mover``: ``"auto"`` becomes ``"map"`` for a mover field maps can
+        serve (all cuboids, each with an axis along the mover's z), else ``"exact"``."""
+        if self.field == "auto":
+            if map_support(mover) is None:
+                return FieldModel("map", None, self.quadrature_order, self.map)
+            return FieldModel("exact", None, self.quadrature_order)
+        if self.field == "map":
+            why = map_support(mover)
+            if why:
+                raise GeometryError(f"field = 'map' cannot serve mover {mover.name!r}: {why}; use field 'exact'")
+        return self
 
     def describe(self):
-        return {"field": self.field, "nodes_per_face": self.nodes_per_face,
-                "quadrature_order": list(self.quadrature_order)}
+        d = {"field": self.field, "nodes_per_face": self.nodes_per_face,
+             "quadrature_order": list(self.quadrature_order)}
+        if self.map is not None:
+            d["map"] = self.map.describe()
+        return d
+
+    @classmethod
+    def from_description(cls, d):
+        """Inverse of ``describe`` (a table file's or ``wrenchtab describe --json``'s "model")."""
+        if not isinstance(d, dict):
+            raise GeometryError(f"model = {d!r}; expected a table with field, nodes_per_face, quadrature_order")
+        return cls(d.get("field", "exact"), d.get("nodes_per_face"),
+                   tuple(d.get("quadrature_order", DEFAULT_QUADRATURE)),
+                   MapSettings.from_dict(d["map"]) if d.get("map") is not None else None)
 
 
 def check_poses(pose):
@@ -81,20 +131,29 @@ class WrenchModel:
     def __init__(self, mover, stator, model=None):
         self.mover = get_mover(mover)
         self.stator = get_stator(stator)
-        self.model = model if model is not None else FieldModel()
-        if not isinstance(self.model, FieldModel):
-            raise GeometryError(f"model = {self.model!r}; expected a wrenchtab.FieldModel")
-        self.arrays = pack_mover(self.mover, self.model.field, self.model.nodes_per_face)
+        model = model if model is not None else FieldModel()
+        if not isinstance(model, FieldModel):
+            raise GeometryError(f"model = {model!r}; expected a wrenchtab.FieldModel")
+        self.model = model.resolve(self.mover)
+        self.field_map = None
+        if self.model.field == "map":
+            self.field_map = MapWrenchModel(self.mover, self.stator.coil, self.model.map)
+        self.arrays = pack_mover(self.mover, "exact" if self.model.field == "map" else self.model.field,
+                                 self.model.nodes_per_face)
         self.rule = coil_quadrature_rule(self.stator.coil, self.model.quadrature_order)
 
     def compute(self, poses, coil_xyz, serial=False):
-        """Unvalidated batch: poses (P, 6), coil_xyz (P or 1, C, 3) -> K (P, 6, C).
+        """Batch: poses (P, 6), coil_xyz (P or 1, C, 3) -> K (P, 6, C).
 
-        ``serial=True`` runs on the calling thread only (for callers that are threads themselves);
-        the result is the same bit for bit.
+        Poses are not validated (see ``wrench_matrix``); the map model checks that its maps cover
+        every coil at every pose and raises PoseError otherwise. ``serial=True`` runs on the
+        calling thread only (for callers that are threads themselves); the result is the same bit
+        for bit.
         """
         poses = np.ascontiguousarray(poses, dtype=float)
         coil_xyz = np.ascontiguousarray(coil_xyz, dtype=float)
+        if self.field_map is not None:
+            return self.field_map.compute(poses, coil_xyz, serial)
         out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
         fn = _fast.wrench_batch_serial if serial else _fast.wrench_batch
         fn(poses, coil_xyz, self.rule[0], self.rule[1], *self.arrays, out)
@@ -141,6 +200,8 @@ def wrench_matrix(mover, stator, pose, coils=None, model=None):
         Stator coil indices (the columns of K). Default: the active array of each pose
         (nearest centre, row-major from its top-left coil).
     model : FieldModel, optional
+        Default ``FieldModel()``: field maps for movers of cuboids (``"map"``, built and cached on
+        first use), the exact direct model for movers with discs.
 
     Returns
     -------
@@ -150,7 +211,8 @@ def wrench_matrix(mover, stator, pose, coils=None, model=None):
     Notes
     -----
     Paper eqs. 1-2 and 8-14: F = -sum j x B, T = -sum (a - p) x (j x B) over each coil's Gauss
-    points. Many poses at once are computed in one parallel kernel call.
+    points (direct models) or columns (map model, docs/field-map.md). Many poses at once are
+    computed in one parallel kernel call.
 
     Examples
     --------
@@ -163,7 +225,11 @@ def wrench_matrix(mover, stator, pose, coils=None, model=None):
 
 
 def describe(mover, stator="proto64", model=None):
-    """The mover, stator and field model as plain data (SI), as ``wrenchtab describe --json``."""
+    """The mover, stator and field model (resolved for the mover) as plain data (SI), as
+    ``wrenchtab describe --json``."""
     model = model if model is not None else FieldModel()
-    return {"mover": get_mover(mover).describe(), "stator": get_stator(stator).describe(),
-            "model": model.describe()}
+    if not isinstance(model, FieldModel):
+        raise GeometryError(f"model = {model!r}; expected a wrenchtab.FieldModel")
+    mv = get_mover(mover)
+    return {"mover": mv.describe(), "stator": get_stator(stator).describe(),
+            "model": model.resolve(mv).describe()}

@@ -62,14 +62,40 @@ _positions_opt = click.option(
     "with units and a [coils] table); unlisted coils stay ideal.")
 
 
+_field_opt = click.option(
+    "--field", default="auto", show_default=True, type=click.Choice(["auto", "exact", "nodes", "map"]),
+    help="Field model: auto = field maps for movers of cuboids (fast, converged at small gaps), the exact "
+    "direct model otherwise; exact / nodes = the direct quadrature; map = field maps.")
+
+
+def _model_text(mo, mover, stator):
+    """One paragraph on the field model for ``describe``."""
+    if mo["field"] != "map":
+        return f"model: field {mo['field']}, quadrature {mo['quadrature_order']} (along, radial, height)"
+    from ..fieldmap import MapSettings, cache_path
+    from ..presets import get_mover, get_stator
+    m = mo["map"]
+    path = cache_path(get_mover(mover), MapSettings.from_dict(m), get_stator(stator).coil.height)
+    cs = m["column_spacing_m"]
+    return (f"model: field map -- int B dz and int z B dz in closed form per cuboid vertex, tabulated for depths "
+            f"{m['min_gap_m'] * 1e3:g}-{m['max_gap_m'] * 1e3:g} mm below the magnets ({m['levels_per_octave']} "
+            f"levels/octave), in-plane every {m['spacing_factor']:g} x depth <= {m['max_spacing_m'] * 1e3:g} mm "
+            f"within {m['near_margin_m'] * 1e3:g} mm of the magnets and {m['far_spacing_m'] * 1e3:g} mm out to "
+            f"|x|, |y| <= {m['extent_m'] * 1e3:g} mm; tilt series to {m['max_tilt_rad'] * 180 / 3.141592653589793:.3g}"
+            f" deg; coil columns {cs[0][1] * 1e3:g}-{cs[-1][1] * 1e3:g} mm apart by gap\n"
+            f"  map cache: {path} ({'built' if path.exists() else 'not built yet: built on first use, about a minute'})")
+
+
 @main.command()
 @_mover_opt
 @_stator_opt
+@_field_opt
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def describe(mover, stator, as_json):
-    """Describe a mover, a stator and the default field model."""
+def describe(mover, stator, field, as_json):
+    """Describe a mover, a stator and the field model (default: the one K is computed with)."""
     from .. import describe as _describe
-    d = _describe(mover, stator)
+    from ..wrench import FieldModel
+    d = _describe(mover, stator, FieldModel(field))
     if as_json:
         click.echo(json.dumps(d, indent=2))
         return
@@ -83,7 +109,7 @@ def describe(mover, stator, as_json):
     click.echo(f"coil: {c['outer_width_m'] * 1e3:g} / {c['inner_width_m'] * 1e3:g} mm wide, corner radii "
                f"{c['inner_corner_radius_m'] * 1e3:g} / {c['outer_corner_radius_m'] * 1e3:g} mm, "
                f"{c['height_m'] * 1e3:g} mm high, {c['turns']} turns")
-    click.echo(f"model: field {mo['field']}, quadrature {mo['quadrature_order']} (along, radial, height)")
+    click.echo(_model_text(mo, mover, stator))
 
 
 @main.command()
@@ -94,22 +120,23 @@ def describe(mover, stator, as_json):
 @click.option("--coils", default=None, metavar="i,j,...",
               help="Stator coil indices (default: the active array for the pose).")
 @_positions_opt
+@_field_opt
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def wrench(mover, stator, pose, coils, coil_positions, as_json):
-    """Direct wrench matrix K (6 x n): force (N/A) and torque (N m/A) per coil."""
+def wrench(mover, stator, pose, coils, coil_positions, field, as_json):
+    """Wrench matrix K (6 x n) from the physics: force (N/A) and torque (N m/A) per coil."""
     import numpy as np
     from ..calibration import read_coil_positions
     from ..presets import get_stator
-    from ..wrench import WrenchModel
+    from ..wrench import FieldModel, WrenchModel
     p = _floats(pose, 6, "--pose")
     if coil_positions:
         stator = get_stator(stator).with_coil_positions(read_coil_positions(coil_positions))
-    wm = WrenchModel(mover, stator)
+    wm = WrenchModel(mover, stator, FieldModel(field))
     idx = (wm.stator.check_coils(np.array(_ints(coils, "--coils"))) if coils
            else wm.stator.active_coils(p[0], p[1]))
     K = wm.wrench_matrix(p, idx)
     if as_json:
-        click.echo(json.dumps({"pose": p, "coils": idx.tolist(), "K": K.tolist()}))
+        click.echo(json.dumps({"pose": p, "coils": idx.tolist(), "model": wm.model.describe(), "K": K.tolist()}))
         return
     rows = ("Fx N/A", "Fy N/A", "Fz N/A", "Tx Nm/A", "Ty Nm/A", "Tz Nm/A")
     click.echo("coil     " + " ".join(f"{i:>9d}" for i in idx))
