@@ -17,12 +17,12 @@ d_max / sqrt 2) agree; the
 file stores the refined value and both differences.
 
 Cases: gaps 0.5, 1, 2, 4, 8 mm; coil under the array centre, an edge and a corner (and outside
-the array), mover-frame coil centres as in ``POSITIONS``; zero tilt at two yaws and three tilts
-(roll, pitch up to +-2 deg). The gap of a case is the smallest distance, along the mover's z,
+the array), mover-frame coil centres as in ``POSITIONS``; zero tilt at four yaws and four tilts
+(roll, pitch up to +-2 deg), ``ORIENTATIONS``. The gap of a case is the smallest distance, along the mover's z,
 between the magnets' bottom plane and the coil's top face; the mover origin sits at
 ``MOVER_XY`` and at the height that gives that gap.
 
-Usage (about 40 min on one core for the whole set):
+Usage (about an hour on one core for the whole set; ``--merge`` adds cases to an existing file):
     python tests/make_fieldmap_reference.py --out tests/data/halbach_fieldmap_reference.json
 """
 import argparse
@@ -48,10 +48,12 @@ GAPS = (0.0005, 0.001, 0.002, 0.004, 0.008)
 POSITIONS = {"centre": (0.004, 0.007), "edge": (0.160, 0.020), "corner": (0.155, 0.150),
              "outside": (0.215, 0.030)}
 DEG = math.pi / 180
-# (roll, pitch, yaw) rad: two yaws at zero tilt, three tilts
-ORIENTATIONS = {"flat_a": (0.0, 0.0, 0.3), "flat_b": (0.0, 0.0, 2.0),
+# (roll, pitch, yaw) rad: four yaws at zero tilt (0: the coil's sides along the magnet rows, the
+# hardest for a column rule), four tilts
+ORIENTATIONS = {"flat_a": (0.0, 0.0, 0.3), "flat_b": (0.0, 0.0, 2.0), "flat_c": (0.0, 0.0, 0.0),
+                "flat_d": (0.0, 0.0, math.pi / 4),
                 "tilt_a": (2 * DEG, 2 * DEG, 0.3), "tilt_b": (-2 * DEG, 1 * DEG, 1.1),
-                "tilt_c": (1 * DEG, -2 * DEG, -2.4)}
+                "tilt_c": (1 * DEG, -2 * DEG, -2.4), "tilt_d": (2 * DEG, -1.5 * DEG, 0.0)}
 MOVER_XY = (0.0123, -0.0071)
 
 
@@ -170,6 +172,8 @@ def main(argv=None):
     ap.add_argument("--field", default="closed-form", choices=["closed-form", "magpylib"])
     ap.add_argument("--gaps", default=None, help="comma-separated gaps (m), default all")
     ap.add_argument("--cases", default=None, help="comma-separated position:orientation filters")
+    ap.add_argument("--orientations", default=None, help="comma-separated orientation names, default all")
+    ap.add_argument("--merge", action="store_true", help="add the cases to those already in --out")
     args = ap.parse_args(argv)
     desc = wrenchtab.describe("halbach", "magfloor", wrenchtab.FieldModel("exact"))
     coil = desc["stator"]["coil"]
@@ -184,6 +188,8 @@ def main(argv=None):
                 if pos == "outside" and not oname.startswith("flat"):
                     continue
                 if want is not None and f"{pos}:{oname}" not in want:
+                    continue
+                if args.orientations is not None and oname not in args.orientations.split(","):
                     continue
                 t = time.perf_counter()
                 pose, C = case_geometry(desc, coil, gap, pos, orient)
@@ -200,10 +206,16 @@ def main(argv=None):
                             "refinement_difference": d, "mesh_points": [n0, n1]})
                 print(f"gap {gap * 1e3:.1f} mm {pos:<8} {oname}: |K| {np.linalg.norm(k1):.4g}, refinement "
                       f"difference {d:.1e} ({n0:,} / {n1:,} points, {time.perf_counter() - t:.0f} s)", flush=True)
+    generator = "tests/make_fieldmap_reference.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    if args.merge and Path(args.out).exists():
+        old = json.loads(Path(args.out).read_text())
+        keys = {(c["gap_m"], c["position"], c["orientation"]) for c in out}
+        out = [c for c in old["cases"] if (c["gap_m"], c["position"], c["orientation"]) not in keys] + out
+        generator = old["generator"] + "; " + generator
     doc = {"what": "one-coil wrench per ampere (Fx, Fy, Fz N/A; Tx, Ty, Tz N m/A about the mover origin, "
                    "system frame) of the halbach preset over one magfloor coil; pose = mover (x, y, z m, "
                    "roll, pitch, yaw rad), coil_xyz_m = the coil's top centre",
-           "generator": "tests/make_fieldmap_reference.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "generator": generator,
            "field": args.field, "mesh": {"kappa": args.kappa, "n_t": args.n_t, "d_max_m": args.d_max,
                                          "refined": {"kappa": args.kappa / math.sqrt(2), "n_t": args.n_t + 2,
                                                      "d_max_m": args.d_max / math.sqrt(2)}},

@@ -37,11 +37,11 @@ import numpy as np
 from .column_rules import coil_column_rule
 from .errors import GeometryError, PoseError
 from .kernels import mapbuild as _build
+from .kernels import mapcoverage as _cover
 from .kernels import mapwrench as _fast
-from .rotation import rotation_matrices
 
 FORMAT = "wrenchtab-fieldmap"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 DEG = math.pi / 180
 ZFAR_DEPTH = 300.0        # m below the magnets: the antiderivatives' lower end (A(-inf) subtracted per vertex)
 MOMENT_DEPTH = 1.0        # m: the moment integrals stop here (the neglected tail is ~ dipole / depth^2)
@@ -103,8 +103,9 @@ class MapSettings:
         columns ``spacing`` (m) apart; gaps ascending, the first 0.
     bottom_column_spacing : float
         Column spacing (m) of the coils' lower ends.
-    tilt_column_spacing : (float, float)
-        Column spacings (m) of the first-order and of the second/third-order tilt terms.
+    tilt_column_spacing : (float, float, float)
+        Column spacings (m) of the first-order and of the second/third-order tilt terms of the coils'
+        tops, and of the tilt terms of their lower ends.
     """
 
     min_gap: float = 0.45e-3
@@ -121,7 +122,7 @@ class MapSettings:
     bottom_levels_per_octave: int = 6
     column_spacing: Tuple[Tuple[float, float], ...] = DEFAULT_COLUMN_SPACING
     bottom_column_spacing: float = 8e-3
-    tilt_column_spacing: Tuple[float, float] = (4e-3, 6e-3)
+    tilt_column_spacing: Tuple[float, float, float] = (4e-3, 8e-3, 16e-3)
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -151,9 +152,9 @@ class MapSettings:
             ts = tuple(float(v) for v in self.tilt_column_spacing)
         except (TypeError, ValueError):
             ts = ()
-        if len(ts) != 2 or not all(math.isfinite(v) and v > 0 for v in ts):
-            raise GeometryError(f"map tilt_column_spacing = {self.tilt_column_spacing!r}; expected two "
-                                "spacings > 0 (m)")
+        if len(ts) != 3 or not all(math.isfinite(v) and v > 0 for v in ts):
+            raise GeometryError(f"map tilt_column_spacing = {self.tilt_column_spacing!r}; expected three "
+                                "spacings > 0 (m): first order, higher orders, lower ends")
         set_(self, "tilt_column_spacing", ts)
 
     def describe(self):
@@ -521,7 +522,8 @@ def _regrid(src, sgrid, dgrid):
 
 
 def build_map_set(layout, settings, plan, progress=None):
-    """Build the four map sets (top / bottom field maps, top / bottom moment maps) of a mover.
+    """Build the six map sets of a mover: the field maps at the coil tops and bottoms, and first-
+    and higher-order moment maps at both (the higher orders on the far grid only).
 
     Order: the bottom field maps; the moments from MOMENT_DEPTH up to the deepest top level
     (Gauss panels on the far grid, coarser below DEEP_DEPTH), stored at the bottom levels; then
@@ -557,7 +559,7 @@ def build_map_set(layout, settings, plan, progress=None):
         bvals = [builder.values(far, lev) for lev in bl]
         bottom = _pack(bl, [(far, far)] * len(bl), [(v, v) for v in bvals], plan.bottom[2], plan.bottom[1],
                        BOTTOM_DEPTH_SCALE, plan.x_in, layout.symmetry)
-        mbottom = mtop = _empty_set()
+        m1bottom = m23bottom = m1top = m23top = _empty_set()
         q_far = q_near = None
         if plan.moments:
             q = np.zeros((deep.n, deep.n, 9))
@@ -572,15 +574,19 @@ def build_map_set(layout, settings, plan, progress=None):
                 for lev in bl:
                     if abs(lev - a) < 1e-15:
                         stored[lev] = q.copy()
-            mbottom = _pack(bl, [(far, far)] * len(bl), [(stored[lev], stored[lev]) for lev in bl], plan.bottom[2],
-                            plan.bottom[1], BOTTOM_DEPTH_SCALE, plan.x_in, layout.symmetry)
+            m1 = [_first_order(stored[lev]) for lev in bl]
+            m23 = [_higher_order(stored[lev]) for lev in bl]
+            m1bottom = _pack(bl, [(far, far)] * len(bl), [(v, v) for v in m1], plan.bottom[2], plan.bottom[1],
+                             BOTTOM_DEPTH_SCALE, plan.x_in, layout.symmetry)
+            m23bottom = _pack(bl, [(far, far)] * len(bl), [(v, v) for v in m23], plan.bottom[2], plan.bottom[1],
+                              BOTTOM_DEPTH_SCALE, plan.x_in, layout.symmetry)
             q_far = q
             q_near = _regrid(q_far, far, near_m)
         del bvals
         # top levels, deepest first
         K = len(levels) - 1
         tgrids, tvals = [None] * (K + 1), [None] * (K + 1)
-        mgrids, mvals = [], []
+        m1vals, m23vals = [], []
         recent = []  # (level index, A near-moment grid, A far grid) of the last levels
         for k in range(K, -1, -1):
             g0 = near_grid(levels[k])
@@ -601,20 +607,33 @@ def build_map_set(layout, settings, plan, progress=None):
                             w = wsimp / (3.0 * per_u) * sg * s.depth_scale / (s.depth_scale + sg)
                             _build.moment_add(q_near, an, w, sg - levels[k])
                             _build.moment_add(q_far, af, w, sg - levels[k])
-                    mgrids.append((near_m, far))
-                    mvals.append((q_near.astype(np.float32), q_far.astype(np.float32)))
+                    m1vals.append((_first_order(q_near), _first_order(q_far)))
+                    m23vals.append(_higher_order(q_far))
                     recent = recent[-1:]
             if g0 != far and g0 != near_m:
                 builder.forget(g0)
         top = _pack(levels, tgrids, tvals, per_u, u0, plan.sc, plan.x_in, layout.symmetry)
         if plan.moments:
             mlev = levels[::2]
-            mtop = _pack(mlev, mgrids[::-1], mvals[::-1], per_u / 2, u0, plan.sc, plan.x_in, layout.symmetry)
+            m1top = _pack(mlev, [(near_m, far)] * len(mlev), m1vals[::-1], per_u / 2, u0, plan.sc, plan.x_in,
+                          layout.symmetry)
+            m23top = _pack(mlev, [(far, far)] * len(mlev), [(v, v) for v in m23vals[::-1]], per_u / 2, u0, plan.sc,
+                           plan.x_in, layout.symmetry)
     finally:
         if bar is not None:
             bar.close()
-    return {"top": top, "bottom": bottom, "mtop": mtop, "mbottom": mbottom,
-            "seconds": time.perf_counter() - t0}
+    return {"top": top, "bottom": bottom, "m1top": m1top, "m23top": m23top, "m1bottom": m1bottom,
+            "m23bottom": m23bottom, "seconds": time.perf_counter() - t0}
+
+
+def _first_order(q):
+    """The first-order moment map values (Q1 x, y, z, Q2_z) of a moment state (Q1, Q2, Q3), float32."""
+    return np.ascontiguousarray(q[..., [0, 1, 2, 5]], dtype=np.float32)
+
+
+def _higher_order(q):
+    """The higher-order moment map values (Q2, Q3) of a moment state, float32."""
+    return np.ascontiguousarray(q[..., 3:9], dtype=np.float32)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -645,7 +664,7 @@ def map_key(identity):
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
 
-_SETS = ("top", "bottom", "mtop", "mbottom")
+_SETS = ("top", "bottom", "m1top", "m23top", "m1bottom", "m23bottom")
 _PARTS = ("data", "ilev", "flev", "par")
 
 
@@ -720,7 +739,7 @@ def _tqdm_progress(desc):
             from tqdm import tqdm
         except ImportError:
             return None
-        return tqdm(total=total, desc=desc, unit="eval", unit_scale=True, delay=3.0, file=sys.stderr,
+        return tqdm(total=total, desc=desc, unit="eval", unit_scale=True, delay=3.0, mininterval=1.0, file=sys.stderr,
                     dynamic_ncols=True, leave=False)
     return make
 
@@ -810,6 +829,7 @@ class MapWrenchModel:
         self.rules = _pack_rules(coil, settings)
         self.top_range = tuple(plan["top_depth_m"])
         self.bottom_range = tuple(plan["bottom_depth_m"])
+        self.limits = np.array([settings.max_tilt, *self.top_range, *self.bottom_range, settings.extent])
 
     def describe(self):
         """What was built: ranges, levels, size, where it is cached (not part of the model's identity)."""
@@ -821,80 +841,45 @@ class MapWrenchModel:
     def check_coverage(self, poses, coil_xyz):
         """Raise PoseError when a coil at a pose is outside what the maps cover."""
         s = self.settings
-        R = rotation_matrices(poses[:, 3:6])                      # (P, 3, 3)
-        d = coil_xyz - poses[:, None, :3]                          # (P, C, 3)
-        ac = np.einsum("pki,pck->pci", R, d)                       # R^T d, mover frame
-        a = self.coil.straight_half_length
-        ro = self.coil.outer_corner_radius
-        H = self.coil.height
-        zb = self.geo[3]
-        ez = R[:, 2, 2]
-        tilt = np.arccos(np.clip(ez, -1.0, 1.0))
-
-        def support(u, v):
-            return a * (np.abs(u) + np.abs(v)) + ro * np.hypot(u, v)
-
-        sz = support(R[:, 0, 2], R[:, 1, 2])[:, None]
-        s_lo = zb - ac[..., 2] - sz
-        s_hi = zb - ac[..., 2] + sz
-        ext_x = support(R[:, 0, 0], R[:, 1, 0])[:, None]
-        ext_y = support(R[:, 0, 1], R[:, 1, 1])[:, None]
-        bx = ac[..., 0] - H * R[:, 2, 0][:, None]
-        by = ac[..., 1] - H * R[:, 2, 1][:, None]
-        reach = np.maximum(np.maximum(np.abs(ac[..., 0]), np.abs(bx)) + ext_x,
-                           np.maximum(np.abs(ac[..., 1]), np.abs(by)) + ext_y)
-
-        def where(p, c=None):
-            q = poses[p]
-            txt = (f"at pose {p} (x, y, z) = ({q[0]:.6g}, {q[1]:.6g}, {q[2]:.6g}) m, (roll, pitch, yaw) = "
-                   f"({q[3]:.6g}, {q[4]:.6g}, {q[5]:.6g}) rad")
-            if c is not None:
-                cc = coil_xyz[p if coil_xyz.shape[0] != 1 else 0, c]
-                txt += f", coil of K column {c} (top centre ({cc[0]:.6g}, {cc[1]:.6g}, {cc[2]:.6g}) m)"
-            return txt
-
-        bad = np.flatnonzero(tilt > s.max_tilt + 1e-12)
-        if bad.size:
-            p = bad[0]
+        info = np.zeros(4)
+        code = _cover.coverage_status(poses, coil_xyz, self.geo, self.limits, info)
+        if code == _cover.COVERED:
+            return
+        p, c, v, v2 = int(info[0]), int(info[1]), info[2], info[3]
+        q = poses[p]
+        where = (f"at pose {p} (x, y, z) = ({q[0]:.6g}, {q[1]:.6g}, {q[2]:.6g}) m, (roll, pitch, yaw) = "
+                 f"({q[3]:.6g}, {q[4]:.6g}, {q[5]:.6g}) rad")
+        if code == _cover.TILT:
             if s.max_tilt == 0:
-                raise PoseError(f"{where(p)}: the mover is tilted by {tilt[p] / DEG:.4g} deg, and this field map "
-                                "was built without tilt maps (max_tilt = 0); expected roll = pitch = 0, or a map "
-                                "with max_tilt > 0, or FieldModel('exact')")
-            raise PoseError(f"{where(p)}: mover tilt (angle between its z axis and the coils' axis) = "
-                            f"{tilt[p] / DEG:.4g} deg is beyond the field map's {s.max_tilt / DEG:.4g} deg (the tilt "
-                            "series is validated for roll and pitch within +-2 deg); expected a smaller tilt, or "
-                            "FieldModel('exact')")
+                raise PoseError(f"{where}: the mover is tilted by {v / DEG:.4g} deg, and this field map was built "
+                                "without tilt maps (max_tilt = 0); expected roll = pitch = 0, a map with "
+                                "max_tilt > 0, or FieldModel('exact')")
+            raise PoseError(f"{where}: mover tilt (angle between its z axis and the coils' axis) = {v / DEG:.4g} deg "
+                            f"is beyond the field map's {s.max_tilt / DEG:.4g} deg (the tilt series is validated for "
+                            "roll and pitch within +-2 deg); expected a smaller tilt, or FieldModel('exact')")
+        cc = coil_xyz[p if coil_xyz.shape[0] != 1 else 0, c]
+        where += f", coil of K column {c} (top centre ({cc[0]:.6g}, {cc[1]:.6g}, {cc[2]:.6g}) m)"
         lo, hi = self.top_range
-        for arr, cond, what in ((s_lo, s_lo < lo - 1e-12, "low"), (s_hi, s_hi > hi + 1e-12, "high")):
-            idx = np.argwhere(cond)
-            if idx.size:
-                p, c = idx[0]
-                if what == "low":
-                    if arr[p, c] <= 0:
-                        raise PoseError(f"{where(p, c)}: the coil top reaches {-arr[p, c] * 1e3:.4g} mm above the "
-                                        "magnets' bottom plane; expected every coil below the magnets, with a gap of "
-                                        f"at least {lo * 1e3:.4g} mm (the field map's smallest depth)")
-                    raise PoseError(f"{where(p, c)}: coil gap = {arr[p, c] * 1e3:.4g} mm (smallest depth of its top "
-                                    f"below the magnets' bottom plane) is below the field map's range "
-                                    f"[{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm; expected a larger gap, or FieldModel('exact')")
-                raise PoseError(f"{where(p, c)}: the coil top reaches {arr[p, c] * 1e3:.4g} mm below the magnets' "
-                                f"bottom plane, beyond the field map's range [{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm; "
-                                "expected a smaller gap, a map with a larger max_gap, or FieldModel('exact')")
-        b_lo = s_lo + H * ez[:, None]
-        b_hi = s_hi + H * ez[:, None]
-        blo, bhi = self.bottom_range
-        idx = np.argwhere((b_lo < blo - 1e-12) | (b_hi > bhi + 1e-12))
-        if idx.size:
-            p, c = idx[0]
-            raise PoseError(f"{where(p, c)}: the coil bottom spans depths [{b_lo[p, c] * 1e3:.4g}, "
-                            f"{b_hi[p, c] * 1e3:.4g}] mm below the magnets, outside the field map's "
-                            f"[{blo * 1e3:.4g}, {bhi * 1e3:.4g}] mm; expected a coil of the height the map was built for")
-        idx = np.argwhere(reach > s.extent + 1e-12)
-        if idx.size:
-            p, c = idx[0]
-            raise PoseError(f"{where(p, c)}: the coil reaches |x| or |y| = {reach[p, c]:.4g} m in the mover frame, "
-                            f"outside the field map's extent |x|, |y| <= {s.extent:.4g} m; expected a coil nearer "
-                            "the mover, or a map with a larger extent")
+        if code == _cover.TOP_SHALLOW:
+            if v <= 0:
+                raise PoseError(f"{where}: the coil top reaches {-v * 1e3:.4g} mm above the magnets' bottom plane; "
+                                "expected every coil below the magnets, with a gap of at least "
+                                f"{lo * 1e3:.4g} mm (the field map's smallest depth)")
+            raise PoseError(f"{where}: coil gap = {v * 1e3:.4g} mm (smallest depth of its top below the magnets' "
+                            f"bottom plane) is below the field map's range [{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm; "
+                            "expected a larger gap, or FieldModel('exact')")
+        if code == _cover.TOP_DEEP:
+            raise PoseError(f"{where}: the coil top reaches {v * 1e3:.4g} mm below the magnets' bottom plane, "
+                            f"beyond the field map's range [{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm; expected a smaller "
+                            "gap, a map with a larger max_gap, or FieldModel('exact')")
+        if code == _cover.BOTTOM:
+            blo, bhi = self.bottom_range
+            raise PoseError(f"{where}: the coil bottom spans depths [{v * 1e3:.4g}, {v2 * 1e3:.4g}] mm below the "
+                            f"magnets, outside the field map's [{blo * 1e3:.4g}, {bhi * 1e3:.4g}] mm; expected a "
+                            "coil of the height the map was built for")
+        raise PoseError(f"{where}: the coil reaches |x| or |y| = {v:.4g} m in the mover frame, outside the field "
+                        f"map's extent |x|, |y| <= {s.extent:.4g} m; expected a coil nearer the mover, or a map "
+                        "with a larger extent")
 
     def compute(self, poses, coil_xyz, serial=False):
         """K (P, 6, C) for poses (P, 6) and coil top centres (P or 1, C, 3), system frame."""

@@ -2,8 +2,9 @@
 
 A map set is the tuple ``(data, ilev, flev, par)``:
 
-* ``data`` float32 (n,): every level's grids, node-major with ``nq`` values per node (4 for the
-  field maps A0, A1, A2, P4; 9 for the moment maps Q1, Q2, Q3, three components each);
+* ``data`` float32 (n,): every level's grids, node-major with ``nq`` values per node: 4 for the
+  field maps (A0, A1, A2, P4), 4 for the first-order moment maps (Q1 x, y, z and Q2_z), 6 for the
+  higher-order moment maps (Q2 and Q3, x, y, z each);
 * ``ilev`` int64 (levels, 2, 2): per level and zone (0: near, fine; 1: everywhere, coarse) the
   number of nodes per side and the offset of the grid in ``data``;
 * ``flev`` float64 (levels, 2, 2): per level and zone the first node's coordinate (m, the same in x
@@ -171,50 +172,66 @@ def _lagrange_derivatives(t, ih):
 
 
 @realtime_kernel
+def _dot4(data, p, nq, q, w0, w1, w2, w3):
+    """w . (value q of the 4 consecutive nodes from p) of an nq-value grid row."""
+    return (w0 * np.float64(data[p + q]) + w1 * np.float64(data[p + nq + q])
+            + w2 * np.float64(data[p + 2 * nq + q]) + w3 * np.float64(data[p + 3 * nq + q]))
+
+
+@realtime_kernel
 def _moments_level_order1(data, off, nx, x0, ih, xq, yq, wx, wy):
-    """At one level: (w.grad) Q1 (3), w . Q1_perp, (w.grad) Q2_z."""
+    """At one level of a first-order moment map (Q1 x, y, z, Q2_z per node): (w.grad) Q1 (3),
+    w . Q1_perp, (w.grad) Q2_z. Separable: each stencil row is contracted in y (weights and first
+    derivatives) first, then combined in x."""
     fx = (xq - x0) * ih
     fy = (yq - x0) * ih
     ix = int(fx)
     iy = int(fy)
-    ax0, ax1, ax2, ax3 = _lagrange_derivatives(fx - ix, ih)
-    ay0, ay1, ay2, ay3 = _lagrange_derivatives(fy - iy, ih)
+    lx0, lx1, lx2, lx3 = _lagrange_derivatives(fx - ix, ih)
+    b0, b1, b2, b3 = _lagrange_derivatives(fy - iy, ih)
     d0 = 0.0
     d1 = 0.0
     d2 = 0.0
     s0 = 0.0
     dz2 = 0.0
     for a in range(4):
-        base = off + ((ix - 1 + a) * nx + (iy - 1)) * 9
-        for b in range(4):
-            W0 = ax0[a] * ay0[b]
-            W1 = wx * ax1[a] * ay0[b] + wy * ax0[a] * ay1[b]
-            p = base + 9 * b
-            q1x = np.float64(data[p])
-            q1y = np.float64(data[p + 1])
-            d0 += W1 * q1x
-            d1 += W1 * q1y
-            d2 += W1 * np.float64(data[p + 2])
-            s0 += W0 * (wx * q1x + wy * q1y)
-            dz2 += W1 * np.float64(data[p + 5])
+        p = off + ((ix - 1 + a) * nx + (iy - 1)) * 4
+        x0a = lx0[a]
+        x1a = lx1[a]
+        y0 = _dot4(data, p, 4, 0, b0[0], b0[1], b0[2], b0[3])
+        y1 = _dot4(data, p, 4, 1, b0[0], b0[1], b0[2], b0[3])
+        y2 = _dot4(data, p, 4, 2, b0[0], b0[1], b0[2], b0[3])
+        y3 = _dot4(data, p, 4, 3, b0[0], b0[1], b0[2], b0[3])
+        z0 = _dot4(data, p, 4, 0, b1[0], b1[1], b1[2], b1[3])
+        z1 = _dot4(data, p, 4, 1, b1[0], b1[1], b1[2], b1[3])
+        z2 = _dot4(data, p, 4, 2, b1[0], b1[1], b1[2], b1[3])
+        z3 = _dot4(data, p, 4, 3, b1[0], b1[1], b1[2], b1[3])
+        u = wx * x1a
+        v = wy * x0a
+        d0 += u * y0 + v * z0
+        d1 += u * y1 + v * z1
+        d2 += u * y2 + v * z2
+        dz2 += u * y3 + v * z3
+        s0 += x0a * (wx * y0 + wy * y1)
     return d0, d1, d2, s0, dz2
 
 
 @realtime_kernel
 def _moments_level_order23(data, off, nx, x0, ih, xq, yq, wx, wy):
-    """At one level: (w.grad)^2 Q2 (3), w . (w.grad) Q2_perp, (w.grad)^2 Q3_z, (w.grad)^3 Q3 (3)."""
+    """At one level of a higher-order moment map (Q2 and Q3 per node): (w.grad)^2 Q2 (3),
+    w . (w.grad) Q2_perp, (w.grad)^2 Q3_z, (w.grad)^3 Q3 (3), separable as ``_moments_level_order1``."""
     fx = (xq - x0) * ih
     fy = (yq - x0) * ih
     ix = int(fx)
     iy = int(fy)
-    ax0, ax1, ax2, ax3 = _lagrange_derivatives(fx - ix, ih)
-    ay0, ay1, ay2, ay3 = _lagrange_derivatives(fy - iy, ih)
+    lx0, lx1, lx2, lx3 = _lagrange_derivatives(fx - ix, ih)
+    b0, b1, b2, b3 = _lagrange_derivatives(fy - iy, ih)
     wxx = wx * wx
     wyy = wy * wy
-    wxy = 2.0 * wx * wy
+    wxy2 = 2.0 * wx * wy
     wxxx = wxx * wx
-    wxxy = 3.0 * wxx * wy
-    wxyy = 3.0 * wx * wyy
+    wxxy3 = 3.0 * wxx * wy
+    wxyy3 = 3.0 * wx * wyy
     wyyy = wyy * wy
     e0 = 0.0
     e1 = 0.0
@@ -225,22 +242,46 @@ def _moments_level_order23(data, off, nx, x0, ih, xq, yq, wx, wy):
     t1 = 0.0
     t2 = 0.0
     for a in range(4):
-        base = off + ((ix - 1 + a) * nx + (iy - 1)) * 9
-        for b in range(4):
-            W1 = wx * ax1[a] * ay0[b] + wy * ax0[a] * ay1[b]
-            W2 = wxx * ax2[a] * ay0[b] + wxy * ax1[a] * ay1[b] + wyy * ax0[a] * ay2[b]
-            W3 = wxxx * ax3[a] * ay0[b] + wxxy * ax2[a] * ay1[b] + wxyy * ax1[a] * ay2[b] + wyyy * ax0[a] * ay3[b]
-            p = base + 9 * b
-            q2x = np.float64(data[p + 3])
-            q2y = np.float64(data[p + 4])
-            e0 += W2 * q2x
-            e1 += W2 * q2y
-            e2 += W2 * np.float64(data[p + 5])
-            g += W1 * (wx * q2x + wy * q2y)
-            f += W2 * np.float64(data[p + 8])
-            t0 += W3 * np.float64(data[p + 6])
-            t1 += W3 * np.float64(data[p + 7])
-            t2 += W3 * np.float64(data[p + 8])
+        p = off + ((ix - 1 + a) * nx + (iy - 1)) * 6
+        x0a = lx0[a]
+        x1a = lx1[a]
+        x2a = lx2[a]
+        x3a = lx3[a]
+        # Q2 (values 0..2): y-weights of order 0, 1, 2
+        c2 = wxx * x2a
+        c1 = wxy2 * x1a
+        c0 = wyy * x0a
+        for q in range(3):
+            y0 = _dot4(data, p, 6, q, b0[0], b0[1], b0[2], b0[3])
+            y1 = _dot4(data, p, 6, q, b1[0], b1[1], b1[2], b1[3])
+            y2 = _dot4(data, p, 6, q, b2[0], b2[1], b2[2], b2[3])
+            v = c2 * y0 + c1 * y1 + c0 * y2
+            if q == 0:
+                e0 += v
+                g += wx * (wx * x1a * y0 + wy * x0a * y1)
+            elif q == 1:
+                e1 += v
+                g += wy * (wx * x1a * y0 + wy * x0a * y1)
+            else:
+                e2 += v
+        # Q3 (values 3..5): y-weights of order 0 .. 3
+        k3 = wxxx * x3a
+        k2 = wxxy3 * x2a
+        k1 = wxyy3 * x1a
+        k0 = wyyy * x0a
+        for q in range(3, 6):
+            y0 = _dot4(data, p, 6, q, b0[0], b0[1], b0[2], b0[3])
+            y1 = _dot4(data, p, 6, q, b1[0], b1[1], b1[2], b1[3])
+            y2 = _dot4(data, p, 6, q, b2[0], b2[1], b2[2], b2[3])
+            y3 = _dot4(data, p, 6, q, b3[0], b3[1], b3[2], b3[3])
+            v = k3 * y0 + k2 * y1 + k1 * y2 + k0 * y3
+            if q == 3:
+                t0 += v
+            elif q == 4:
+                t1 += v
+            else:
+                t2 += v
+                f += c2 * y0 + c1 * y1 + c0 * y2
     return e0, e1, e2, g, f, t0, t1, t2
 
 

@@ -22,8 +22,10 @@ Arguments shared by the kernels:
             magnets' bottom plane (mover frame); magnet footprint x0, x1, y0, y1 (mover frame), m
     rules   (xy (N, 2) m, j (N, 2) A m / m per A, offsets int64 (n_rules + 1,), gap edges (n_top,) m):
             rules 0 .. n_top - 1 for the vertical top term (rule k where the effective gap >= edge k),
-            then the bottom rule, the first-order rule and the second/third-order rule
-    tf, bf, tm, bm  map sets (``maplookup``): top and bottom field maps, top and bottom moment maps
+            then the bottom rule, the first-order rule, the second/third-order rule and the rule of
+            the bottom rays' tilt terms
+    maps    (tf, bf, t1, t23, b1, b23): map sets (``maplookup``) of the field at the tops and the
+            bottoms, first-order and higher-order moments at the tops, the same at the bottoms
 """
 import math
 
@@ -137,10 +139,11 @@ def coil_rule_index(Rm, ac, geo, edges):
 
 
 @realtime_kernel
-def coil_wrench_map(R, pose, coil, geo, rules, tf, bf, tm, bm, out6):
+def coil_wrench_map(R, pose, coil, geo, rules, maps, out6):
     """Wrench per ampere (6,) of one coil with top centre ``coil`` (3,) (system frame, m) at ``pose``
     (6,); ``R`` the pose's rotation as 9 row-major entries. System frame, torque about the mover origin."""
     xy, jv, off, edges = rules
+    tf, bf, t1, t23, b1, b23 = maps
     n_top = edges.shape[0]
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     dx = coil[0] - pose[0]
@@ -160,10 +163,11 @@ def coil_wrench_map(R, pose, coil, geo, rules, tf, bf, tm, bm, out6):
     if tilted:
         r1 = n_top + 1
         r2 = n_top + 2
-        _part(PART_ORDER1, False, tm, xy, jv, off[r1], off[r1 + 1], Rm, ac, tilted, s_top, geo, out6)
-        _part(PART_ORDER23, False, tm, xy, jv, off[r2], off[r2 + 1], Rm, ac, tilted, s_top, geo, out6)
-        _part(PART_ORDER1, True, bm, xy, jv, off[rb], off[rb + 1], Rm, ac, tilted, s_bot, geo, out6)
-        _part(PART_ORDER23, True, bm, xy, jv, off[rb], off[rb + 1], Rm, ac, tilted, s_bot, geo, out6)
+        r3 = n_top + 3
+        _part(PART_ORDER1, False, t1, xy, jv, off[r1], off[r1 + 1], Rm, ac, tilted, s_top, geo, out6)
+        _part(PART_ORDER23, False, t23, xy, jv, off[r2], off[r2 + 1], Rm, ac, tilted, s_top, geo, out6)
+        _part(PART_ORDER1, True, b1, xy, jv, off[r3], off[r3 + 1], Rm, ac, tilted, s_bot, geo, out6)
+        _part(PART_ORDER23, True, b23, xy, jv, off[r3], off[r3 + 1], Rm, ac, tilted, s_bot, geo, out6)
     f0 = out6[0]
     f1 = out6[1]
     f2 = out6[2]
@@ -179,27 +183,28 @@ def coil_wrench_map(R, pose, coil, geo, rules, tf, bf, tm, bm, out6):
 
 
 @realtime_kernel
-def _pose_coil(t, poses, coil_xyz, geo, rules, tf, bf, tm, bm, out):
+def _pose_coil(t, poses, coil_xyz, geo, rules, tf, bf, t1, t23, b1, b23, out):
     nc = coil_xyz.shape[1]
     p = t // nc
     c = t - p * nc
     cp = p if coil_xyz.shape[0] != 1 else 0
     R = rotation_entries(poses[p, 3], poses[p, 4], poses[p, 5])
-    coil_wrench_map(R, poses[p], coil_xyz[cp, c], geo, rules, tf, bf, tm, bm, out[p, :, c])
+    coil_wrench_map(R, poses[p], coil_xyz[cp, c], geo, rules, (tf, bf, t1, t23, b1, b23), out[p, :, c])
 
 
 @parallel_kernel
-def map_wrench_batch(poses, coil_xyz, geo, rules, tf, bf, tm, bm, out):
+def map_wrench_batch(poses, coil_xyz, geo, rules, tf, bf, t1, t23, b1, b23, out):
     """K for many poses from field maps: ``out[p, :, c]`` is coil ``c``'s wrench per ampere at
     ``poses[p]``. poses (P, 6) m/rad; coil_xyz (P, C, 3) or (1, C, 3) coil top centres (m); out
-    (P, 6, C). Parallel over (pose, coil) pairs; every pair's result is independent of the batch."""
+    (P, 6, C); the six map sets as ``maps`` of ``coil_wrench_map``. Parallel over (pose, coil) pairs;
+    every pair's result is independent of the batch."""
     n = poses.shape[0] * coil_xyz.shape[1]
     for t in prange(n):
-        _pose_coil(t, poses, coil_xyz, geo, rules, tf, bf, tm, bm, out)
+        _pose_coil(t, poses, coil_xyz, geo, rules, tf, bf, t1, t23, b1, b23, out)
 
 
 @realtime_kernel
-def map_wrench_batch_serial(poses, coil_xyz, geo, rules, tf, bf, tm, bm, out):
+def map_wrench_batch_serial(poses, coil_xyz, geo, rules, tf, bf, t1, t23, b1, b23, out):
     """``map_wrench_batch`` on the calling thread only; the same result bit for bit."""
     for t in range(poses.shape[0] * coil_xyz.shape[1]):
-        _pose_coil(t, poses, coil_xyz, geo, rules, tf, bf, tm, bm, out)
+        _pose_coil(t, poses, coil_xyz, geo, rules, tf, bf, t1, t23, b1, b23, out)
