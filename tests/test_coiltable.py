@@ -283,3 +283,83 @@ def test_cli_decouple_prints_every_slot_and_verify_maps_the_floor(coil_tables, t
     assert len(files) == 4 and all(Path(f).stat().st_size > 0 for f in files)
     bad = CliRunner().invoke(main, ["verify", str(tbl.path), "--samples", "1", "--current-limit", "-1"])
     assert bad.exit_code == 2 and "--current-limit" in bad.output
+
+
+def test_extrapolation_weights_continue_polynomials():
+    """The fill's weights continue a quadratic (three nodes) and a line (two) exactly; checked
+    against numpy's polynomial fit."""
+    from wrenchtab.builder import extrapolation_weights
+    rng = np.random.default_rng(48)
+    for m, deg in ((3, 2), (5, 2), (2, 1)):
+        c = rng.standard_normal(deg + 1)
+        f = np.polyval(c, np.arange(8.0))
+        for j in range(m, 8):
+            idx, w = extrapolation_weights(m, j)
+            assert idx[-1] == m - 1 and len(idx) == deg + 1
+            assert sum(wk * f[i] for i, wk in zip(idx, w)) == pytest.approx(np.polyval(c, j), rel=1e-12, abs=1e-12)
+
+
+def test_face_gap_is_the_highest_point_of_the_coils_top_outline():
+    """``coil_face_gaps`` against a brute-force outline: points on the rounded-square top edge,
+    rotated by Q, the highest one."""
+    from wrenchtab.builder import coil_face_gaps
+    spec = _coil_spec("gap")
+    coil = spec.stator.coil
+    a, r = coil.straight_half_length, coil.outer_corner_radius
+    t = np.linspace(0, 2 * math.pi, 4001)
+    corner = np.column_stack([np.cos(t), np.sin(t)]) * r
+    outline = (corner + a * np.sign(corner)).T  # the rounded square: corner arcs moved out by a
+    outline = np.vstack([outline, np.zeros(outline.shape[1])])
+    zb = -0.0127  # the halbach preset's 25.4 mm cubes centred on z = 0
+    rng = np.random.default_rng(49)
+    nodes = np.column_stack([rng.uniform(0, 0.2, (50, 2)), rng.uniform(-0.03, -0.013, 50),
+                             rng.uniform(-0.04, 0.04, (50, 2)), rng.uniform(0, math.pi / 2, 50)])
+    got = coil_face_gaps(spec, nodes)
+    for n, g in zip(nodes, got):
+        Q = Rotation.from_euler("XYZ", n[3:6]).as_matrix()
+        top = n[2] + (Q @ outline)[2].max()
+        assert g == pytest.approx(zb - top, abs=1e-7)
+
+
+def test_nodes_the_model_does_not_cover_are_filled_along_z(tmp_path, monkeypatch):
+    """With a model that serves coil faces only below a depth (as field maps do), a coil table
+    computes the covered nodes, marks the others invalid and fills them with the quadratic along
+    z through the three computed nodes below; the computed nodes are the direct model's."""
+    from wrenchtab.builder import coil_face_gaps
+    from wrenchtab.tablefile import read_table
+    depth = 4e-3
+    monkeypatch.setattr(wrenchtab.WrenchModel, "min_coil_depth", property(lambda self: depth))
+    spec = _coil_spec("fill", extra={"axes": {"x": _ax(0.0, 210.0, 70.0, "mm"), "y": _ax(0.0, 210.0, 70.0, "mm"),
+                                              "z": _ax(-31.0, -13.0, 3.0, "mm"),
+                                              "roll": _ax(-2.0, 2.0, 2.0, "deg"), "pitch": _ax(-2.0, 2.0, 2.0, "deg"),
+                                              "yaw": _ax(0.0, 90.0, 45.0, "deg")}})
+    out = tmp_path / "fill.h5"
+    res = build(spec, out)
+    data = read_table(out)
+    nodes = spec.poses(0, spec.n_poses)
+    gap = coil_face_gaps(spec, nodes).reshape(spec.shape)
+    covered = gap >= depth + 1e-9
+    assert 0 < res["n_invalid"] == int((~covered).sum()) < covered.size // 2
+    np.testing.assert_array_equal(data.valid, covered)
+    K = data.K[..., 0]  # (grid..., 6)
+    assert np.isfinite(K).all()
+    wm = wrenchtab.WrenchModel(spec.mover, spec.stator, spec.model)
+    from wrenchtab.builder import coil_frame_wrenches
+    flat = K.reshape(-1, 6)
+    rng = np.random.default_rng(50)
+    idx = rng.choice(np.flatnonzero(covered.ravel()), 20, replace=False)
+    want = coil_frame_wrenches(wm, nodes[idx])[..., 0]  # (mirror-copied nodes differ by rounding)
+    np.testing.assert_allclose(flat[idx], want, rtol=0, atol=1e-12 * np.abs(want).max())
+    Kz = np.moveaxis(K, 2, -2)  # (..., nz, 6)
+    cz = np.moveaxis(covered, 2, -1)
+    lines = 0
+    for line, ok in zip(Kz.reshape(-1, Kz.shape[-2], 6), cz.reshape(-1, cz.shape[-1])):
+        m = int(ok.sum())
+        if m == len(ok):
+            continue
+        assert ok[:m].all() and m >= 3
+        fit = np.polynomial.polynomial.polyfit(np.arange(m - 3, m), line[m - 3:m], 2)
+        for j in range(m, len(ok)):
+            np.testing.assert_allclose(line[j], np.polynomial.polynomial.polyval(j, fit), rtol=1e-9, atol=1e-12)
+        lines += 1
+    assert lines >= 10

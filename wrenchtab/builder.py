@@ -57,7 +57,7 @@ def compute_chunk(job, k):
     if not job.serial:
         numba.set_num_threads(max(1, min(job.threads, numba.config.NUMBA_NUM_THREADS)))
     if job.spec.kind == "coil":
-        return k, coil_frame_wrenches(wm, poses, serial=job.serial)
+        return k, covered_coil_wrenches(wm, job.spec, poses, serial=job.serial)
     coils = job.spec.local_coil_centers()[None]
     return k, wm.compute(poses, coils, serial=job.serial)
 
@@ -80,6 +80,101 @@ def coil_frame_wrenches(wm, nodes, serial=False):
     W[:, 0:3] = np.einsum("pji,pjc->pic", R, K[:, 0:3])
     W[:, 3:6] = np.einsum("pji,pjc->pic", R, K[:, 3:6])
     return W
+
+
+def coil_face_gaps(spec, nodes):
+    """Depth (m) below the magnets' bottom plane of the highest point of the top face of a coil at
+    each coil-frame node (P, 6) of a coil table: the coil's rounded-square planform (straight
+    half length a, outer corner radius r), tilted by Q = Rx Ry Rz(node angles), rises
+    a (|u_z| + |v_z|) + r sqrt(u_z^2 + v_z^2) above its centre (u, v: the coil's x and y axes in
+    the mover frame). Negative where the face reaches above the plane."""
+    from .rotation import rotation_matrices
+    nodes = np.atleast_2d(nodes)
+    zb = float(spec.mover.lowest_points(np.zeros((1, 6)))[0])
+    Q = rotation_matrices(nodes[:, 3:6])
+    uz, vz = Q[:, 2, 0], Q[:, 2, 1]
+    coil = spec.stator.coil
+    rise = coil.straight_half_length * (np.abs(uz) + np.abs(vz)) + coil.outer_corner_radius * np.hypot(uz, vz)
+    return zb - nodes[:, 2] - rise
+
+
+COVER_MARGIN = 1e-9  # m: nodes this close to the model's smallest depth are left to the fill as well
+
+
+def coil_covered(wm, spec, nodes):
+    """Which coil-frame nodes the model computes: every one for the direct model; for a model
+    with a smallest depth (field maps), those whose coil top face is at least that deep."""
+    lim = wm.min_coil_depth
+    if lim is None:
+        return np.ones(len(nodes), bool)
+    return coil_face_gaps(spec, nodes) >= lim + COVER_MARGIN
+
+
+def covered_coil_wrenches(wm, spec, nodes, serial=False):
+    """``coil_frame_wrenches`` at the nodes the model covers, NaN at the others (the assembly
+    fills them along z: ``fill_along_z``)."""
+    ok = coil_covered(wm, spec, nodes)
+    if ok.all():
+        return coil_frame_wrenches(wm, nodes, serial=serial)
+    W = np.full((len(nodes), 6, 1), np.nan)
+    if ok.any():
+        W[ok] = coil_frame_wrenches(wm, nodes[ok], serial=serial)
+    return W
+
+
+def extrapolation_weights(m, j):
+    """Weights of nodes m-3, m-2, m-1 (quadratic) or m-2, m-1 (linear, m = 2) of a uniform axis
+    that extrapolate a function to node j >= m."""
+    t = float(j - (m - 1))
+    if m >= 3:
+        return (m - 3, m - 2, m - 1), (0.5 * t * (t + 1), -t * (t + 2), 0.5 * (t + 1) * (t + 2))
+    return (m - 2, m - 1), (-t, 1.0 + t)
+
+
+def fill_along_z(blocks, spec):
+    """Fill a coil table's uncomputed (NaN) nodes, first-axis slab by slab: along the z axis the
+    computed nodes are the deep ones (the coil's face gap falls as z rises), and the nodes above
+    them get the quadratic through the top three computed ones (linear through two). Yields the
+    blocks regrouped as slabs; a line of z with fewer than two computed nodes is an error."""
+    shape = spec.shape
+    inner = int(np.prod(shape[1:]))
+    zi = [a.name for a in spec.axes].index("z") - 1  # z's axis within a slab
+    pending = []
+    have = 0
+    for b in blocks:
+        pending.append(b)
+        have += len(b)
+        while have >= inner:
+            cat = np.concatenate(pending)
+            slab, rest = cat[:inner], cat[inner:]
+            pending, have = ([rest] if len(rest) else []), len(rest)
+            yield _fill_slab(slab.reshape(shape[1:] + slab.shape[1:]), zi).reshape(slab.shape)
+    if have:
+        raise TableError("internal error: the grid's blocks do not end on a slab")
+
+
+def _fill_slab(S, zi):
+    bad = np.isnan(S).any(axis=(-2, -1))
+    if not bad.any():
+        return S
+    S = np.moveaxis(S.copy(), zi, -3)  # (..., nz, 6, n)
+    badz = np.moveaxis(bad, zi, -1)    # (..., nz)
+    nz = badz.shape[-1]
+    m = nz - badz.sum(axis=-1)         # computed nodes per line
+    prefix = np.arange(nz) < m[..., None]
+    if not np.array_equal(~badz, prefix):
+        raise TableError("internal error: a coil table's uncomputed nodes are not the top of their z lines")
+    if (m[badz.any(axis=-1)] < 2).any():
+        raise TableError("the field model covers fewer than two z nodes of some line of the grid: the "
+                         "z axis needs more nodes deeper below the magnets (or a smaller roll / pitch range)")
+    for mv in np.unique(m[badz.any(axis=-1)]):
+        sel = m == mv
+        lines = S[sel]                 # (L, nz, 6, n)
+        for j in range(mv, nz):
+            idx, w = extrapolation_weights(int(mv), j)
+            lines[:, j] = sum(wk * lines[:, i] for i, wk in zip(idx, w))
+        S[sel] = lines
+    return np.moveaxis(S, -3, zi)
 
 
 def resolve_spec(mover=None, spec=None, dtype=None):
@@ -262,14 +357,28 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
     t_compute = time.perf_counter() - t0
     n_invalid = [0]
 
-    def clearance_of(start, stop):
-        c = spec.mover.lowest_points(spec.poses(start, stop))
-        n_invalid[0] += int((c < 0).sum())
-        return c
+    if spec.kind == "coil":  # the coil's face gap; valid = computed by the model (else filled along z)
+        lim = _MODELS.get(job.key)
+        lim = (lim if lim is not None else WrenchModel(spec.mover, spec.stator, spec.model)).min_coil_depth
+        min_clear = -np.inf if lim is None else lim + COVER_MARGIN
+
+        def clearance_of(start, stop):
+            c = coil_face_gaps(spec, spec.poses(start, stop))
+            n_invalid[0] += int((c < min_clear).sum())
+            return c
+    else:
+        min_clear = 0.0
+
+        def clearance_of(start, stop):
+            c = spec.mover.lowest_points(spec.poses(start, stop))
+            n_invalid[0] += int((c < 0).sum())
+            return c
 
     tmp = Path(str(out) + ".tmp")
     blocks = full_grid_blocks(spec, parts.read, chunk_size)
-    write_table(tmp, spec, describe_identity(spec), blocks, clearance_of)
+    if spec.kind == "coil":
+        blocks = fill_along_z(blocks, spec)
+    write_table(tmp, spec, describe_identity(spec), blocks, clearance_of, min_clear)
     os.replace(tmp, out)
     parts.remove()
     return {"path": str(out), "computed_poses": n_todo, "n_poses": spec.n_poses, "n_chunks": n_chunks,

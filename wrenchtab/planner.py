@@ -123,12 +123,12 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
     t0 = time.perf_counter()
     n_eval = [0]
     if spec.kind == "coil":
-        from .builder import coil_frame_wrenches
-        poses, points, owner, slot = coil_samples(spec, samples, rng)
+        from .builder import covered_coil_wrenches
+        poses, points, owner, slot = coil_samples(spec, samples, rng, wm)
 
-        def direct(P):
+        def direct(P):  # NaN where the model does not cover the node (a table fills it along z)
             n_eval[0] += len(P)
-            return coil_frame_wrenches(wm, P).reshape(len(P), 6)
+            return covered_coil_wrenches(wm, spec, P).reshape(len(P), 6)
 
         def gather(E):  # (coil samples, 6) -> (poses, slots * 6)
             out = np.zeros((len(poses), spec.activation[1] * 6))
@@ -171,14 +171,32 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
                     progress(group, n_nodes, order)
         options[group] = opts
     secs = (time.perf_counter() - t0) / max(1, n_eval[0])
+    keep = np.ones(len(poses), bool)  # poses whose candidate nodes the model does not all cover
+    for opts in options.values():
+        for o in opts:
+            keep &= np.isfinite(o.errors).all(axis=1)
+    if not keep.all():
+        if keep.sum() < max(2, len(poses) // 2):
+            raise TableError(f"the field model covers the candidate nodes around only {int(keep.sum())} of "
+                             f"{len(poses)} sampled poses; expected most: narrow the roll / pitch range or "
+                             "deepen the z axis")
+        poses, K = poses[keep], K[keep]
+        for opts in options.values():
+            for o in opts:
+                o.errors = o.errors[keep]
     return Measurements(spec, poses, K, options, secs)
 
 
-def coil_samples(spec, n, rng):
+def _covered(wm, spec, pts):
+    from .builder import coil_covered
+    return coil_covered(wm, spec, pts)
+
+
+def coil_samples(spec, n, rng, wm=None):
     """Random valid mover poses for a coil table over the middle of the stator, and each active
     coil's first-quadrant coil-frame pose: (poses (P, 6), points (S, 6), pose of each point (S,),
     its slot (S,)). A pose is kept when the mover is physically possible and every active coil's
-    pose lies inside the table's box."""
+    pose lies inside the table's box (and, given the model ``wm``, is one the model computes)."""
     from .rotation import rotation_matrices
     lo = np.array([a.values[0] for a in spec.axes])
     hi = np.array([a.values[-1] for a in spec.axes])
@@ -208,6 +226,8 @@ def coil_samples(spec, n, rng):
                 pts.append([*(S @ c[j]), *ang])
             pts = np.array(pts)
             if ((pts < lo - 1e-12) | (pts > hi + 1e-12)).any():
+                continue
+            if wm is not None and not _covered(wm, spec, pts).all():
                 continue
             k = len(poses)
             poses.append(p)

@@ -48,15 +48,16 @@ def sha256_of(data):
     return h.hexdigest()
 
 
-def write_table(path, spec, description, blocks, clearance_of):
+def write_table(path, spec, description, blocks, clearance_of, min_clearance=0.0):
     """Write a complete table file at ``path``.
 
     ``blocks`` yields K for consecutive grid poses in flat C order over the grid axes, arrays of
     shape (poses, 6, n_coils), float64. K is a contiguous little-endian dataset: its storage is
     allocated up front and the blocks are written straight into it in order, one at a time, so
     memory stays bounded by the block size whatever the table's size. ``clearance_of(start,
-    stop)`` gives the mover's clearance (m) at grid poses start..stop-1; it fills ``clearance``
-    and ``valid`` one first-axis slab at a time.
+    stop)`` gives the clearance (m) at grid poses start..stop-1 (an array table: the mover's; a
+    coil table: the coil's face gap), ``valid`` is where it is at least ``min_clearance``; both are
+    filled one first-axis slab at a time.
     """
     shape = spec.shape
     dtype = np.dtype(spec.dtype).newbyteorder("<")
@@ -105,19 +106,26 @@ def write_table(path, spec, description, blocks, clearance_of):
                              "mover frame, torque about the mover origin")
         K.attrs["sha256"] = "0" * 64
         v = f.create_dataset("valid", shape=shape, dtype=np.uint8, track_times=False)
-        v.attrs["description"] = ("1 where the mover is physically possible (every magnet point at "
-                                  "or above the coil top z = 0), 0 where a magnet would cut into "
-                                  "the coils; K is computed there too (the field continues smoothly)")
         c = f.create_dataset("clearance", shape=shape, dtype=np.float64, track_times=False)
         c.attrs["units"] = "m"
-        c.attrs["description"] = "height of the mover's lowest magnet point above the coil top"
+        if spec.kind == "coil":
+            v.attrs["description"] = ("1 where K was computed by the field model, 0 where the coil's top face "
+                                      "is shallower than the model serves and K is extrapolated along z from "
+                                      "the computed nodes below (quadratic through the top three)")
+            c.attrs["description"] = ("depth of the highest point of the coil's top face below the magnets' "
+                                      "bottom plane (negative: above it)")
+        else:
+            v.attrs["description"] = ("1 where the mover is physically possible (every magnet point at "
+                                      "or above the coil top z = 0), 0 where a magnet would cut into "
+                                      "the coils; K is computed there too (the field continues smoothly)")
+            c.attrs["description"] = "height of the mover's lowest magnet point above the coil top"
         inner = int(np.prod(shape[1:]))
         n_invalid = 0
         for i in range(shape[0]):
             cl = np.asarray(clearance_of(i * inner, (i + 1) * inner)).reshape(shape[1:])
             c[i] = cl
-            v[i] = (cl >= 0).astype(np.uint8)
-            n_invalid += int((cl < 0).sum())
+            v[i] = (cl >= min_clearance).astype(np.uint8)
+            n_invalid += int((cl < min_clearance).sum())
         for i, a in enumerate(spec.axes):
             K.dims[i].attach_scale(g[a.name])
             v.dims[i].attach_scale(g[a.name])

@@ -100,6 +100,12 @@ class WrenchModel:
         fn(poses, coil_xyz, self.rule[0], self.rule[1], *self.arrays, out)
         return out
 
+    @property
+    def min_coil_depth(self):
+        """Smallest depth (m) below the magnets' bottom plane at which this model computes a
+        coil's top face; None when it computes any coil (the direct model)."""
+        return None
+
     def check_clearance(self, poses):
         clear = self.mover.lowest_points(poses)
         bad = np.flatnonzero(clear < 0)
