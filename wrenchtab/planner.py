@@ -41,6 +41,12 @@ _DEFAULT_COUNTS = {          # candidate node counts per group (for the ranges o
     ("roll", "pitch"): (3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 15, 17, 21),
     ("yaw",): (4, 5, 6, 7, 8, 9, 10, 11, 13, 16, 19, 25),  # nodes over one period, the last one the first again
 }
+_COIL_COUNTS = {             # a coil table's: x, y over the activation square's half side, yaw over 90 deg
+    ("x", "y"): (15, 18, 22, 26, 29, 36, 43, 52, 57, 71, 86, 103),
+    ("z",): (4, 5, 6, 7, 8, 9, 11, 13, 16, 21, 26),
+    ("roll", "pitch"): (3, 4, 5, 6, 7, 9),
+    ("yaw",): (4, 5, 6, 7, 8, 9, 10, 11, 13, 16, 19, 25, 31, 37),
+}
 
 
 @dataclass
@@ -150,7 +156,7 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
     Kp = direct(points)
     K = gather(Kp)
     options = {}
-    counts = counts or {g: _DEFAULT_COUNTS[g] for g in GROUPS}
+    counts = counts or {g: (_COIL_COUNTS if spec.kind == "coil" else _DEFAULT_COUNTS)[g] for g in GROUPS}
     for group in GROUPS:
         if group[0] not in names:
             continue
