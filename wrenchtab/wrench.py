@@ -163,7 +163,7 @@ class WrenchModel:
     def min_coil_depth(self):
         """Smallest depth (m) below the magnets' bottom plane at which this model computes a
         coil's top face; None when it computes any coil (the direct model)."""
-        return None
+        return None if self.field_map is None else float(self.field_map.top_range[0])
 
     def check_clearance(self, poses):
         clear = self.mover.lowest_points(poses)
