@@ -363,3 +363,11 @@ def test_nodes_the_model_does_not_cover_are_filled_along_z(tmp_path, monkeypatch
             np.testing.assert_allclose(line[j], np.polynomial.polynomial.polyval(j, fit), rtol=1e-9, atol=1e-12)
         lines += 1
     assert lines >= 10
+    # verify samples only poses the (limited) reference covers, and finds the filled cells
+    from wrenchtab import verify as V
+    tbl = wrenchtab.load(out)
+    poses, m, box = V.evaluate(tbl, 12, seed=3, region="z=0.014:0.02,roll=-0.01:0.01,pitch=-0.01:0.01")
+    wm2 = V.reference_model(tbl)
+    assert V.reference_covers(tbl, wm2, poses).all() and np.isfinite(m["error"]).all()
+    rep = V.summarize(tbl, poses, m, box, 3)
+    assert rep["near_invalid_nodes"]["samples"] == int(V.near_invalid(tbl, poses).sum())

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from .coilframe import COVER_MARGIN, coil_covered as _covered, coil_face_gaps as _face_gaps
 from .errors import TableError
 from .spec import find_shipped_spec, load_spec
 from .symmetry import mirror_K
@@ -83,31 +84,13 @@ def coil_frame_wrenches(wm, nodes, serial=False):
 
 
 def coil_face_gaps(spec, nodes):
-    """Depth (m) below the magnets' bottom plane of the highest point of the top face of a coil at
-    each coil-frame node (P, 6) of a coil table: the coil's rounded-square planform (straight
-    half length a, outer corner radius r), tilted by Q = Rx Ry Rz(node angles), rises
-    a (|u_z| + |v_z|) + r sqrt(u_z^2 + v_z^2) above its centre (u, v: the coil's x and y axes in
-    the mover frame). Negative where the face reaches above the plane."""
-    from .rotation import rotation_matrices
-    nodes = np.atleast_2d(nodes)
-    zb = float(spec.mover.lowest_points(np.zeros((1, 6)))[0])
-    Q = rotation_matrices(nodes[:, 3:6])
-    uz, vz = Q[:, 2, 0], Q[:, 2, 1]
-    coil = spec.stator.coil
-    rise = coil.straight_half_length * (np.abs(uz) + np.abs(vz)) + coil.outer_corner_radius * np.hypot(uz, vz)
-    return zb - nodes[:, 2] - rise
-
-
-COVER_MARGIN = 1e-9  # m: nodes this close to the model's smallest depth are left to the fill as well
+    """``coilframe.coil_face_gaps`` for the mover and coil of ``spec``."""
+    return _face_gaps(spec.mover, spec.stator.coil, nodes)
 
 
 def coil_covered(wm, spec, nodes):
-    """Which coil-frame nodes the model computes: every one for the direct model; for a model
-    with a smallest depth (field maps), those whose coil top face is at least that deep."""
-    lim = wm.min_coil_depth
-    if lim is None:
-        return np.ones(len(nodes), bool)
-    return coil_face_gaps(spec, nodes) >= lim + COVER_MARGIN
+    """``coilframe.coil_covered`` (``spec`` is not needed: the model knows its mover and coil)."""
+    return _covered(wm, nodes)
 
 
 def covered_coil_wrenches(wm, spec, nodes, serial=False):

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from .coilframe import coil_covered, coil_frame_points
 from .errors import InputError, TableError
 from .kernels import lookup as _lookup
 from .packing import pack
@@ -193,17 +194,11 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
     return Measurements(spec, poses, K, options, secs)
 
 
-def _covered(wm, spec, pts):
-    from .builder import coil_covered
-    return coil_covered(wm, spec, pts)
-
-
 def coil_samples(spec, n, rng, wm=None):
     """Random valid mover poses for a coil table over the middle of the stator, and each active
     coil's first-quadrant coil-frame pose: (poses (P, 6), points (S, 6), pose of each point (S,),
     its slot (S,)). A pose is kept when the mover is physically possible and every active coil's
     pose lies inside the table's box (and, given the model ``wm``, is one the model computes)."""
-    from .rotation import rotation_matrices
     lo = np.array([a.values[0] for a in spec.axes])
     hi = np.array([a.values[-1] for a in spec.axes])
     half, slots = spec.activation
@@ -215,25 +210,13 @@ def coil_samples(spec, n, rng, wm=None):
                                 rng.uniform(-hi[2], -lo[2], 4 * n), rng.uniform(lo[3], hi[3], (4 * n, 2)) * 0.7,
                                 rng.uniform(-math.pi, math.pi, 4 * n)])
         cand = cand[spec.mover.lowest_points(cand) >= 0.0]
-        for p, R in zip(cand, rotation_matrices(cand[:, 3:6])):
-            c = (centers - p[:3]) @ R
-            act = np.flatnonzero((np.abs(c[:, 0]) <= half) & (np.abs(c[:, 1]) <= half))
+        for p in cand:
+            act, pts = coil_frame_points(centers, half, spec.quarter_sign, p)
             if len(act) == 0 or len(act) > slots:
                 continue
-            pts = []
-            for j in act:
-                cx, cy = c[j, 0], c[j, 1]
-                k = (0 if cx >= 0 and cy >= 0 else 1 if cx < 0 <= cy else 2 if cx < 0 else 3) if spec.quarter_sign else 0
-                S = np.array([[math.cos(k * math.pi / 2), math.sin(k * math.pi / 2), 0.0],
-                              [-math.sin(k * math.pi / 2), math.cos(k * math.pi / 2), 0.0], [0.0, 0.0, 1.0]])
-                Q = S @ R.T
-                ang = [math.atan2(-Q[1, 2], Q[2, 2]), math.asin(max(-1.0, min(1.0, Q[0, 2]))),
-                       math.atan2(-Q[0, 1], Q[0, 0]) % (0.5 * math.pi)]
-                pts.append([*(S @ c[j]), *ang])
-            pts = np.array(pts)
             if ((pts < lo - 1e-12) | (pts > hi + 1e-12)).any():
                 continue
-            if wm is not None and not _covered(wm, spec, pts).all():
+            if wm is not None and not coil_covered(wm, pts).all():
                 continue
             k = len(poses)
             poses.append(p)

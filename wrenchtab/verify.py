@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from .coilframe import coil_covered, coil_frame_points
 from .errors import InputError, TableError
 from .mover import ROW_NAMES
 from .wrench import FieldModel, WrenchModel
@@ -67,8 +68,29 @@ def parse_region(text, table):
     return box
 
 
-def sample_poses(table, n, seed=0, box=None, max_tries=200):
-    """``n`` random poses (seeded) in ``box`` that the table accepts (valid, in range)."""
+def reference_model(table):
+    """The direct model the table was built from (its description), the reference of ``verify``."""
+    desc = table.info["description"]["model"]
+    return WrenchModel(table.mover, table.stator,
+                       FieldModel(desc["field"], desc["nodes_per_face"], tuple(desc["quadrature_order"])))
+
+
+def _coil_points(table, pose):
+    return coil_frame_points(table.stator.coil_centers(), table.activation[0],
+                             table.info.get("quarter_turn_sign", 0), pose)
+
+
+def reference_covers(table, wm, poses):
+    """True where the reference model computes every active coil of the pose (always, but for a
+    coil table checked against a model of limited reach: field maps)."""
+    if table.kind != "coil" or wm.min_coil_depth is None:
+        return np.ones(len(poses), bool)
+    return np.array([coil_covered(wm, _coil_points(table, p)[1]).all() for p in poses], dtype=bool)
+
+
+def sample_poses(table, n, seed=0, box=None, max_tries=200, wm=None):
+    """``n`` random poses (seeded) in ``box`` that the table accepts (valid, in range) and, given
+    the reference model ``wm``, that it covers."""
     box = box or workspace(table)
     rng = np.random.default_rng(seed)
     lo = np.array([box[a][0] for a in REGION_AXES])
@@ -77,7 +99,10 @@ def sample_poses(table, n, seed=0, box=None, max_tries=200):
     for _ in range(max_tries):
         cand = rng.uniform(lo, hi, (max(4 * n, 64), 6))
         st = table.decouple_many(cand)["status"]
-        out.extend(cand[st == 0])
+        cand = cand[st == 0]
+        if wm is not None:
+            cand = cand[reference_covers(table, wm, cand)]
+        out.extend(cand)
         if len(out) >= n:
             return np.array(out[:n])
     raise TableError(f"could not find {n} valid poses in the region {box}; widen it")
@@ -89,19 +114,24 @@ def hover_wrench(mover, rows):
 
 
 def near_invalid(table, poses):
-    """True where a pose's interpolation cell touches a grid node marked invalid."""
+    """True where a pose's interpolation cell (for a coil table: any active coil's) touches a grid
+    node marked invalid."""
     if table.valid.all():
         return np.zeros(len(poses), dtype=bool)
     names = list(table.axes)
-    out = np.zeros(len(poses), dtype=bool)
-    for k, p in enumerate(poses):
-        q, *_ = table.q1_pose(p)
+
+    def touches(q):
         sl = []
         for d, a in enumerate(names):
             v = table.axes[a]
             i = int(np.clip(np.searchsorted(v, q[d], side="right") - 1, 0, max(0, len(v) - 2)))
             sl.append(slice(i, i + 2))
-        out[k] = not table.valid[tuple(sl)].all()
+        return not table.valid[tuple(sl)].all()
+
+    out = np.zeros(len(poses), dtype=bool)
+    for k, p in enumerate(poses):
+        qs = _coil_points(table, p)[1] if table.kind == "coil" else [table.q1_pose(p)[0]]
+        out[k] = any(touches(q) for q in qs)
     return out
 
 
@@ -113,9 +143,7 @@ def _stats(v):
 def pose_metrics(table, poses, progress=None):
     """Per-pose metrics: dict of arrays (errors per row and overall, decoupling error,
     condition number, hover currents)."""
-    desc = table.info["description"]["model"]
-    wm = WrenchModel(table.mover, table.stator,
-                     FieldModel(desc["field"], desc["nodes_per_face"], tuple(desc["quadrature_order"])))
+    wm = reference_model(table)
     rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
     w_hover = hover_wrench(table.mover, table.controlled_rows)
     many = table.decouple_many(poses)
@@ -150,7 +178,7 @@ def pose_metrics(table, poses, progress=None):
 def evaluate(table, samples=1000, seed=0, region=None, progress=None):
     """Sample poses and compute their metrics: (poses, metrics, box)."""
     box = parse_region(region, table) if isinstance(region, (str, type(None))) else region
-    poses = sample_poses(table, samples, seed, box)
+    poses = sample_poses(table, samples, seed, box, wm=reference_model(table) if table.kind == "coil" else None)
     return poses, pose_metrics(table, poses, progress), box
 
 
