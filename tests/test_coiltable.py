@@ -285,20 +285,6 @@ def test_cli_decouple_prints_every_slot_and_verify_maps_the_floor(coil_tables, t
     assert bad.exit_code == 2 and "--current-limit" in bad.output
 
 
-def test_extrapolation_weights_continue_polynomials():
-    """The fill's weights continue a quadratic (three nodes) and a line (two) exactly; checked
-    against numpy's polynomial fit."""
-    from wrenchtab.builder import extrapolation_weights
-    rng = np.random.default_rng(48)
-    for m, deg in ((3, 2), (5, 2), (2, 1)):
-        c = rng.standard_normal(deg + 1)
-        f = np.polyval(c, np.arange(8.0))
-        for j in range(m, 8):
-            idx, w = extrapolation_weights(m, j)
-            assert idx[-1] == m - 1 and len(idx) == deg + 1
-            assert sum(wk * f[i] for i, wk in zip(idx, w)) == pytest.approx(np.polyval(c, j), rel=1e-12, abs=1e-12)
-
-
 def test_face_gap_is_the_highest_point_of_the_coils_top_outline():
     """``coil_face_gaps`` against a brute-force outline: points on the rounded-square top edge,
     rotated by Q, the highest one."""
@@ -321,49 +307,49 @@ def test_face_gap_is_the_highest_point_of_the_coils_top_outline():
         assert g == pytest.approx(zb - top, abs=1e-7)
 
 
-def test_nodes_the_model_does_not_cover_are_filled_along_z(tmp_path, monkeypatch):
+def test_nodes_the_model_does_not_cover_are_continued_along_z(tmp_path, monkeypatch):
     """With a model that serves coil faces only below a depth (as field maps do), a coil table
-    computes the covered nodes, marks the others invalid and fills them with the quadratic along
-    z through the three computed nodes below; the computed nodes are the direct model's."""
-    from wrenchtab.builder import coil_face_gaps
+    computes the covered nodes, marks the others invalid and continues them along z: the
+    quadratic through the model at the shallowest covered depth and 1.5 and 3 mm below (checked
+    against numpy's fit through those values). The direct model, which covers every node, gives
+    the continuation's error: small next to the boundary."""
+    from wrenchtab.builder import coil_face_gaps, coil_frame_wrenches
     from wrenchtab.tablefile import read_table
     depth = 4e-3
-    monkeypatch.setattr(wrenchtab.WrenchModel, "min_coil_depth", property(lambda self: depth))
     spec = _coil_spec("fill", extra={"axes": {"x": _ax(0.0, 210.0, 70.0, "mm"), "y": _ax(0.0, 210.0, 70.0, "mm"),
                                               "z": _ax(-31.0, -13.0, 3.0, "mm"),
                                               "roll": _ax(-2.0, 2.0, 2.0, "deg"), "pitch": _ax(-2.0, 2.0, 2.0, "deg"),
                                               "yaw": _ax(0.0, 90.0, 45.0, "deg")}})
+    nodes = spec.poses(0, spec.n_poses)
+    exact = wrenchtab.WrenchModel(spec.mover, spec.stator, spec.model)
+    truth = coil_frame_wrenches(exact, nodes)[..., 0]
+    monkeypatch.setattr(wrenchtab.WrenchModel, "min_coil_depth", property(lambda self: depth))
     out = tmp_path / "fill.h5"
     res = build(spec, out)
     data = read_table(out)
-    nodes = spec.poses(0, spec.n_poses)
-    gap = coil_face_gaps(spec, nodes).reshape(spec.shape)
+    gap = coil_face_gaps(spec, nodes)
     covered = gap >= depth + 1e-9
     assert 0 < res["n_invalid"] == int((~covered).sum()) < covered.size // 2
-    np.testing.assert_array_equal(data.valid, covered)
-    K = data.K[..., 0]  # (grid..., 6)
+    np.testing.assert_array_equal(data.valid.ravel(), covered)
+    K = data.K[..., 0].reshape(-1, 6)
     assert np.isfinite(K).all()
-    wm = wrenchtab.WrenchModel(spec.mover, spec.stator, spec.model)
-    from wrenchtab.builder import coil_frame_wrenches
-    flat = K.reshape(-1, 6)
+    scale = np.abs(truth).max()
+    np.testing.assert_allclose(K[covered], truth[covered], rtol=0, atol=1e-12 * scale)  # (mirror copies round)
     rng = np.random.default_rng(50)
-    idx = rng.choice(np.flatnonzero(covered.ravel()), 20, replace=False)
-    want = coil_frame_wrenches(wm, nodes[idx])[..., 0]  # (mirror-copied nodes differ by rounding)
-    np.testing.assert_allclose(flat[idx], want, rtol=0, atol=1e-12 * np.abs(want).max())
-    Kz = np.moveaxis(K, 2, -2)  # (..., nz, 6)
-    cz = np.moveaxis(covered, 2, -1)
-    lines = 0
-    for line, ok in zip(Kz.reshape(-1, Kz.shape[-2], 6), cz.reshape(-1, cz.shape[-1])):
-        m = int(ok.sum())
-        if m == len(ok):
-            continue
-        assert ok[:m].all() and m >= 3
-        fit = np.polynomial.polynomial.polyfit(np.arange(m - 3, m), line[m - 3:m], 2)
-        for j in range(m, len(ok)):
-            np.testing.assert_allclose(line[j], np.polynomial.polynomial.polyval(j, fit), rtol=1e-9, atol=1e-12)
-        lines += 1
-    assert lines >= 10
-    # verify samples only poses the (limited) reference covers, and finds the filled cells
+    idx = rng.choice(np.flatnonzero(~covered), 25, replace=False)
+    for i in idx:
+        z_top = nodes[i, 2] + gap[i] - (depth + 2e-9)
+        zs = z_top - 1.5e-3 * np.arange(3)
+        pts = np.repeat(nodes[i][None], 3, axis=0)
+        pts[:, 2] = zs
+        V = coil_frame_wrenches(exact, pts)[..., 0]
+        fit = np.polynomial.polynomial.polyfit(zs, V, 2)
+        np.testing.assert_allclose(K[i], np.polynomial.polynomial.polyval(nodes[i, 2], fit),
+                                   rtol=1e-7, atol=1e-9 * scale)
+    near = (~covered) & (gap > depth - 1.5e-3)  # within one continuation step of the boundary
+    err = np.linalg.norm(K[near] - truth[near], axis=1) / np.linalg.norm(truth[near], axis=1)
+    assert near.sum() >= 5 and np.median(err) < 1e-2
+    # verify samples only poses the (limited) reference covers, and finds the continued cells
     from wrenchtab import verify as V
     tbl = wrenchtab.load(out)
     poses, m, box = V.evaluate(tbl, 12, seed=3, region="z=0.014:0.02,roll=-0.01:0.01,pitch=-0.01:0.01")

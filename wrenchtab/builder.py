@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from .coilframe import COVER_MARGIN, coil_covered as _covered, coil_face_gaps as _face_gaps
+from .coilframe import (COVER_MARGIN, coil_face_gaps as _face_gaps, coil_frame_wrenches,  # noqa: F401
+                        continued_coil_wrenches)
 from .errors import TableError
 from .spec import find_shipped_spec, load_spec
 from .symmetry import mirror_K
@@ -58,106 +59,14 @@ def compute_chunk(job, k):
     if not job.serial:
         numba.set_num_threads(max(1, min(job.threads, numba.config.NUMBA_NUM_THREADS)))
     if job.spec.kind == "coil":
-        return k, covered_coil_wrenches(wm, job.spec, poses, serial=job.serial)
+        return k, continued_coil_wrenches(wm, poses, serial=job.serial)
     coils = job.spec.local_coil_centers()[None]
     return k, wm.compute(poses, coils, serial=job.serial)
-
-
-def coil_frame_wrenches(wm, nodes, serial=False):
-    """W (P, 6, 1): the wrench per ampere, in the mover frame with the torque about the mover
-    origin, of one coil whose top centre sits at ``nodes[:, 0:3]`` in the mover frame with the
-    orientation Q = Rx Ry Rz(``nodes[:, 3:6]``) there. Computed as the mover at the origin with
-    R = Q^T and the coil (axes along the system's) at R c."""
-    from .rotation import rotation_matrices
-    Q = rotation_matrices(nodes[:, 3:6])
-    R = np.transpose(Q, (0, 2, 1))
-    pitch = np.arcsin(np.clip(R[:, 0, 2], -1.0, 1.0))
-    roll = np.arctan2(-R[:, 1, 2], R[:, 2, 2])
-    yaw = np.arctan2(-R[:, 0, 1], R[:, 0, 0])
-    poses = np.column_stack([np.zeros((len(nodes), 3)), roll, pitch, yaw])
-    coil = np.einsum("pij,pj->pi", R, nodes[:, 0:3])[:, None, :]
-    K = wm.compute(poses, coil, serial=serial)  # system frame
-    W = np.empty_like(K)
-    W[:, 0:3] = np.einsum("pji,pjc->pic", R, K[:, 0:3])
-    W[:, 3:6] = np.einsum("pji,pjc->pic", R, K[:, 3:6])
-    return W
 
 
 def coil_face_gaps(spec, nodes):
     """``coilframe.coil_face_gaps`` for the mover and coil of ``spec``."""
     return _face_gaps(spec.mover, spec.stator.coil, nodes)
-
-
-def coil_covered(wm, spec, nodes):
-    """``coilframe.coil_covered`` (``spec`` is not needed: the model knows its mover and coil)."""
-    return _covered(wm, nodes)
-
-
-def covered_coil_wrenches(wm, spec, nodes, serial=False):
-    """``coil_frame_wrenches`` at the nodes the model covers, NaN at the others (the assembly
-    fills them along z: ``fill_along_z``)."""
-    ok = coil_covered(wm, spec, nodes)
-    if ok.all():
-        return coil_frame_wrenches(wm, nodes, serial=serial)
-    W = np.full((len(nodes), 6, 1), np.nan)
-    if ok.any():
-        W[ok] = coil_frame_wrenches(wm, nodes[ok], serial=serial)
-    return W
-
-
-def extrapolation_weights(m, j):
-    """Weights of nodes m-3, m-2, m-1 (quadratic) or m-2, m-1 (linear, m = 2) of a uniform axis
-    that extrapolate a function to node j >= m."""
-    t = float(j - (m - 1))
-    if m >= 3:
-        return (m - 3, m - 2, m - 1), (0.5 * t * (t + 1), -t * (t + 2), 0.5 * (t + 1) * (t + 2))
-    return (m - 2, m - 1), (-t, 1.0 + t)
-
-
-def fill_along_z(blocks, spec):
-    """Fill a coil table's uncomputed (NaN) nodes, first-axis slab by slab: along the z axis the
-    computed nodes are the deep ones (the coil's face gap falls as z rises), and the nodes above
-    them get the quadratic through the top three computed ones (linear through two). Yields the
-    blocks regrouped as slabs; a line of z with fewer than two computed nodes is an error."""
-    shape = spec.shape
-    inner = int(np.prod(shape[1:]))
-    zi = [a.name for a in spec.axes].index("z") - 1  # z's axis within a slab
-    pending = []
-    have = 0
-    for b in blocks:
-        pending.append(b)
-        have += len(b)
-        while have >= inner:
-            cat = np.concatenate(pending)
-            slab, rest = cat[:inner], cat[inner:]
-            pending, have = ([rest] if len(rest) else []), len(rest)
-            yield _fill_slab(slab.reshape(shape[1:] + slab.shape[1:]), zi).reshape(slab.shape)
-    if have:
-        raise TableError("internal error: the grid's blocks do not end on a slab")
-
-
-def _fill_slab(S, zi):
-    bad = np.isnan(S).any(axis=(-2, -1))
-    if not bad.any():
-        return S
-    S = np.moveaxis(S.copy(), zi, -3)  # (..., nz, 6, n)
-    badz = np.moveaxis(bad, zi, -1)    # (..., nz)
-    nz = badz.shape[-1]
-    m = nz - badz.sum(axis=-1)         # computed nodes per line
-    prefix = np.arange(nz) < m[..., None]
-    if not np.array_equal(~badz, prefix):
-        raise TableError("internal error: a coil table's uncomputed nodes are not the top of their z lines")
-    if (m[badz.any(axis=-1)] < 2).any():
-        raise TableError("the field model covers fewer than two z nodes of some line of the grid: the "
-                         "z axis needs more nodes deeper below the magnets (or a smaller roll / pitch range)")
-    for mv in np.unique(m[badz.any(axis=-1)]):
-        sel = m == mv
-        lines = S[sel]                 # (L, nz, 6, n)
-        for j in range(mv, nz):
-            idx, w = extrapolation_weights(int(mv), j)
-            lines[:, j] = sum(wk * lines[:, i] for i, wk in zip(idx, w))
-        S[sel] = lines
-    return np.moveaxis(S, -3, zi)
 
 
 def resolve_spec(mover=None, spec=None, dtype=None):
@@ -340,7 +249,7 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
     t_compute = time.perf_counter() - t0
     n_invalid = [0]
 
-    if spec.kind == "coil":  # the coil's face gap; valid = computed by the model (else filled along z)
+    if spec.kind == "coil":  # the coil's face gap; valid = computed by the model (else continued along z)
         lim = _MODELS.get(job.key)
         lim = (lim if lim is not None else WrenchModel(spec.mover, spec.stator, spec.model)).min_coil_depth
         min_clear = -np.inf if lim is None else lim + COVER_MARGIN
@@ -359,8 +268,6 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
 
     tmp = Path(str(out) + ".tmp")
     blocks = full_grid_blocks(spec, parts.read, chunk_size)
-    if spec.kind == "coil":
-        blocks = fill_along_z(blocks, spec)
     write_table(tmp, spec, describe_identity(spec), blocks, clearance_of, min_clear)
     os.replace(tmp, out)
     parts.remove()

@@ -1,7 +1,8 @@
 """A coil table's view of a pose: each active coil's pose in the mover frame (turned into the
-first quadrant when the mover has the quarter-turn symmetry), and how close its top face comes to
-the magnets. Used offline (planner, verify, builder); the runtime kernel does the same in
-``kernels.coiltable``.
+first quadrant when the mover has the quarter-turn symmetry), how close its top face comes to
+the magnets, and the wrench of one coil at a coil-frame node (continued along z where the field
+model does not reach). Used offline (planner, verify, builder); the runtime kernel finds the
+coils' poses itself in ``kernels.coiltable``.
 """
 import math
 
@@ -58,3 +59,57 @@ def coil_covered(wm, nodes):
     if lim is None:
         return np.ones(len(nodes), bool)
     return coil_face_gaps(wm.mover, wm.stator.coil, nodes) >= lim + COVER_MARGIN
+
+
+CONTINUATION_STEP = 1.5e-3  # m: spacing of the three depths a continued node is extrapolated from
+
+
+def coil_frame_wrenches(wm, nodes, serial=False):
+    """W (P, 6, 1): the wrench per ampere, in the mover frame with the torque about the mover
+    origin, of one coil whose top centre sits at ``nodes[:, 0:3]`` in the mover frame with the
+    orientation Q = Rx Ry Rz(``nodes[:, 3:6]``) there. Computed as the mover at the origin with
+    R = Q^T and the coil (axes along the system's) at R c."""
+    Q = rotation_matrices(nodes[:, 3:6])
+    R = np.transpose(Q, (0, 2, 1))
+    pitch = np.arcsin(np.clip(R[:, 0, 2], -1.0, 1.0))
+    roll = np.arctan2(-R[:, 1, 2], R[:, 2, 2])
+    yaw = np.arctan2(-R[:, 0, 1], R[:, 0, 0])
+    poses = np.column_stack([np.zeros((len(nodes), 3)), roll, pitch, yaw])
+    coil = np.einsum("pij,pj->pi", R, nodes[:, 0:3])[:, None, :]
+    K = wm.compute(poses, coil, serial=serial)  # system frame
+    W = np.empty_like(K)
+    W[:, 0:3] = np.einsum("pji,pjc->pic", R, K[:, 0:3])
+    W[:, 3:6] = np.einsum("pji,pjc->pic", R, K[:, 3:6])
+    return W
+
+
+def continued_coil_wrenches(wm, nodes, serial=False):
+    """``coil_frame_wrenches`` where the model ``wm`` covers the node; elsewhere (a field model
+    of limited reach, the coil's face shallower than it serves) the quadratic in z through the
+    model's values at the same x, y and angles at the three depths z*, z* - h, z* - 2 h (h =
+    ``CONTINUATION_STEP``), z* the shallowest covered one. Continuous at the boundary, and a
+    function of the node alone (so a table stays the same bit for bit however it is chunked)."""
+    nodes = np.ascontiguousarray(nodes, dtype=float)
+    lim = wm.min_coil_depth
+    if lim is None:
+        return coil_frame_wrenches(wm, nodes, serial=serial)
+    gap = coil_face_gaps(wm.mover, wm.stator.coil, nodes)
+    ok = gap >= lim + COVER_MARGIN
+    if ok.all():
+        return coil_frame_wrenches(wm, nodes, serial=serial)
+    W = np.empty((len(nodes), 6, 1))
+    if ok.any():
+        W[ok] = coil_frame_wrenches(wm, nodes[ok], serial=serial)
+    u = nodes[~ok]
+    z_top = u[:, 2] + (gap[~ok] - (lim + 2 * COVER_MARGIN))  # deeper: the face gap lim + 2 margins
+    t = (u[:, 2] - z_top) / CONTINUATION_STEP
+    pts = np.concatenate([u, u, u])
+    n = len(u)
+    for j in range(3):
+        pts[j * n:(j + 1) * n, 2] = z_top - j * CONTINUATION_STEP
+    V = coil_frame_wrenches(wm, pts, serial=serial)
+    w0 = 0.5 * (t + 1) * (t + 2)
+    w1 = -t * (t + 2)
+    w2 = 0.5 * t * (t + 1)
+    W[~ok] = w0[:, None, None] * V[:n] + w1[:, None, None] * V[n:2 * n] + w2[:, None, None] * V[2 * n:]
+    return W

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from .coilframe import coil_covered, coil_frame_points
+from .coilframe import coil_covered, coil_frame_points, continued_coil_wrenches
 from .errors import InputError, TableError
 from .kernels import lookup as _lookup
 from .packing import pack
@@ -115,11 +115,13 @@ class Measurements:
         self.seconds_per_pose = seconds_per_pose
 
 
-def measure(spec, samples=120, seed=0, counts=None, progress=None):
+def measure(spec, samples=120, seed=0, counts=None, progress=None, region=None):
     """Measure the per-axis interpolation errors of ``spec``'s mover over its axis ranges.
 
     Returns Measurements with, for every axis group, node count and order, the error vectors at
     ``samples`` random valid poses. ``counts`` overrides the candidate node counts per group.
+    ``region`` (a coil table's) narrows where the mover poses are drawn: {"z" | "roll" | "pitch":
+    (lo, hi)} in m and rad (the mover's height and tilt; default: what the table's axes allow).
     For a coil table a pose's error vector holds one block of 6 per active coil (each at its own
     coil-frame pose), so its norm is that of K's error, as ``verify`` measures it.
     """
@@ -130,12 +132,11 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
     t0 = time.perf_counter()
     n_eval = [0]
     if spec.kind == "coil":
-        from .builder import covered_coil_wrenches
-        poses, points, owner, slot = coil_samples(spec, samples, rng, wm)
+        poses, points, owner, slot = coil_samples(spec, samples, rng, wm, region)
 
-        def direct(P):  # NaN where the model does not cover the node (a table fills it along z)
+        def direct(P):  # continued along z where the model does not reach, as a table's nodes are
             n_eval[0] += len(P)
-            return covered_coil_wrenches(wm, spec, P).reshape(len(P), 6)
+            return continued_coil_wrenches(wm, P).reshape(len(P), 6)
 
         def gather(E):  # (coil samples, 6) -> (poses, slots * 6)
             out = np.zeros((len(poses), spec.activation[1] * 6))
@@ -178,23 +179,10 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None):
                     progress(group, n_nodes, order)
         options[group] = opts
     secs = (time.perf_counter() - t0) / max(1, n_eval[0])
-    keep = np.ones(len(poses), bool)  # poses whose candidate nodes the model does not all cover
-    for opts in options.values():
-        for o in opts:
-            keep &= np.isfinite(o.errors).all(axis=1)
-    if not keep.all():
-        if keep.sum() < max(2, len(poses) // 2):
-            raise TableError(f"the field model covers the candidate nodes around only {int(keep.sum())} of "
-                             f"{len(poses)} sampled poses; expected most: narrow the roll / pitch range or "
-                             "deepen the z axis")
-        poses, K = poses[keep], K[keep]
-        for opts in options.values():
-            for o in opts:
-                o.errors = o.errors[keep]
     return Measurements(spec, poses, K, options, secs)
 
 
-def coil_samples(spec, n, rng, wm=None):
+def coil_samples(spec, n, rng, wm=None, region=None):
     """Random valid mover poses for a coil table over the middle of the stator, and each active
     coil's first-quadrant coil-frame pose: (poses (P, 6), points (S, 6), pose of each point (S,),
     its slot (S,)). A pose is kept when the mover is physically possible and every active coil's
@@ -205,10 +193,12 @@ def coil_samples(spec, n, rng, wm=None):
     st = spec.stator
     centers = st.ideal_coil_centers()
     poses, points, owner, slot = [], [], [], []
+    box = {"z": (-hi[2], -lo[2]), "roll": (0.7 * lo[3], 0.7 * hi[3]), "pitch": (0.7 * lo[4], 0.7 * hi[4])}
+    box.update(region or {})
     for _ in range(200):
         cand = np.column_stack([rng.uniform(-2 * st.pitch, 2 * st.pitch, (4 * n, 2)),
-                                rng.uniform(-hi[2], -lo[2], 4 * n), rng.uniform(lo[3], hi[3], (4 * n, 2)) * 0.7,
-                                rng.uniform(-math.pi, math.pi, 4 * n)])
+                                rng.uniform(*box["z"], 4 * n), rng.uniform(*box["roll"], 4 * n),
+                                rng.uniform(*box["pitch"], 4 * n), rng.uniform(-math.pi, math.pi, 4 * n)])
         cand = cand[spec.mover.lowest_points(cand) >= 0.0]
         for p in cand:
             act, pts = coil_frame_points(centers, half, spec.quarter_sign, p)

@@ -110,8 +110,9 @@ def write_table(path, spec, description, blocks, clearance_of, min_clearance=0.0
         c.attrs["units"] = "m"
         if spec.kind == "coil":
             v.attrs["description"] = ("1 where K was computed by the field model, 0 where the coil's top face "
-                                      "is shallower than the model serves and K is extrapolated along z from "
-                                      "the computed nodes below (quadratic through the top three)")
+                                      "is shallower than the model serves and K is continued along z (the "
+                                      "quadratic through the model at the shallowest covered depth and 1.5 "
+                                      "and 3 mm below it)")
             c.attrs["description"] = ("depth of the highest point of the coil's top face below the magnets' "
                                       "bottom plane (negative: above it)")
         else:
