@@ -112,7 +112,7 @@ class MapSettings:
     max_gap: float = 0.030
     levels_per_octave: int = 3
     depth_scale: float = 0.006
-    spacing_factor: float = 0.75
+    spacing_factor: float = 1.0
     max_spacing: float = 1.27e-3
     extent: float = 0.37
     near_margin: float = 0.03
