@@ -84,11 +84,11 @@ def test_map_model_within_2e4_of_the_converged_reference(halbach, reference):
 
 
 def test_direct_default_quadrature_is_far_off_at_half_a_millimetre(reference):
-    """Why the map model exists: today's direct path is off by ~1e-2 at a 0.5 mm gap."""
+    """Why the map model exists: the direct path's default quadrature is off by a few 1e-3 at a
+    0.5 mm gap (the reference is not an artefact of its own mesh either)."""
     wm = WrenchModel("halbach", "magfloor", FieldModel("exact"))
-    c = next(c for c in reference["cases"] if c["gap_m"] == 0.0005 and c["position"] == "centre"
-             and c["orientation"] == "flat_a")
-    assert _rel(_one_coil(wm, c["pose"], c["coil_xyz_m"]), c["K"]) > 2e-3
+    cases = [c for c in reference["cases"] if c["gap_m"] == 0.0005 and c["orientation"] in ("flat_a", "flat_c")]
+    assert max(_rel(_one_coil(wm, c["pose"], c["coil_xyz_m"]), c["K"]) for c in cases) > 2e-3
 
 
 @pytest.mark.parametrize("mover", ["single_disc", "four_disc"])

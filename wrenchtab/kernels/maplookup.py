@@ -172,6 +172,16 @@ def _lagrange_derivatives(t, ih):
 
 
 @realtime_kernel
+def _lagrange_first(t, ih):
+    """Cubic Lagrange weights (nodes -1, 0, 1, 2) at t and their first derivatives per metre."""
+    l0 = (-t * (t - 1.0) * (t - 2.0) * (1.0 / 6.0), (t + 1.0) * (t - 1.0) * (t - 2.0) * 0.5,
+          -(t + 1.0) * t * (t - 2.0) * 0.5, (t + 1.0) * t * (t - 1.0) * (1.0 / 6.0))
+    l1 = (-(3.0 * t * t - 6.0 * t + 2.0) * (ih / 6.0), (3.0 * t * t - 4.0 * t - 1.0) * (0.5 * ih),
+          -(3.0 * t * t - 2.0 * t - 2.0) * (0.5 * ih), (3.0 * t * t - 1.0) * (ih / 6.0))
+    return l0, l1
+
+
+@realtime_kernel
 def _dot4(data, p, nq, q, w0, w1, w2, w3):
     """w . (value q of the 4 consecutive nodes from p) of an nq-value grid row."""
     return (w0 * np.float64(data[p + q]) + w1 * np.float64(data[p + nq + q])
@@ -187,8 +197,8 @@ def _moments_level_order1(data, off, nx, x0, ih, xq, yq, wx, wy):
     fy = (yq - x0) * ih
     ix = int(fx)
     iy = int(fy)
-    lx0, lx1, lx2, lx3 = _lagrange_derivatives(fx - ix, ih)
-    b0, b1, b2, b3 = _lagrange_derivatives(fy - iy, ih)
+    lx0, lx1 = _lagrange_first(fx - ix, ih)
+    b0, b1 = _lagrange_first(fy - iy, ih)
     d0 = 0.0
     d1 = 0.0
     d2 = 0.0
