@@ -62,7 +62,9 @@ def _dask():
 
 
 def test_build_on_a_real_dask_cluster_is_bit_identical(tmp_path):
-    env = dict(os.environ, SOURCE_DATE_EPOCH="1765000000")
+    root = str(Path(__file__).resolve().parent.parent)  # the dask console scripts import wrenchtab from here too
+    env = dict(os.environ, SOURCE_DATE_EPOCH="1765000000",
+               PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
     spec = tmp_path / "tiny.toml"
     spec.write_text(SPEC)
     sched_file = tmp_path / "scheduler.json"
@@ -101,3 +103,32 @@ def test_build_on_a_real_dask_cluster_is_bit_identical(tmp_path):
     a = Path(tmp_path / "cluster.h5").read_bytes()
     b = Path(tmp_path / "local.h5").read_bytes()
     assert len(a) > 10000 and a == b
+
+
+class _FakeClient:
+    def __init__(self, scheduler="0.1.0", workers=("0.1.0", "0.1.0"), missing=False):
+        self.s, self.w, self.missing = scheduler, workers, missing
+
+    def wait_for_workers(self, n, timeout):
+        if not self.w:
+            raise TimeoutError
+
+    def run_on_scheduler(self, f, arg):
+        if self.missing:
+            raise ModuleNotFoundError("No module named 'wrenchtab'")
+        return self.s
+
+    def run(self, f, arg):
+        return {f"tcp://w{i}": v for i, v in enumerate(self.w)}
+
+
+def test_a_cluster_that_cannot_run_wrenchtab_is_refused_by_name():
+    from wrenchtab import __version__
+    from wrenchtab.builder import TableError, _check_cluster
+    _check_cluster(_FakeClient(__version__, (__version__,) * 2), "tcp://x")
+    with pytest.raises(TableError, match="cannot import wrenchtab"):
+        _check_cluster(_FakeClient(missing=True), "tcp://x")
+    with pytest.raises(TableError, match="worker tcp://w1: 0.0.9"):
+        _check_cluster(_FakeClient(__version__, (__version__, "0.0.9")), "tcp://x")
+    with pytest.raises(TableError, match="no Dask worker"):
+        _check_cluster(_FakeClient(workers=()), "tcp://x", wait_s=0.1)

@@ -35,7 +35,7 @@ def test_mirrored_wrench_equals_the_direct_one(mover):
     """Independent of the grid: at random poses with roll or pitch zero, K at the mirror image
     computed directly equals the mirrored K (the physics the build relies on), and a pose with
     both angles non-zero is not mirrored onto its naive image (the reason such nodes are computed)."""
-    wm = wrenchtab.WrenchModel(mover, "proto64")
+    wm = wrenchtab.WrenchModel(mover, "proto64", FieldModel("exact"))  # the physics, not a field map's cover
     coils = wm.stator.active_coils(0.0, 0.0)
     sigma = coil_mirror(wm.stator.coil_centers()[coils] - wm.stator.coil_centers()[coils].mean(0))
     rng = np.random.default_rng(3)

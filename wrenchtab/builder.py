@@ -303,6 +303,28 @@ def full_grid_blocks(spec, read_chunk, chunk_size, block_poses=4096, cache_chunk
         yield out
 
 
+def _check_cluster(client, scheduler, wait_s=60):
+    """Fail early, naming the process, when the cluster cannot run wrenchtab's tasks: a scheduler or
+    worker without wrenchtab (or with another version) would otherwise leave the build waiting
+    forever on tasks the scheduler cannot unpickle."""
+    from . import __version__
+    try:
+        client.wait_for_workers(1, timeout=wait_s)
+    except TimeoutError:
+        raise TableError(f"no Dask worker joined the scheduler at {scheduler!r} within {wait_s} s") from None
+    probe = "__import__('wrenchtab').__version__"  # eval is a builtin: it pickles by name everywhere
+    try:
+        found = {"the scheduler": client.run_on_scheduler(eval, probe)}
+        found.update((f"worker {w}", v) for w, v in client.run(eval, probe).items())
+    except ImportError as exc:
+        raise TableError(f"a process of the Dask cluster cannot import wrenchtab ({exc}); install the same "
+                         f"wrenchtab {__version__} on the scheduler and every worker") from None
+    wrong = {k: v for k, v in found.items() if v != __version__}
+    if wrong:
+        raise TableError(f"the Dask cluster runs another wrenchtab than this client ({__version__}): "
+                         + ", ".join(f"{k}: {v}" for k, v in wrong.items()))
+
+
 def _run(job, todo, jobs, backend, scheduler):
     """Yield (k, K) for every chunk in ``todo``, in completion order."""
     if not todo:
@@ -328,6 +350,7 @@ def _run(job, todo, jobs, backend, scheduler):
             except (OSError, TimeoutError) as exc:
                 raise TableError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
         try:
+            _check_cluster(client, scheduler)
             with joblib.parallel_config(backend="dask"):
                 yield from joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(
                     joblib.delayed(compute_chunk)(job, k) for k in todo)
