@@ -137,3 +137,13 @@ def test_coil_table_samples_are_the_active_coils_wrenches():
 
 def _ax(a, b, st, units="mm"):
     return dict(start=a, stop=b, step=st, units=units)
+
+
+def test_a_planned_coil_spec_is_written_whole():
+    """A coil table's spec (kind, the activation square, a field-map model with its nested settings)
+    written by the planner's TOML writer loads back to the same canonical spec."""
+    spec = load_spec("tables/halbach.toml")
+    d = json.loads(spec.canonical())
+    back = spec_from_dict(__import__("tomllib").loads(PL.to_toml(d, ["round trip"])), "written")
+    assert back.kind == "coil"
+    assert back.canonical() == spec.canonical()

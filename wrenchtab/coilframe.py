@@ -107,7 +107,9 @@ def continued_coil_wrenches(wm, nodes, serial=False):
     n = len(u)
     for j in range(3):
         pts[j * n:(j + 1) * n, 2] = z_top - j * CONTINUATION_STEP
-    V = coil_frame_wrenches(wm, pts, serial=serial)
+    # the depths depend on the node's x, y and angles only: the nodes of one column share them
+    uniq, inv = np.unique(pts, axis=0, return_inverse=True)
+    V = coil_frame_wrenches(wm, uniq, serial=serial)[inv.reshape(-1)]
     w0 = 0.5 * (t + 1) * (t + 2)
     w1 = -t * (t + 2)
     w2 = 0.5 * t * (t + 1)

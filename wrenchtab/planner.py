@@ -426,20 +426,32 @@ def _nice(v):
 def to_toml(d, header_lines):
     """The spec dict as TOML text (the format of tables/*.toml), with comment lines on top."""
     lines = [f"# {h}" if h else "#" for h in header_lines]
-    for k in ("name", "mover", "stator", "array_size", "dtype"):
-        if k in d:
+    for k in ("name", "kind", "mover", "stator", "array_size", "dtype"):
+        if k in d and not (k == "array_size" and d.get("kind") == "coil"):
             lines.append(f"{k} = {_toml_value(d[k])}")
-    if "model" in d:
-        lines += ["", "[model]"]
-        for k, v in d["model"].items():
-            if v is not None:
-                lines.append(f"{k} = {_toml_value(v)}")
+    for section in ("activation", "model"):
+        if section in d:
+            lines += _toml_table(section, d[section])
     for a, s in d["axes"].items():
         lines += ["", f"[axes.{a}]"]
         for k in ("start", "stop", "step", "units", "interpolation"):
             if k in s:
                 lines.append(f"{k} = {_toml_value(s[k])}")
     return "\n".join(lines) + "\n"
+
+
+def _toml_table(name, table):
+    """``[name]`` with its scalar entries, then its sub-tables as ``[name.key]``."""
+    lines = ["", f"[{name}]"]
+    subs = []
+    for k, v in table.items():
+        if isinstance(v, dict):
+            subs.append((k, v))
+        elif v is not None:
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in subs:
+        lines += _toml_table(f"{name}.{k}", v)
+    return lines
 
 
 def _toml_value(v):

@@ -157,7 +157,7 @@ def _tqdm_progress(quiet):
 
 @main.command()
 @click.option("--mover", default=None, metavar="NAME",
-              help="Build the shipped spec tables/NAME.toml (single_disc, four_disc).")
+              help="Build the shipped spec tables/NAME.toml (single_disc, four_disc, their _accurate variants, halbach).")
 @click.option("--spec", "spec_path", default=None, type=click.Path(dir_okay=False), metavar="FILE",
               help="Build any other TOML table spec.")
 @click.option("--out", default=None, type=click.Path(dir_okay=False), metavar="PATH",
