@@ -279,7 +279,9 @@ def run(quick=False):
     ratios = {}
     for name_t, tbl, what in _tables(quick):
         linear = set(tbl.interpolation) == {"linear"}
-        base = ScipyDecoupler(tbl) if linear else None
+        # the scipy baseline interpolates array tables; a coil table's assembly is checked against an
+        # independent implementation in tests/test_coiltable.py
+        base = ScipyDecoupler(tbl) if linear and tbl.kind != "coil" else None
         n_traj = 2000 if quick else 20000
         n_rand = 500 if quick else 5000
         traj = thesis_trajectory(tbl, n_traj) if tbl.kind == "coil" else trajectory(tbl, n_traj)

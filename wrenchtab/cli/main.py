@@ -187,7 +187,9 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
     from ..builder import build as _build, resolve_spec
     spec = resolve_spec(mover, spec_path, dtype)
     if not quiet:
-        click.echo(f"building {spec.name}: {spec.n_poses:,} poses x {spec.n_coils} coils, axes "
+        what = (f"{spec.n_poses:,} coil-frame nodes of one coil's wrench" if spec.kind == "coil"
+                else f"{spec.n_poses:,} poses x {spec.n_coils} coils")
+        click.echo(f"building {spec.name}: {what}, axes "
                    + " x ".join(f"{a.name}[{a.size}]" for a in spec.axes)
                    + (f" ({spec.n_computed:,} computed, the rest copied by symmetry"
                       + (": yaw period" if spec.yaw_wraps else "")
@@ -204,8 +206,10 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
         sys.exit(130)
     if not quiet:
         rate = res["computed_poses"] / res["compute_seconds"] if res.get("compute_seconds") else 0.0
+        invalid = ("continued along z where the field model does not reach" if spec.kind == "coil"
+                   else "physically impossible")
         click.echo(f"wrote {res['path']}: {res['n_poses']:,} poses ({res.get('n_invalid', 0):,} "
-                   f"physically impossible, marked in 'valid'), computed {res['computed_poses']:,} in "
+                   f"{invalid}, marked in 'valid'), computed {res['computed_poses']:,} in "
                    f"{res['seconds']:.1f} s ({rate:,.0f} poses/s)", err=True)
 
 
@@ -311,8 +315,12 @@ def info(path, as_json, no_verify):
         click.echo(f"  {name:<5} {a['size']:>3} values {a['min']:.6g} .. {a['max']:.6g} {a['units']}")
     click.echo(f"  K {d['shape']} {d['dtype']}: {d['n_poses']:,} poses, {d['size_bytes'] / 2**20:.1f} MiB "
                f"(file {d['file_bytes'] / 2**20:.1f} MiB)")
-    click.echo(f"  {d['n_invalid']:,} poses physically impossible (a magnet below the coil top), marked "
-               "0 in 'valid'")
+    if d.get("kind") == "coil":
+        click.echo(f"  {d['n_invalid']:,} nodes where the field model does not reach the coil's face (continued "
+                   "along z), marked 0 in 'valid'")
+    else:
+        click.echo(f"  {d['n_invalid']:,} poses physically impossible (a magnet below the coil top), marked "
+                   "0 in 'valid'")
     if d.get("copied_poses"):
         c = d["copied_poses"]
         click.echo(f"  {d['computed_poses']:,} poses computed; copied by exact symmetry: {c['yaw_period']:,} "
