@@ -19,6 +19,9 @@ from .tables import REPO, get_table
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
+THESIS_RUNS = ("thesis-step-x", "thesis-ramp-x")
+
+
 def _fmt(summary, axis):
     e = summary["tracking_error"].get(axis)
     if e is None:
@@ -69,6 +72,14 @@ def run(quick=False):
                 e = s["tracking_error"]["yaw"]
                 yaw_notes.append(f"{label}: {math.degrees(e['rms']):.3f} deg RMS, {math.degrees(e['max']):.3f} deg max")
     notes.append("Yaw error over the 360 deg turn (paper-four-yaw): " + "; ".join(yaw_notes) + ".")
+    halbach = REPO / "tables" / "halbach.h5"
+    thesis_run = not quick and halbach.exists()
+    if thesis_run:  # the Halbach mover on the MagFloor, with the experiments' own plant (thesis Section 6)
+        for name in THESIS_RUNS:
+            for label, kw in (("(a) halbach coil table", dict(table=str(halbach))),
+                              ("(c) exact decoupling", dict(table=str(halbach), decoupling="exact"))):
+                _log(f"closed-loop: {name}, {label} ...")
+                rows.append(_row(name, label, simulate(name, **kw).summary))
     # the integration step: one run at 1, 2 and 4 RK4 steps per control period
     conv_name, conv_dur = ("paper-four-yaw", 0.06) if quick else ("paper-four-yaw", None)
     tbl = tables["four_disc"][0]
@@ -103,10 +114,13 @@ def run(quick=False):
         "filter 2 ms, gravity feed-forward, K+ w clipped at 9 A; no delay, noise or damping (the paper reports "
         "none). 'sat' = control cycles with a coil at the limit; 'clamped' = cycles whose measured pose was "
         "outside the table (the experiments sit on the table's z and tilt edges) and was clamped into it. "
-        "The thesis' Halbach experiments need a Halbach table and a fast field model: not run.")
+        + ("The thesis' experiments fly the Halbach mover over the MagFloor with tables/halbach.h5 (36 slots) and "
+           "their own plant (10 A amplifiers, 9 A controller limit, the field maps as K_true; the experiment's "
+           "defaults, `wrenchtab/sim/experiments.py`); thesis-yaw (6 s) is left out of the suite for its run time."
+           if thesis_run else "The thesis' Halbach experiments need tables/halbach.h5: not run."))
     return {
         "section": "closed-loop",
-        "title": "closed-loop tracking of the paper's experiments (table vs exact decoupling, exact plant)",
+        "title": "closed-loop tracking of the paper's and the thesis' experiments (table vs exact decoupling, exact plant)",
         "rows": rows,
         "header": ["experiment", "decoupling", "lost", "x mm rms / max", "y mm", "z mm", "roll deg", "pitch deg",
                    "yaw deg", "peak A", "sat", "clamped", "sim s", "wall s"],
