@@ -357,3 +357,18 @@ def test_nodes_the_model_does_not_cover_are_continued_along_z(tmp_path, monkeypa
     assert V.reference_covers(tbl, wm2, poses).all() and np.isfinite(m["error"]).all()
     rep = V.summarize(tbl, poses, m, box, 3)
     assert rep["near_invalid_nodes"]["samples"] == int(V.near_invalid(tbl, poses).sum())
+
+
+def test_simulation_drives_only_the_coils_of_filled_slots(coil_tables):
+    """The thesis' yaw experiment starts at (0, 38.1, 19.2) mm, where the rotating square holds fewer
+    than 36 coils: the empty slots (coil -1) carry no current and never reach the plant, with the
+    table or with exact decoupling (which then uses the table's activation rule)."""
+    tbl = coil_tables["linear"]
+    start = np.array([0.0, 0.0381, 0.0192, 0.0, 0.0, 0.0])
+    slots = tbl.decouple(start).coils
+    assert (slots < 0).any() and (slots >= 0).sum() >= 20
+    for decoupling in ("table", "exact"):
+        r = wrenchtab.simulate("thesis-yaw", table=tbl.path, duration=0.004, decoupling=decoupling)
+        assert not r.lost, r.lost
+        used = np.asarray(r.summary["currents"]["coils_used"])
+        assert used.min() >= 0 and set(used) <= set(slots[slots >= 0])

@@ -348,6 +348,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     # ---- the loop --------------------------------------------------------------------------------
     N = n_ticks
     n_coils = st.n_coils
+    coil_table = tbl is not None and tbl.kind == "coil"
     rec_act = np.zeros((N, 6))
     rec_meas = np.zeros((N, 6))
     rec_w = np.zeros((N, 6))
@@ -401,7 +402,11 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         rec_w[k] = w
         try:
             if decoupling == "exact":
-                coils = st.active_coils(m[0], m[1])
+                if coil_table:  # the table's rule (the rotating square), with the plant's own K
+                    coils = tbl.decouple(m, clamp=True).coils
+                    coils = coils[coils >= 0]
+                else:
+                    coils = st.active_coils(m[0], m[1])
                 K = plant.K(m, coils)
                 controller_k += 1
             else:
@@ -415,6 +420,9 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                     if clamp_first is None:
                         clamp_first = {"time_s": float(t[k]), "reason": str(exc)}
                 coils, K = d.coils, d.K
+                if coil_table:  # a coil table's empty slots (coil -1, zero columns) carry no current
+                    used = coils >= 0
+                    coils, K = coils[used], K[:, used]
             alloc = allocate_currents(K, w, rows, limit, allocation)
         except PoseError as exc:
             lost = {"time_s": float(t[k]), "reason": f"the controller cannot decouple the measured pose: {exc}"}
