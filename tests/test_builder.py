@@ -263,7 +263,7 @@ def test_bad_specs_and_paths_fail_before_any_work(tmp_path):
     p.write_text(p.read_text() + '[axes.yaw]\nstart = 0.0\nstop = 1.0\nstep = 1.0\nunits = "rad"\n')
     assert "has no yaw axis" in err("--spec", str(p))
     assert "does not exist" in err("--spec", str(tmp_path / "missing.toml"))
-    assert "no shipped table spec for mover 'halbach'" in err("--mover", "halbach")
+    assert "no shipped table spec for mover 'nope'" in err("--mover", "nope")
     assert "exactly one of" in err()
     ro = tmp_path / "ro"
     ro.mkdir()
