@@ -4,7 +4,7 @@
 
 Each round times, in a fresh process per checkout (cwd = the checkout, so that its own
 ``wrenchtab`` is imported), ``Table.decouple(pose)`` and ``Table.decouple_into(buf, ibuf)`` per call
-on the same 1 kHz trajectory (``bench_decouple.trajectory``) after a warm-up, and prints the
+on the same 1 kHz trajectory (``bench_decouple.trajectory``; ``thesis_trajectory`` for a coil table) after a warm-up, and prints the
 median and p99 of each; the rounds alternate OLD, NEW, OLD, NEW, ... so that a drifting host load
 hits both alike. The ratio NEW / OLD of the medians over all rounds is the result.
 """
@@ -19,9 +19,9 @@ _CHILD = r"""
 import json, sys, time
 import numpy as np
 import wrenchtab
-from benchmarks.bench_decouple import trajectory
+from benchmarks.bench_decouple import thesis_trajectory, trajectory
 tbl = wrenchtab.load(sys.argv[1])
-poses = trajectory(tbl, int(sys.argv[2]))
+poses = (thesis_trajectory if tbl.kind == "coil" else trajectory)(tbl, int(sys.argv[2]))
 buf, ibuf = tbl.buffers()
 clock = time.perf_counter_ns
 def timed(fn, args):

@@ -113,46 +113,18 @@ def pack(data, dtype=np.float64):
     if data.kind == "coil":
         return pack_coil(data, dtype)
     names = list(data.axes)
-    nd = len(names)
     st = data.stator
     n = st.array_size
     nc = n * n
-    orders = tuple(INTERPOLATION_ORDERS[o] for o in data.interpolation)
     periodic = [bool(a == "yaw" and data.yaw_period) for a in names]
-    cubic = [d for d in range(nd) if orders[d] == L.ORDER_CUBIC]
-    for d in cubic:
-        if len(data.axes[names[d]]) < (4 if periodic[d] else 3):
-            raise TableError(f"{data.path!r}: axis {names[d]!r} has {len(data.axes[names[d]])} nodes; a cubic "
-                             f"axis needs at least {4 if periodic[d] else 3}")
-    lay = L.Layout(nc, tuple(o if len(data.axes[a]) > 1 else L.ORDER_LINEAR for o, a in zip(orders, names)))
-    xg, yg = st.array_centers()
-    coef_shape = tuple(coefficient_count(len(data.axes[a]), periodic[d]) if d in cubic else len(data.axes[a])
-                       for d, a in enumerate(names))
-    coefficients = spline_coefficients(data.K, cubic, periodic) if cubic else data.K
     fl = np.zeros(L.F_HEADER)
     it = np.zeros(L.I_HEADER, dtype=np.int64)
-    for d, a in enumerate(names):
-        v = data.axes[a]
-        fl[L.F_ORIGIN + d] = float(v[0])
-        fl[L.F_STEP + d] = float(v[1] - v[0]) if len(v) > 1 else 0.0
-        it[L.I_SIZE + d] = len(v)
-        it[L.I_NCOEF + d] = coef_shape[d]
-        it[L.I_ORDER + d] = orders[d]
-        it[L.I_PERIODIC + d] = int(periodic[d])
-    strides = np.cumprod((1,) + coef_shape[::-1])[:-1][::-1]
-    it[L.I_STRIDE:L.I_STRIDE + nd] = strides
+    orders, coef_shape, coefficients = _axis_params(data, periodic, fl, it)
+    lay = L.Layout(nc, orders)
+    xg, yg = st.array_centers()
     fl[L.F_YAW_PERIOD] = float(data.yaw_period) if (data.yaw_period and "yaw" in names) else 0.0
     fl[L.F_TOL] = 1e-9
-    mags = []
-    for m in data.mover.magnets:
-        q, half = m.kernel_frame()
-        rec = np.zeros(L.MAG_STRIDE)
-        rec[L.MAG_CENTER:L.MAG_CENTER + 3] = m.center
-        rec[L.MAG_AXES:L.MAG_AXES + 9] = q.ravel()
-        rec[L.MAG_HALF:L.MAG_HALF + 3] = half
-        rec[L.MAG_IS_DISC] = 1.0 if m.shape == "disc" else 0.0
-        mags.append(rec)
-    it[L.I_NDIM] = nd
+    mags = _magnet_records(data.mover)
     it[L.I_NCOIL] = nc
     it[L.I_ARRAY] = n
     it[L.I_NCOLUMNS] = st.n_columns
@@ -167,7 +139,6 @@ def pack(data, dtype=np.float64):
     it[L.I_GRIDS] = L.F_HEADER
     it[L.I_MAGS] = L.F_HEADER + len(xg) + len(yg)
     head = np.concatenate([fl, xg, yg] + mags)
-    it[L.I_KOFF] = 0
     it[L.I_CAL] = 0
     it[L.I_PERM] = L.I_HEADER
     it[L.I_COILOFF] = L.I_HEADER + 4 * nc

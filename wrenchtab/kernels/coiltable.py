@@ -23,13 +23,13 @@ Nothing is allocated; problems are reported by the returned status.
 """
 import math
 
-from .interpolate import KC_LANES, axis_taps, corners, interpolate_column, tap_arrays, taps_of
+from .interpolate import KC_LANES, corners, interpolate_column, position_taps, tap_arrays, taps_of
 from .jit import realtime_kernel
-from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_SLOTS, ERR_X_RANGE, ERR_Y_RANGE,
-                     ERR_Z_RANGE, F_HALF_SIDE, F_MARGIN, F_PITCH, F_STATOR_X0, F_STATOR_Y0, F_YAW_PERIOD,
+from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_SLOTS, F_HALF_SIDE, F_MARGIN, F_PITCH,
+                     F_STATOR_X0, F_STATOR_Y0, F_YAW_PERIOD,
                      I_B_COILS, I_B_K, I_B_KPT, I_B_MEASURED, I_B_PINV, I_B_CORNERS, I_B_TAPS, I_KOFF,
                      I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NDIM, I_NROWS_ST, I_QSIGN, I_STATOR, M_ANG, M_HAVE, M_NANG, M_POS,
-                     M_STATUS, MAX_TAPS, OK, TAPS_SIZE)
+                     M_STATUS, OK, TAPS_SIZE)
 from .pinv import pinv_rows
 from .quadrant import back_rotation, mover_clearance, pose_is_finite, quadrant, rotate_xy
 from .rotation import rotation_entries
@@ -76,24 +76,6 @@ def _angle_corners(tf, ti, r, k, clamp, taps, ms):
         ms[tail + M_NANG + k] = nang
     ms[tail + M_STATUS + k] = st
     ms[tail + M_HAVE + k] = 1.0
-
-
-@realtime_kernel
-def _position_taps(tf, ti, x, y, z, clamp, taps):
-    tw, to, nt = tap_arrays(taps)
-    n = axis_taps(tf, ti, 0, x, clamp, tw, to, 0)
-    if n < 0:
-        return ERR_X_RANGE
-    nt[0] = n
-    n = axis_taps(tf, ti, 1, y, clamp, tw, to, MAX_TAPS)
-    if n < 0:
-        return ERR_Y_RANGE
-    nt[1] = n
-    n = axis_taps(tf, ti, 2, z, clamp, tw, to, 2 * MAX_TAPS)
-    if n < 0:
-        return ERR_Z_RANGE
-    nt[2] = n
-    return OK
 
 
 @realtime_kernel
@@ -153,7 +135,7 @@ def coil_columns(tf, ti, tk, pose, clamp, coils, Kout, taps, ms):
             qx, qy = rotate_xy(cx, cy, k)
             if ms[tail + M_HAVE + k] == 0.0:
                 _angle_corners(tf, ti, r, k, clamp, taps, ms)
-            status = _position_taps(tf, ti, qx, qy, cz, clamp, taps)
+            status = position_taps(tf, ti, qx, qy, cz, clamp, taps)
             if status == OK:
                 status = int(ms[tail + M_STATUS + k])
             if status != OK:

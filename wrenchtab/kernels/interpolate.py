@@ -91,6 +91,26 @@ def taps_of(tf, ti, v, d0, d1, clamp, tw, to, nt):
 
 
 @realtime_kernel
+def position_taps(tf, ti, x, y, z, clamp, taps):
+    """Taps of the position axes 0, 1, 2 at (x, y, z) into ``taps``; returns the status naming
+    the first axis out of range, or OK."""
+    tw, to, nt = tap_arrays(taps)
+    n = axis_taps(tf, ti, 0, x, clamp, tw, to, 0)
+    if n < 0:
+        return ERR_X_RANGE
+    nt[0] = n
+    n = axis_taps(tf, ti, 1, y, clamp, tw, to, MAX_TAPS)
+    if n < 0:
+        return ERR_X_RANGE + 1
+    nt[1] = n
+    n = axis_taps(tf, ti, 2, z, clamp, tw, to, 2 * MAX_TAPS)
+    if n < 0:
+        return ERR_X_RANGE + 2
+    nt[2] = n
+    return OK
+
+
+@realtime_kernel
 def corners(tw, to, nt, d0, d1, cw, co):
     """The tensor product of the taps of axes d0 .. d1-1: weights ``cw`` and offsets ``co`` of
     the corners, the first axis running fastest; returns their number."""
@@ -210,6 +230,7 @@ def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale, pos_at):
     tw, to, nt = tap_arrays(taps)
     a0 = a1 = a2 = a3 = a4 = a5 = 0.0
     p = 0
+    left = int(nt[0]) * int(nt[1]) * int(nt[2])
     for iz in range(int(nt[2])):
         wz = tw[2 * MAX_TAPS + iz]
         oz = to[2 * MAX_TAPS + iz]
@@ -220,7 +241,11 @@ def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale, pos_at):
                 ms[pos_at + p] = (tw[ix] * wy) * wz
                 ms[pos_at + POSITIONS + p] = at + (to[ix] + oyz) * scale
                 p += 1
-                if p == POSITIONS:
+                left -= 1
+                if p == POSITIONS or left == 0:
+                    for q in range(p, POSITIONS):  # a last, partial chunk
+                        ms[pos_at + q] = 0.0
+                        ms[pos_at + POSITIONS + q] = ms[pos_at + POSITIONS]
                     s = cell_sum8(tk, ms, pos_at, aw_at, ao_at, nac)
                     a0 += s[0]
                     a1 += s[1]
@@ -229,15 +254,4 @@ def interpolate_column(tk, at, ms, aw_at, ao_at, nac, taps, scale, pos_at):
                     a4 += s[4]
                     a5 += s[5]
                     p = 0
-    if p > 0:
-        for q in range(p, POSITIONS):
-            ms[pos_at + q] = 0.0
-            ms[pos_at + POSITIONS + q] = ms[pos_at + POSITIONS]
-        s = cell_sum8(tk, ms, pos_at, aw_at, ao_at, nac)
-        a0 += s[0]
-        a1 += s[1]
-        a2 += s[2]
-        a3 += s[3]
-        a4 += s[4]
-        a5 += s[5]
     return a0, a1, a2, a3, a4, a5

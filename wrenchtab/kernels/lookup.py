@@ -7,7 +7,8 @@ problems are reported by the returned status code, so the kernels are ``realtime
 (compiled without reference counting).
 """
 
-from .interpolate import KC_LANES, axis_taps, corners, interpolate, interpolate_column, tap_arrays, table_taps, taps_of
+from .interpolate import (KC_LANES, corners, interpolate, interpolate_column, position_taps, tap_arrays,
+                          table_taps, taps_of)
 from .jit import realtime_kernel
 from .layout import (  # noqa: F401  (the status codes are re-exported: lookup.ERR_X_RANGE, ...)
     ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_PITCH_RANGE, ERR_ROLL_RANGE, ERR_SINGULAR, ERR_SLOTS,
@@ -15,7 +16,7 @@ from .layout import (  # noqa: F401  (the status codes are re-exported: lookup.E
 from .layout import (B_POSE, I_B_ACC, I_B_COILS, I_B_CORNERS, I_B_K, I_B_KPT, I_B_MEASURED,
                      I_B_PINV, I_B_SCRATCH, I_B_TAPS, I_CAL, I_COILOFF, I_KOFF, I_NANGLE, I_NCOIL,
                      I_KIND, I_NCOLUMNS, I_NCORNER, I_NDIM, I_NXG, I_PERM, IB_CLAMP, IB_COILS, IB_STATUS,
-                     M_ANG, M_HAVE, M_NANG, M_POS, M_STATUS, MAX_TAPS, S_INFO, S_Q, TAPS_SIZE)
+                     M_ANG, M_HAVE, M_NANG, M_POS, M_STATUS, S_INFO, S_Q, TAPS_SIZE)
 from .coiltable import decouple_coil_buf
 from .pinv import pinv_rows
 from .quadrant import (active_array, array_center, back_rotation, boundary_alternative, boundary_eps,
@@ -198,19 +199,9 @@ def _position_taps(tf, ti, dx, dy, z, k, clamp, taps, ms):
     """Taps of one coil-relative position under rotation k (axes x, y, z into ``taps``; the angle
     part is ``_angle_corners``', done before). Returns a status (axes in table order)."""
     x, y = rotate_xy(dx, dy, k)
-    tw, to, nt = tap_arrays(taps)
-    n = axis_taps(tf, ti, 0, x, clamp, tw, to, 0)
-    if n < 0:
-        return ERR_X_RANGE
-    nt[0] = n
-    n = axis_taps(tf, ti, 1, y, clamp, tw, to, MAX_TAPS)
-    if n < 0:
-        return ERR_Y_RANGE
-    nt[1] = n
-    n = axis_taps(tf, ti, 2, z, clamp, tw, to, 2 * MAX_TAPS)
-    if n < 0:
-        return ERR_Z_RANGE
-    nt[2] = n
+    status = position_taps(tf, ti, x, y, z, clamp, taps)
+    if status != OK:
+        return status
     return int(ms[8 * ti[I_NANGLE] + M_STATUS + k])
 
 
