@@ -6,12 +6,13 @@ records the run in benchmarks/RESULTS.md.
 """
 import argparse
 import datetime
-import sys
 from pathlib import Path
+import sys
 
 from . import (bench_accuracy, bench_accuracy_memory, bench_allocation, bench_build, bench_calibration,
                bench_closed_loop, bench_coil_table, bench_decouple, bench_resolution, bench_wrench)
-from .common import machine, table
+from .common import commit, machine, table
+
 
 SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run, "decouple": bench_decouple.run,
             "accuracy": bench_accuracy.run, "resolution": bench_resolution.run,
@@ -37,7 +38,7 @@ def main(argv=None):
             head = path.read_text() if path.exists() else "# Benchmark results\n\n"
             path.write_text(head.rstrip() + "\n\n" + "\n".join(lines) + "\n")
 
-    record([f"## {stamp}", "", f"- machine: {machine()}", f"- command: `{cmd.strip()}`"])
+    record([f"## {stamp} · commit {commit()}", "", f"- machine: {machine()}", f"- command: `{cmd.strip()}`"])
     for name in names:
         res = SECTIONS[name](quick=args.quick)
         block = [f"### {res['title']}", "", table(res["rows"], res["header"]), ""]

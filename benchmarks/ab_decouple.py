@@ -10,10 +10,11 @@ hits both alike. The ratio NEW / OLD of the medians over all rounds is the resul
 """
 import argparse
 import json
+from pathlib import Path
 import statistics
 import subprocess
 import sys
-from pathlib import Path
+
 
 _CHILD = r"""
 import json, sys, time

@@ -7,7 +7,7 @@ roll, pitch and yaw ranges): relative error of K (Frobenius, per pose) and the d
 import numpy as np
 
 from wrenchtab import WrenchModel
-from wrenchtab.mover import ROW_NAMES
+from wrenchtab.physics.mover import ROW_NAMES
 
 from .bench_decouple import random_poses
 from .tables import get_table
@@ -18,7 +18,7 @@ def accuracy(tbl, poses):
     rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
     many = tbl.decouple_many(poses)
     err_k, err_d, err_f, err_t = [], [], [], []
-    from wrenchtab.verify import hover_wrench
+    from wrenchtab.analysis.verify import hover_wrench
     w = hover_wrench(tbl.mover, tbl.controlled_rows)
     fr = [i for i, r in enumerate(tbl.controlled_rows) if r.startswith("F")]
     tr = [i for i, r in enumerate(tbl.controlled_rows) if r.startswith("T")]
@@ -33,7 +33,7 @@ def accuracy(tbl, poses):
 
 
 def _model(tbl):
-    from wrenchtab.wrench import FieldModel
+    from wrenchtab.physics.wrench_model import FieldModel
     m = tbl.info["description"]["model"]
     return FieldModel(m["field"], m["nodes_per_face"], tuple(m["quadrature_order"]))
 

@@ -15,13 +15,14 @@ import time
 
 import numpy as np
 
-from wrenchtab import planner as PL
-from wrenchtab.builder import build
-from wrenchtab.runtime import load
-from wrenchtab.spec import find_shipped_spec, load_spec, spec_from_dict
-from wrenchtab.verify import evaluate
+from wrenchtab.analysis import planner as PL
+from wrenchtab.analysis.verify import evaluate
+from wrenchtab.runtime.table import load
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import find_shipped_spec, load_spec, spec_from_dict
 
 from .bench_decouple import _per_call, trajectory
+
 
 REPO = Path(__file__).resolve().parent.parent
 BUDGETS_MIB = {"four_disc": (20, 60, 163), "single_disc": (2, 6, 17)}

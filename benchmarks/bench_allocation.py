@@ -22,8 +22,9 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from wrenchtab.allocation import CURRENT_LIMIT, METHODS, allocate_currents, allocate_many
-from wrenchtab.kernels import allocation as _fast
+from wrenchtab.runtime.allocation import CURRENT_LIMIT, METHODS, allocate_currents, allocate_many
+from wrenchtab.runtime.kernels import allocation as _fast
+
 
 REPO = Path(__file__).resolve().parent.parent
 G = 9.80665
@@ -64,9 +65,9 @@ def _matrices(mover, n, seed):
     """(K (n, 6, 16), controlled row indices, mass kg, description)."""
     path = REPO / "tables" / f"{mover}.h5"
     if path.exists():
-        from wrenchtab.runtime import load
-        from wrenchtab.verify import sample_poses
-        from wrenchtab.mover import ROW_NAMES
+        from wrenchtab.analysis.verify import sample_poses
+        from wrenchtab.physics.mover import ROW_NAMES
+        from wrenchtab.runtime.table import load
         tbl = load(path)
         K = tbl.decouple_many(sample_poses(tbl, n, seed=seed))["K"]
         rows = tuple(ROW_NAMES.index(r) for r in tbl.controlled_rows)
@@ -99,7 +100,7 @@ def _per_call_us(fn, items, repeat=1):
 
 def _cold_compile_seconds():
     """First call (s) in a fresh process with an empty Numba cache: the compile time."""
-    code = ("import time, numpy as np; from wrenchtab.allocation import allocate_currents; "
+    code = ("import time, numpy as np; from wrenchtab.runtime.allocation import allocate_currents; "
             "K = np.eye(6, 16) + 0.5 * np.eye(6, 16, 8); t = time.perf_counter(); "
             "allocate_currents(K, [0, 0, 10, 0, 0, 0], limit=7.0); print(time.perf_counter() - t)")
     with tempfile.TemporaryDirectory() as cache:
@@ -157,7 +158,7 @@ def run(quick=False):
                      f"{bool(o['converged'].all())}; " + "; ".join(extra))
     cold = None if quick else _cold_compile_seconds()
     notes.append(f"latency: median / p99 over one call per pair of the +-0.3 N m set; 'kernel' = "
-                 f"wrenchtab.kernels.allocation.allocate with caller-owned buffers (P = 1); first call "
+                 f"wrenchtab.runtime.kernels.allocation.allocate with caller-owned buffers (P = 1); first call "
                  f"{warm * 1e3:.0f} ms in this process (Numba cache)"
                  + (f", {cold:.1f} s with an empty cache (compile)" if cold is not None else ""))
     return {

@@ -9,11 +9,12 @@ import subprocess
 import sys
 import tempfile
 
-from wrenchtab.spec import find_shipped_spec
+from wrenchtab.tables.spec import find_shipped_spec
+
 
 _RUNNER = r"""
 import json, resource, sys, time
-from wrenchtab.builder import build, resolve_spec
+from wrenchtab.tables.builder import build, resolve_spec
 args = json.loads(sys.argv[1])
 spec = resolve_spec(spec=args.pop("spec"))
 t = time.perf_counter()

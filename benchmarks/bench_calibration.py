@@ -12,9 +12,9 @@ host load (this machine's speed changes by 2x within minutes).
 import numpy as np
 
 from wrenchtab import WrenchModel
-from wrenchtab.mover import ROW_NAMES
-from wrenchtab.runtime import load
-from wrenchtab.verify import hover_wrench
+from wrenchtab.analysis.verify import hover_wrench
+from wrenchtab.physics.mover import ROW_NAMES
+from wrenchtab.runtime.table import load
 
 from .bench_accuracy import _model
 from .bench_decouple import _per_call, random_poses, trajectory

@@ -16,6 +16,7 @@ from wrenchtab.sim import PAPER_EXPERIMENTS, get_experiment, simulate
 
 from .tables import REPO, get_table
 
+
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 

@@ -21,13 +21,14 @@ import math
 
 import numpy as np
 
-from wrenchtab.kernels import lookup as _lookup
-from wrenchtab.packing import pack
-from wrenchtab.spec import COIL_PERIOD, load_spec, spec_from_dict
-from wrenchtab.tablefile import TableData
+from wrenchtab.runtime.kernels import lookup as _lookup
+from wrenchtab.runtime.packed_table import pack
+from wrenchtab.tables.spec import COIL_PERIOD, load_spec, spec_from_dict
+from wrenchtab.tables.tablefile import TableData
 
 from .bench_decouple import thesis_trajectory
 from .tables import REPO
+
 
 SQUARE_HALF = 0.2032
 FAR_COIL = SQUARE_HALF * math.sqrt(2.0)  # the farthest coil centre of the square from the mover's axis

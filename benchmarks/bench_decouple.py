@@ -15,9 +15,8 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from wrenchtab.errors import PoseError
-from wrenchtab.mover import ROW_NAMES
-
-from wrenchtab.runtime import load
+from wrenchtab.physics.mover import ROW_NAMES
+from wrenchtab.runtime.table import load
 
 from .tables import REPO, get_table
 
@@ -223,7 +222,7 @@ class CDecoupler:
     """The exported C decoupler (``wrenchtab export --target c``), timed per call inside C."""
 
     def __init__(self, tbl, workdir):
-        from wrenchtab.export import TABLE_FILE, compile_check_tool, export_c
+        from wrenchtab.export.c_export import TABLE_FILE, compile_check_tool, export_c
         export_c(tbl.path, workdir, table=tbl)
         self.exe = compile_check_tool(workdir, flags=("-std=c99", "-O3", "-Wall", "-Wextra", "-Werror"))
         self.binary = os.path.join(workdir, TABLE_FILE)
@@ -280,7 +279,7 @@ def run(quick=False):
     for name_t, tbl, what in _tables(quick):
         linear = set(tbl.interpolation) == {"linear"}
         # the scipy baseline interpolates array tables; a coil table's assembly is checked against an
-        # independent implementation in tests/test_coiltable.py
+        # independent implementation in tests/test_coil_lookup.py
         base = ScipyDecoupler(tbl) if linear and tbl.kind != "coil" else None
         n_traj = 2000 if quick else 20000
         n_rand = 500 if quick else 5000

@@ -13,8 +13,9 @@ import tempfile
 import numpy as np
 
 from wrenchtab import WrenchModel, load
-from wrenchtab.builder import build
-from wrenchtab.spec import find_shipped_spec, load_spec, spec_from_dict
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import find_shipped_spec, load_spec, spec_from_dict
+
 
 VARIANTS = [  # name, xy step (mm), angle step (deg), yaw step (deg)
     ("paper grid", 2.0, 10.0, 15.0),

@@ -22,6 +22,7 @@ from wrenchtab import FieldModel, WrenchModel
 
 from .common import median_time
 
+
 FULL_TABLE_POSES = 222_264
 REFERENCE = Path(__file__).resolve().parent.parent / "tests" / "data" / "halbach_fieldmap_reference.json"
 DEG = math.pi / 180
@@ -75,7 +76,7 @@ def _four_disc_rows(quick):
 
 def _halbach_pose(coil, gap, roll, pitch, yaw, coils):
     """Mover pose over the 6 x 6 coils ``coils`` with the nearest coil-top point ``gap`` below the magnets."""
-    from wrenchtab.rotation import rotation_matrix
+    from wrenchtab.physics.rotation import rotation_matrix
     p = np.array([0.003, -0.004, 0.0, roll, pitch, yaw])
     R = rotation_matrix(roll, pitch, yaw)
     a, ro = coil.straight_half_length, coil.outer_corner_radius
@@ -88,8 +89,8 @@ def _halbach_pose(coil, gap, roll, pitch, yaw, coils):
 
 def _halbach_rows(quick):
     """Halbach 36-coil K on one core: map model vs the direct path, preparation, accuracy."""
-    from wrenchtab import fieldmap
-    from wrenchtab.fieldmap import MapSettings
+    from wrenchtab.physics import fieldmap
+    from wrenchtab.physics.fieldmap import MapSettings
     st = "magfloor"
     coils = np.array([[(i - 2.5) * 0.0762, (j - 2.5) * 0.0762, 0.0] for i in range(6) for j in range(6)])
     rows, notes = [], []

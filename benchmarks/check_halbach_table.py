@@ -20,6 +20,7 @@ import numpy as np
 import wrenchtab
 from wrenchtab import FieldModel, WrenchModel
 
+
 TABLE = Path(__file__).resolve().parent.parent / "tables" / "halbach.h5"
 G = 9.80665
 

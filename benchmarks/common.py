@@ -16,6 +16,20 @@ def median_time(fn, repeat):
     return statistics.median(times), times
 
 
+def commit():
+    """The checked-out commit (short hash), with "+changes" when the tree has uncommitted edits."""
+    import subprocess
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+changes" if dirty else "")
+
+
 def machine():
     cpu = platform.processor() or platform.machine()
     try:

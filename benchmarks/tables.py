@@ -2,9 +2,10 @@
 from pathlib import Path
 import tempfile
 
-from wrenchtab.builder import build
-from wrenchtab.runtime import load
-from wrenchtab.spec import spec_from_dict
+from wrenchtab.runtime.table import load
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import spec_from_dict
+
 
 REPO = Path(__file__).resolve().parent.parent
 

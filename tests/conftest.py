@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 import wrenchtab
-from wrenchtab.builder import build
-from wrenchtab.spec import spec_from_dict
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import spec_from_dict
 
 
 @pytest.fixture

@@ -3,7 +3,7 @@
 An independent computation: nothing here uses wrenchtab's field maps, column integrals, column
 rules or coil quadrature. The coil is meshed here (composite Gauss-Legendre, graded in depth),
 the field is the closed-form cuboid field at every mesh point -- ``--field closed-form`` (default,
-``wrenchtab.kernels.fields.mover_field``, which agrees with magpylib's ``Cuboid`` to ~1e-13,
+``wrenchtab.physics.kernels.magnet_fields.mover_field``, which agrees with magpylib's ``Cuboid`` to ~1e-13,
 tests/test_fields.py) or ``--field magpylib`` (magpylib's ``Cuboid`` itself, slower) -- and
 F = -sum j x B, T = -sum (a - p) x (j x B) over the points, about the mover origin, system frame.
 
@@ -29,20 +29,22 @@ import argparse
 import datetime
 import json
 import math
+from pathlib import Path
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
+
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 import wrenchtab  # noqa: E402
-from wrenchtab.kernels.fields import mover_field  # noqa: E402
-from wrenchtab.mover import pack_mover  # noqa: E402
-from wrenchtab.rotation import rotation_matrix  # noqa: E402
+from wrenchtab.physics.kernels.magnet_fields import mover_field  # noqa: E402
+from wrenchtab.physics.mover import pack_mover  # noqa: E402
+from wrenchtab.physics.rotation import rotation_matrix  # noqa: E402
+
 
 GAPS = (0.0005, 0.001, 0.002, 0.004, 0.008)
 POSITIONS = {"centre": (0.004, 0.007), "edge": (0.160, 0.020), "corner": (0.155, 0.150),

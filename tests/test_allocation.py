@@ -1,13 +1,14 @@
 """Current allocation under limits: pinv, the thesis' recalculation (eqs. 4.8-4.10) and the exact
 optimum, against numpy / scipy oracles (pinv, SLSQP, lsq_linear, linprog) and exact examples."""
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 from scipy.optimize import linprog, lsq_linear, minimize
 
-from wrenchtab.allocation import (CURRENT_LIMIT, METHODS, Allocation, allocate_currents, allocate_many,
-                                  met_fraction)
 from wrenchtab.errors import InputError, PoseError
+from wrenchtab.runtime.allocation import (CURRENT_LIMIT, METHODS, Allocation, allocate_currents, allocate_many,
+                                          met_fraction)
+
 
 N = 16
 ROWS = {6: (0, 1, 2, 3, 4, 5), 5: (0, 1, 2, 3, 4)}
@@ -321,8 +322,8 @@ def test_bad_inputs_raise_input_errors():
 
 
 def test_kernel_called_directly_gives_the_same_and_allocates_nothing():
-    """The control-loop path: wrenchtab.kernels.allocation.allocate with caller-owned buffers."""
-    from wrenchtab.kernels import allocation as fast
+    """The control-loop path: wrenchtab.runtime.kernels.allocation.allocate with caller-owned buffers."""
+    from wrenchtab.runtime.kernels import allocation as fast
     rng = np.random.default_rng(9)
     K = random_K(rng)
     rows = (0, 1, 2, 3, 4)

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+
 REPO = Path(__file__).resolve().parent.parent
 
 

@@ -7,16 +7,17 @@ import subprocess
 import sys
 import time
 
+from click.testing import CliRunner
 import h5py
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import wrenchtab
-from wrenchtab.builder import build
 from wrenchtab.cli.main import main
-from wrenchtab.spec import load_spec, spec_from_dict
-from wrenchtab.tablefile import describe_file
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import load_spec, spec_from_dict
+from wrenchtab.tables.tablefile import describe_file
+
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import wrenchtab
-from wrenchtab.calibration import read_coil_positions
-from wrenchtab.export import export_c
-from wrenchtab.kernels import lookup
-from wrenchtab.rotation import euler_xyz, rotation_matrix
-from wrenchtab.verify import sample_poses
+from wrenchtab.analysis.verify import sample_poses
+from wrenchtab.export.c_export import export_c
+from wrenchtab.physics.coil_positions import read_coil_positions
+from wrenchtab.physics.rotation import euler_xyz, rotation_matrix
+from wrenchtab.runtime.kernels import layout, lookup
 
 
 def _rel(a, b):
@@ -168,10 +168,10 @@ def test_measured_positions_errors_and_limits(tables, tmp_path):
         p = [tbl.stator.array_centers()[0][0], tbl.stator.array_centers()[1][0], 0.0205, 0, 0, 0]
         buf, ibuf = tbl.buffers()
         buf[:6] = p
-        assert tbl.decouple_into(buf, ibuf) == lookup.ERR_Z_RANGE
-        for bad, code in (([np.nan, 0, 0.025, 0, 0, 0], lookup.ERR_NONFINITE), ([0, 0, 0.025, 0, 0, np.inf], lookup.ERR_NONFINITE),
-                          ([max(tbl.stator.array_centers()[0]) + 0.05, 0, 0.025, 0, 0, 0], lookup.ERR_X_RANGE),
-                          ([0, min(tbl.stator.array_centers()[1]) - 0.05, 0.025, 0, 0, 0], lookup.ERR_Y_RANGE)):
+        assert tbl.decouple_into(buf, ibuf) == layout.ERR_Z_RANGE
+        for bad, code in (([np.nan, 0, 0.025, 0, 0, 0], layout.ERR_NONFINITE), ([0, 0, 0.025, 0, 0, np.inf], layout.ERR_NONFINITE),
+                          ([max(tbl.stator.array_centers()[0]) + 0.05, 0, 0.025, 0, 0, 0], layout.ERR_X_RANGE),
+                          ([0, min(tbl.stator.array_centers()[1]) - 0.05, 0.025, 0, 0, 0], layout.ERR_Y_RANGE)):
             buf[:6] = bad
             assert tbl.decouple_into(buf, ibuf) == code, bad
         with pytest.raises(wrenchtab.PoseError, match="pose x = nan is not finite"):
@@ -206,7 +206,7 @@ def test_coil_position_files(tables, tmp_path):
     with pytest.raises(wrenchtab.GeometryError, match="does not exist"):
         read_coil_positions(tmp_path / "none.csv")
     # a measured stator round-trips through describe / from_dict
-    from wrenchtab.presets import stator_from_dict
+    from wrenchtab.physics.presets import stator_from_dict
     moved = st.with_coil_positions(a)
     again = stator_from_dict(moved.describe())
     np.testing.assert_array_equal(again.coil_centers(), moved.coil_centers())
@@ -214,7 +214,9 @@ def test_coil_position_files(tables, tmp_path):
 
 def test_cli_coil_positions(tables, tmp_path):
     import json
+
     from click.testing import CliRunner
+
     from wrenchtab.cli.main import main
     tbl = tables["four_disc"]
     c = tbl.stator.coil_centers()[27]

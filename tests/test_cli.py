@@ -1,8 +1,8 @@
 """The command line: machine-readable output and clean errors."""
 import json
 
-import numpy as np
 from click.testing import CliRunner
+import numpy as np
 
 import wrenchtab
 from wrenchtab.cli.main import main

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from wrenchtab.coil import CoilGeometry, coil_quadrature_rule
-from wrenchtab.presets import COIL
+from wrenchtab.physics.coil import CoilGeometry, coil_quadrature_rule
+from wrenchtab.physics.presets import COIL
 
 
 def _closed_forms(c):

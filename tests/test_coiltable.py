@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_lookup_reference import Reference
 
 import wrenchtab
-from wrenchtab.builder import build
-from wrenchtab.mover import ROW_NAMES
-from wrenchtab.spec import spec_from_dict
-from wrenchtab.verify import sample_poses
+from wrenchtab.analysis.verify import sample_poses
+from wrenchtab.physics.mover import ROW_NAMES
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import spec_from_dict
 
-from test_lookup_reference import Reference
 
 DEG = math.pi / 180
 
@@ -210,7 +210,7 @@ def test_coil_table_c_export_is_bit_identical(coil_tables, which, tmp_path):
     import shutil
     if shutil.which("gcc") is None:
         pytest.skip("needs gcc")
-    from wrenchtab.export import check_export, export_c
+    from wrenchtab.export.c_export import check_export, export_c
     tbl = coil_tables[which]
     export_c(tbl.path, tmp_path, table=tbl)
     res = check_export(tbl, tmp_path, n=200, seed=7)
@@ -250,8 +250,10 @@ def test_cli_decouple_prints_every_slot_and_verify_maps_the_floor(coil_tables, t
     floor, where every pose is valid, and their hover currents are those of K+ of the direct
     model's K."""
     import json
+
     from click.testing import CliRunner
-    from wrenchtab import verify as V
+
+    from wrenchtab.analysis import verify as V
     from wrenchtab.cli.main import main
     tbl = coil_tables["linear"]
     pose = "0.01,0.02,0.022,0.001,-0.002,0.7"
@@ -288,7 +290,7 @@ def test_cli_decouple_prints_every_slot_and_verify_maps_the_floor(coil_tables, t
 def test_face_gap_is_the_highest_point_of_the_coils_top_outline():
     """``coil_face_gaps`` against a brute-force outline: points on the rounded-square top edge,
     rotated by Q, the highest one."""
-    from wrenchtab.builder import coil_face_gaps
+    from wrenchtab.tables.builder import coil_face_gaps
     spec = _coil_spec("gap")
     coil = spec.stator.coil
     a, r = coil.straight_half_length, coil.outer_corner_radius
@@ -313,8 +315,9 @@ def test_nodes_the_model_does_not_cover_are_continued_along_z(tmp_path, monkeypa
     quadratic through the model at the shallowest covered depth and 1.5 and 3 mm below (checked
     against numpy's fit through those values). The direct model, which covers every node, gives
     the continuation's error: small next to the boundary."""
-    from wrenchtab.builder import coil_face_gaps, coil_frame_wrenches
-    from wrenchtab.tablefile import read_table
+    from wrenchtab.tables.builder import coil_face_gaps
+    from wrenchtab.tables.coil_frame import coil_frame_wrenches
+    from wrenchtab.tables.tablefile import read_table
     depth = 4e-3
     spec = _coil_spec("fill", extra={"axes": {"x": _ax(0.0, 210.0, 70.0, "mm"), "y": _ax(0.0, 210.0, 70.0, "mm"),
                                               "z": _ax(-31.0, -13.0, 3.0, "mm"),
@@ -350,7 +353,7 @@ def test_nodes_the_model_does_not_cover_are_continued_along_z(tmp_path, monkeypa
     err = np.linalg.norm(K[near] - truth[near], axis=1) / np.linalg.norm(truth[near], axis=1)
     assert near.sum() >= 5 and np.median(err) < 1e-2
     # verify samples only poses the (limited) reference covers, and finds the continued cells
-    from wrenchtab import verify as V
+    from wrenchtab.analysis import verify as V
     tbl = wrenchtab.load(out)
     poses, m, box = V.evaluate(tbl, 12, seed=3, region="z=0.014:0.02,roll=-0.01:0.01,pitch=-0.01:0.01")
     wm2 = V.reference_model(tbl)

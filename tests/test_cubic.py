@@ -9,14 +9,14 @@ import h5py
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
+from test_lookup_reference import Reference, _check
 
 import wrenchtab
-from wrenchtab.builder import build
-from wrenchtab.spec import spec_from_dict
-from wrenchtab.splines import spline_coefficients, spline_matrix
-from wrenchtab.verify import sample_poses
+from wrenchtab.analysis.verify import sample_poses
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import spec_from_dict
+from wrenchtab.tables.splines import spline_coefficients, spline_matrix
 
-from test_lookup_reference import Reference, _check
 
 DEG = math.pi / 180
 
@@ -134,7 +134,7 @@ def test_cubic_measured_coil_path_equals_independent_splines(cubic_table):
                            rng.uniform(-0.3, 0.3, ideal.n_coils) * lim_z])
     tbl.set_coil_positions(ideal.coil_centers() + off)
     try:
-        from wrenchtab.verify import workspace
+        from wrenchtab.analysis.verify import workspace
         box = workspace(tbl)
         z = tbl.axes["z"]
         box["z"] = (z[0] + lim_z * 0.35, z[-1] - lim_z * 0.35)
@@ -147,7 +147,7 @@ def test_cubic_measured_coil_path_equals_independent_splines(cubic_table):
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 @pytest.mark.parametrize("which", ["cubic_table", "cubic_xy_table"])
 def test_cubic_table_c_export_is_bit_identical(request, which, tmp_path):
-    from wrenchtab.export import check_export, export_c
+    from wrenchtab.export.c_export import check_export, export_c
     tbl = request.getfixturevalue(which)
     export_c(tbl.path, tmp_path, table=tbl)
     res = check_export(tbl, tmp_path, n=300, seed=5)
@@ -212,7 +212,7 @@ def test_float32_tables_run_in_float32(float32_tables):
                            rng.uniform(-0.3, 0.3, ideal.n_coils) * lim_z])
     lin.set_coil_positions(ideal.coil_centers() + off)
     try:
-        from wrenchtab.verify import workspace
+        from wrenchtab.analysis.verify import workspace
         box = workspace(lin)
         z = lin.axes["z"]
         box["z"] = (z[0] + lim_z * 0.35, z[-1] - lim_z * 0.35)
@@ -228,7 +228,7 @@ def test_float32_tables_run_in_float32(float32_tables):
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 def test_float32_cubic_table_c_export_is_bit_identical(float32_tables, tmp_path):
-    from wrenchtab.export import check_export, export_c
+    from wrenchtab.export.c_export import check_export, export_c
     tbl = float32_tables["cubic"]
     res = export_c(tbl.path, tmp_path, table=tbl)
     assert res["dtype"] == "float32"

@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+
 pytest.importorskip("distributed")
 
 SPEC = """name = "cluster_tiny"
@@ -124,7 +125,7 @@ class _FakeClient:
 
 def test_a_cluster_that_cannot_run_wrenchtab_is_refused_by_name():
     from wrenchtab import __version__
-    from wrenchtab.builder import TableError, _check_cluster
+    from wrenchtab.tables.builder import TableError, _check_cluster
     _check_cluster(_FakeClient(__version__, (__version__,) * 2), "tcp://x")
     with pytest.raises(TableError, match="cannot import wrenchtab"):
         _check_cluster(_FakeClient(missing=True), "tcp://x")

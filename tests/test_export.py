@@ -7,16 +7,17 @@ import struct
 import subprocess
 import zlib
 
+from click.testing import CliRunner
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
+from wrenchtab.analysis.verify import sample_poses, workspace
 from wrenchtab.cli.main import main
-from wrenchtab.export import (HEADER_BYTES, TABLE_FILE, compile_check_tool, export_c, run_check_tool,
-                              table_image_parts)
-from wrenchtab.kernels import lookup
-from wrenchtab.mover import ROW_NAMES
-from wrenchtab.verify import sample_poses, workspace
+from wrenchtab.export.c_export import (HEADER_BYTES, TABLE_FILE, compile_check_tool, export_c, run_check_tool,
+                                       table_image_parts)
+from wrenchtab.physics.mover import ROW_NAMES
+from wrenchtab.runtime.kernels import layout
+
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
@@ -94,14 +95,14 @@ def test_c_equals_python_on_nodes_and_quadrant_boundaries(exported):
 
 
 @pytest.mark.parametrize("pose, status", [
-    ([0.0, float("nan"), 0.025, 0, 0, 0], lookup.ERR_NONFINITE),
-    ([0.0, 0.0, 0.025, 0, 0, float("-inf")], lookup.ERR_NONFINITE),
-    ([0.25, 0.0, 0.025, 0, 0, 0], lookup.ERR_X_RANGE),
-    ([0.0, -0.3, 0.025, 0, 0, 0], lookup.ERR_Y_RANGE),
-    ([0.0, 0.0, 0.035, 0, 0, 0], lookup.ERR_Z_RANGE),
-    ([0.0, 0.0, 0.025, 0.2, 0, 0], lookup.ERR_ROLL_RANGE),
-    ([0.01, 0.02, 0.025, 0, 0.2, 0], lookup.ERR_PITCH_RANGE),
-    ([0.0, 0.0, 0.021, 0.17, 0.17, 0.3], lookup.ERR_IMPOSSIBLE),
+    ([0.0, float("nan"), 0.025, 0, 0, 0], layout.ERR_NONFINITE),
+    ([0.0, 0.0, 0.025, 0, 0, float("-inf")], layout.ERR_NONFINITE),
+    ([0.25, 0.0, 0.025, 0, 0, 0], layout.ERR_X_RANGE),
+    ([0.0, -0.3, 0.025, 0, 0, 0], layout.ERR_Y_RANGE),
+    ([0.0, 0.0, 0.035, 0, 0, 0], layout.ERR_Z_RANGE),
+    ([0.0, 0.0, 0.025, 0.2, 0, 0], layout.ERR_ROLL_RANGE),
+    ([0.01, 0.02, 0.025, 0, 0.2, 0], layout.ERR_PITCH_RANGE),
+    ([0.0, 0.0, 0.021, 0.17, 0.17, 0.3], layout.ERR_IMPOSSIBLE),
 ])
 def test_c_pose_statuses(exported, pose, status):
     tbl, d, exe = exported["four_disc"]
@@ -145,7 +146,7 @@ def test_c_load_errors(exported, tmp_path):
     # a consistent file whose parameters are not (n_int one too small, sizes fixed up, CRC fixed)
     hdr = bytearray(good[:HEADER_BYTES])
     bad_ints = bytearray(good[HEADER_BYTES:])
-    struct.pack_into("<i", bad_ints, 4 * lookup.I_NDIM, 4)
+    struct.pack_into("<i", bad_ints, 4 * layout.I_NDIM, 4)
     body = bytes(hdr) + bytes(bad_ints[:-4])
     cases["params"] = (body + struct.pack("<I", zlib.crc32(body)), 26, "inconsistent")
     for name, (data, code, msg) in cases.items():
@@ -170,20 +171,21 @@ def test_c_singular_status(exported, tmp_path):
     """Exact and numerical rank loss give the singular status in C and in Python alike; a pose
     that is merely ill-conditioned (rows 1e-3 apart) still decouples."""
     from dataclasses import replace
-    from wrenchtab.kernels.layout import I_KOFF
-    from wrenchtab.packing import aligned, decouple_many
+
+    from wrenchtab.runtime.kernels.layout import I_KOFF
+    from wrenchtab.runtime.packed_table import aligned
     tbl, d, exe = exported["four_disc"]
     pose = np.array([[0.01, 0.01, 0.025, 0, 0, 0]])
-    for name, K, want in (("zero", np.zeros(tbl.K.shape), lookup.ERR_SINGULAR),
-                          ("near", _near_singular_K(tbl, 1e-9), lookup.ERR_SINGULAR),
-                          ("ill", _near_singular_K(tbl, 1e-3), lookup.OK)):
+    for name, K, want in (("zero", np.zeros(tbl.K.shape), layout.ERR_SINGULAR),
+                          ("near", _near_singular_K(tbl, 1e-9), layout.ERR_SINGULAR),
+                          ("ill", _near_singular_K(tbl, 1e-3), layout.OK)):
         p = tmp_path / f"{name}.bin"
         p.write_bytes(_image(tbl, K=K.ravel()))
         assert run_check_tool(exe, p, pose)["status"][0] == want, name
         coeffs, koff = aligned(K, np.float64)
         ints = tbl.packed.ints.copy()
         ints[I_KOFF] = koff
-        assert decouple_many(replace(tbl.packed, coeffs=coeffs, ints=ints), pose)["status"][0] == want, name
+        assert replace(tbl.packed, coeffs=coeffs, ints=ints).decouple_many(pose)["status"][0] == want, name
 
 
 def test_float32_export(exported, tables, tmp_path):
@@ -246,7 +248,7 @@ def test_cli_export_errors(tables, tmp_path):
 
 def test_six_by_six_table_exports_bit_identical(halbach_table, tmp_path):
     """A 6 x 6 active array (36 coils) through the C export: same coils, statuses, K and K+, bit for bit."""
-    from wrenchtab.export import check_export
+    from wrenchtab.export.c_export import check_export
     tbl = halbach_table
     export_c(tbl.path, tmp_path, table=tbl)
     res = check_export(tbl, tmp_path, n=300, seed=4)
@@ -254,11 +256,10 @@ def test_six_by_six_table_exports_bit_identical(halbach_table, tmp_path):
     assert res["status_mismatch"] == 0 and res["coil_mismatch"] == 0
     assert res["K_rel_max"] == 0.0 and res["K_pinv_rel_max"] == 0.0
     hdr = (tmp_path / "wt_layout.h").read_text()
-    from wrenchtab.kernels import layout
     defines = dict(line.split()[1:3] for line in hdr.splitlines() if line.startswith("#define") and len(line.split()) > 2)
     for block, prefix in ((layout.INTS, "I_"), (layout.FLOATS, "F_"), (layout.MAGNET, "MAG_")):
         for name, off, _, _ in block.entries:
             assert int(defines[prefix + name]) == off == getattr(layout, prefix + name)
     status = (tmp_path / "wt_status.h").read_text()
     for name, code in layout.STATUS_CODES.items():
-        assert f"WT_{name} = {code}," in status and getattr(lookup, name) == code
+        assert f"WT_{name} = {code}," in status and getattr(layout, name) == code

@@ -12,12 +12,14 @@ import numpy as np
 import pytest
 
 import wrenchtab
-from wrenchtab import FieldModel, WrenchModel, fieldmap
-from wrenchtab.fieldmap import MapSettings
-from wrenchtab.kernels.columns import column_map_values
-from wrenchtab.kernels.fields import mover_field
-from wrenchtab.mover import Magnet, Mover, pack_mover
-from wrenchtab.rotation import rotation_matrix
+from wrenchtab import FieldModel, WrenchModel
+from wrenchtab.physics import fieldmap
+from wrenchtab.physics.fieldmap import MapSettings
+from wrenchtab.physics.fieldmap.kernels.column_integrals import column_map_values
+from wrenchtab.physics.kernels.magnet_fields import mover_field
+from wrenchtab.physics.mover import Magnet, Mover, pack_mover
+from wrenchtab.physics.rotation import rotation_matrix
+
 
 DATA = Path(__file__).parent / "data" / "halbach_fieldmap_reference.json"
 DEG = math.pi / 180
@@ -211,6 +213,7 @@ def test_wrench_matrix_and_cli_use_the_map_model(halbach):
     idx = st.active_coils(pose[0], pose[1])
     np.testing.assert_array_equal(K, halbach.compute(np.array(pose)[None], st.coil_centers()[idx][None])[0])
     from click.testing import CliRunner
+
     from wrenchtab.cli.main import main
     r = CliRunner().invoke(main, ["wrench", "--mover", "halbach", "--stator", "magfloor", "--pose",
                                   ",".join(map(str, pose)), "--json"])
@@ -223,8 +226,8 @@ def test_wrench_matrix_and_cli_use_the_map_model(halbach):
 
 
 def test_a_table_can_be_built_and_verified_with_the_map_model(tmp_path, halbach):
-    from wrenchtab.builder import build
-    from wrenchtab.spec import spec_from_dict
+    from wrenchtab.tables.builder import build
+    from wrenchtab.tables.spec import spec_from_dict
     ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)  # noqa: E731
     spec = spec_from_dict({"name": "hb_map", "mover": "halbach", "stator": "magfloor", "array_size": 3,
                            "model": {"field": "map"},
@@ -314,7 +317,7 @@ def test_cache_is_reused_and_a_damaged_or_foreign_file_is_rebuilt(tmp_cache, mon
 
     calls = []
     real = fieldmap.build_map_set
-    monkeypatch.setattr(fieldmap, "build_map_set", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(fieldmap.cache, "build_map_set", lambda *a, **k: calls.append(1) or real(*a, **k))
     fieldmap.forget_loaded()
     m2 = fieldmap.MapWrenchModel(mover, coil, SMALL)           # from disk, not rebuilt
     assert calls == [] and m2.meta["sha256"] == m1.meta["sha256"]

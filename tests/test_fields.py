@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from wrenchtab.kernels import fields as F
-from wrenchtab.mover import Magnet, Mover, disc_staircase, pack_mover
+from wrenchtab.physics.kernels import magnet_fields as F
+from wrenchtab.physics.mover import Magnet, Mover, disc_staircase, pack_mover
+
 
 R_DISC, H_DISC, BR = 0.0254, 0.0127, 1.48
 

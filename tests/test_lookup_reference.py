@@ -1,6 +1,6 @@
 """The runtime against an independent implementation, off the grid nodes.
 
-The reference here shares no code with ``wrenchtab.kernels``: the active array is the nearest of
+The reference here shares no code with the runtime kernels (``wrenchtab.runtime.kernels``): the active array is the nearest of
 the array centres computed from the stator's coil positions, the first-quadrant pose comes from
 scipy's Rotation (S R re-expressed as intrinsic x-y-z angles), the interpolation is scipy's
 RegularGridInterpolator over the node values read from the HDF5 file, the columns are remapped
@@ -14,8 +14,8 @@ import pytest
 from scipy.interpolate import CubicSpline, RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
-from wrenchtab.mover import ROW_NAMES
-from wrenchtab.verify import sample_poses
+from wrenchtab.analysis.verify import sample_poses
+from wrenchtab.physics.mover import ROW_NAMES
 
 
 class Reference:
@@ -138,7 +138,7 @@ def test_paper_tables_equal_scipy_off_grid(tables, mover):
 def test_six_by_six_halbach_table_equals_scipy_off_grid(halbach_table):
     tbl = halbach_table
     assert tbl.n_coils == 36 and tbl.stator.array_size == 6
-    from wrenchtab.verify import workspace
+    from wrenchtab.analysis.verify import workspace
     box = workspace(tbl)
     box["x"], box["y"] = (-0.12, 0.12), (-0.73, -0.6)  # a few arrays, up to the floor's last one
     poses = np.vstack([sample_poses(tbl, 150, seed=22, box=box), sample_poses(tbl, 100, seed=25)])
@@ -157,7 +157,7 @@ def test_measured_coil_path_equals_scipy_off_grid(tables, halbach_table, which):
                            rng.uniform(-0.3, 0.3, ideal.n_coils) * lim_z])
     tbl.set_coil_positions(ideal.coil_centers() + off)
     try:
-        from wrenchtab.verify import workspace
+        from wrenchtab.analysis.verify import workspace
         box = workspace(tbl)
         z = tbl.axes["z"]
         box["z"] = (z[0] + lim_z * 0.35, z[-1] - lim_z * 0.35)  # every coil's relative z in range
@@ -172,10 +172,11 @@ def test_measured_coil_path_equals_scipy_off_grid(tables, halbach_table, which):
 def test_odd_array_size_equals_scipy_off_grid_and_exports(tmp_path):
     """An odd n (3 x 3: the array centred on a coil centre) through build, runtime and C export."""
     import shutil
+
     import wrenchtab
-    from wrenchtab.builder import build
-    from wrenchtab.export import check_export, export_c
-    from wrenchtab.spec import spec_from_dict
+    from wrenchtab.export.c_export import check_export, export_c
+    from wrenchtab.tables.builder import build
+    from wrenchtab.tables.spec import spec_from_dict
     ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
     spec = spec_from_dict({"name": "four_disc_3x3", "mover": "four_disc", "stator": "proto64", "array_size": 3,
                            "model": {"quadrature_order": [2, 2, 2]},

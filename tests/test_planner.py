@@ -2,18 +2,19 @@
 table, and its CLI writes a spec that builds; bad budgets and unreachable targets are errors."""
 import json
 
+from click.testing import CliRunner
 import numpy as np
 import pytest
-from click.testing import CliRunner
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 import wrenchtab
-from wrenchtab import planner as PL
-from wrenchtab.builder import build
+from wrenchtab.analysis import planner as PL
+from wrenchtab.analysis.verify import evaluate
 from wrenchtab.cli.main import main
-from wrenchtab.spec import load_spec, spec_from_dict
-from wrenchtab.verify import evaluate
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import load_spec, spec_from_dict
+
 
 COUNTS = {("x", "y"): (5, 9), ("z",): (3, 5), ("roll", "pitch"): (3, 5)}
 

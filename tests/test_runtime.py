@@ -2,16 +2,17 @@
 import json
 import math
 
+from click.testing import CliRunner
 import h5py
+from hypothesis import example, given, reject, settings, strategies as st
 import numpy as np
 import pytest
-from click.testing import CliRunner
-from hypothesis import example, given, reject, settings, strategies as st
 
 import wrenchtab
 from wrenchtab.cli.main import main
-from wrenchtab.kernels import lookup
-from wrenchtab.rotation import euler_xyz, rotation_matrix
+from wrenchtab.physics.rotation import euler_xyz, rotation_matrix
+from wrenchtab.runtime.kernels import layout
+
 
 DEG = math.pi / 180
 
@@ -154,7 +155,7 @@ def test_hot_path_is_compiled_at_load(tables):
     import subprocess
     import sys
     code = ("import sys, wrenchtab\n"
-            "from wrenchtab.kernels import lookup\n"
+            "from wrenchtab.runtime.kernels import lookup\n"
             "entries = (lookup.decouple_pose, lookup.decouple_packed, lookup.decouple_batch)\n"
             "before = [len(f.signatures) for f in entries]\n"
             "wrenchtab.load(sys.argv[1])\n"
@@ -165,15 +166,15 @@ def test_hot_path_is_compiled_at_load(tables):
 
 
 @pytest.mark.parametrize("pose, status, match", [
-    ([0.25, 0.0, 0.025, 0, 0, 0], lookup.ERR_X_RANGE, "pose x = 0.25 m is beyond the outermost active array"),
-    ([0.0, -0.3, 0.025, 0, 0, 0], lookup.ERR_Y_RANGE, "pose y = -0.3 m is beyond the outermost"),
-    ([0.0, 0.0, 0.035, 0, 0, 0], lookup.ERR_Z_RANGE, r"pose z = 0.035 m is outside the table range \[0.02, 0.03\] m"),
-    ([0.0, 0.0, 0.025, 0.2, 0, 0], lookup.ERR_ROLL_RANGE, r"roll = 0.2 rad .*outside the table range \[-0.174533, 0.174533\]"),
-    ([0.01, 0.02, 0.025, 0, 0.2, 0], lookup.ERR_PITCH_RANGE, "pose pitch maps to pitch = 0.2 rad"),
-    ([0.01, -0.02, 0.025, 0, 0.2, 0], lookup.ERR_ROLL_RANGE, "pose roll maps to roll = -0.2 rad"),
-    ([0.0, 0.0, 0.021, 0.17, 0.17, 0.3], lookup.ERR_IMPOSSIBLE, "below the coil top"),
-    ([0.0, float("nan"), 0.025, 0, 0, 0], lookup.ERR_NONFINITE, "pose y = nan is not finite"),
-    ([0.0, 0.0, 0.025, 0, 0, float("inf")], lookup.ERR_NONFINITE, "pose yaw = inf is not finite"),
+    ([0.25, 0.0, 0.025, 0, 0, 0], layout.ERR_X_RANGE, "pose x = 0.25 m is beyond the outermost active array"),
+    ([0.0, -0.3, 0.025, 0, 0, 0], layout.ERR_Y_RANGE, "pose y = -0.3 m is beyond the outermost"),
+    ([0.0, 0.0, 0.035, 0, 0, 0], layout.ERR_Z_RANGE, r"pose z = 0.035 m is outside the table range \[0.02, 0.03\] m"),
+    ([0.0, 0.0, 0.025, 0.2, 0, 0], layout.ERR_ROLL_RANGE, r"roll = 0.2 rad .*outside the table range \[-0.174533, 0.174533\]"),
+    ([0.01, 0.02, 0.025, 0, 0.2, 0], layout.ERR_PITCH_RANGE, "pose pitch maps to pitch = 0.2 rad"),
+    ([0.01, -0.02, 0.025, 0, 0.2, 0], layout.ERR_ROLL_RANGE, "pose roll maps to roll = -0.2 rad"),
+    ([0.0, 0.0, 0.021, 0.17, 0.17, 0.3], layout.ERR_IMPOSSIBLE, "below the coil top"),
+    ([0.0, float("nan"), 0.025, 0, 0, 0], layout.ERR_NONFINITE, "pose y = nan is not finite"),
+    ([0.0, 0.0, 0.025, 0, 0, float("inf")], layout.ERR_NONFINITE, "pose yaw = inf is not finite"),
 ])
 def test_bad_poses_give_a_status_and_an_error(tables, pose, status, match):
     tbl = tables["four_disc"]

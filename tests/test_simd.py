@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from wrenchtab.kernels.jit import realtime_kernel
-from wrenchtab.kernels.simd import LANES, POSITIONS, cell_sum8
+from wrenchtab.base.jit import realtime_kernel
+from wrenchtab.runtime.kernels.simd import LANES, POSITIONS, cell_sum8
 
 
 @realtime_kernel

@@ -3,16 +3,16 @@ experiments' trajectories against their written-down numbers, and bad input stop
 import json
 import math
 
+from click.testing import CliRunner
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import wrenchtab
 from wrenchtab.cli.main import main
-from wrenchtab.rotation import rotation_matrix
-from wrenchtab.sim import (EXPERIMENTS, Amplifier, RigidBody, TrajectoryBuilder, design_gains, get_experiment,
-                           simulate)
+from wrenchtab.physics.rotation import rotation_matrix
+from wrenchtab.sim import EXPERIMENTS, Amplifier, RigidBody, TrajectoryBuilder, design_gains, get_experiment, simulate
 from wrenchtab.sim.plant import G
+
 
 DEG = math.pi / 180
 

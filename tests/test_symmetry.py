@@ -5,10 +5,12 @@ import numpy as np
 import pytest
 
 import wrenchtab
-from wrenchtab.presets import get_mover
-from wrenchtab.spec import spec_from_dict
-from wrenchtab.symmetry import GridSources, coil_mirror, mirror_K, mover_is_mirror_symmetric
-from wrenchtab.wrench import FieldModel
+from wrenchtab.physics.presets import get_mover
+from wrenchtab.physics.symmetry import mover_is_mirror_symmetric
+from wrenchtab.physics.wrench_model import FieldModel
+from wrenchtab.tables.grid_symmetry import GridSources, coil_mirror, mirror_K
+from wrenchtab.tables.spec import spec_from_dict
+
 
 NODES = FieldModel(field="nodes", nodes_per_face=64)
 

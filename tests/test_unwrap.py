@@ -1,12 +1,13 @@
 """Unlimited yaw (thesis Algorithm 4.2): wrapped trajectories over many turns unwrap back."""
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 
 from wrenchtab.errors import InputError, PoseError
-from wrenchtab.unwrap import YawUnwrapper, unwrap_yaw
+from wrenchtab.runtime.yaw_unwrap import YawUnwrapper, unwrap_yaw
+
 
 TWO_PI = 2 * math.pi
 

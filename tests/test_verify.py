@@ -1,16 +1,16 @@
 """wrenchtab verify: its numbers against an independent re-computation, plots, errors."""
 import json
 
+from click.testing import CliRunner
 import h5py
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import wrenchtab
-from wrenchtab import verify as V
-from wrenchtab.builder import build
+from wrenchtab.analysis import verify as V
 from wrenchtab.cli.main import main
-from wrenchtab.spec import spec_from_dict
+from wrenchtab.tables.builder import build
+from wrenchtab.tables.spec import spec_from_dict
 
 
 @pytest.fixture(scope="module")

@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from reference import reference_wrench
 
 import wrenchtab
 from wrenchtab import FieldModel, WrenchModel
-from wrenchtab.rotation import euler_xyz, rotation_matrix
+from wrenchtab.physics.rotation import euler_xyz, rotation_matrix
 
-from reference import reference_wrench
 
 DEG = math.pi / 180
 # poses inside each table's z range, roll/pitch up to 10 degrees, arbitrary yaw, all valid
@@ -134,8 +134,8 @@ def test_default_coils_are_the_active_array():
 
 
 def test_halbach_strong_side_faces_the_coils():
-    from wrenchtab.kernels.fields import mover_field
-    from wrenchtab.mover import pack_mover
+    from wrenchtab.physics.kernels.magnet_fields import mover_field
+    from wrenchtab.physics.mover import pack_mover
     hb = wrenchtab.get_mover("halbach")
     assert len(hb.magnets) == 120
     assert sum(abs(m.magnetization_axis[2]) > 0.5 for m in hb.magnets) == 36

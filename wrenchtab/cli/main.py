@@ -8,7 +8,8 @@ import sys
 
 import click
 
-from ..errors import WrenchtabError
+from wrenchtab.base.progress import progress_bar
+from wrenchtab.errors import WrenchtabError
 
 
 def _floats(text, n, what):
@@ -73,8 +74,8 @@ def _model_text(mo, mover, stator):
     """One paragraph on the field model for ``describe``."""
     if mo["field"] != "map":
         return f"model: field {mo['field']}, quadrature {mo['quadrature_order']} (along, radial, height)"
-    from ..fieldmap import MapSettings, cache_path
-    from ..presets import get_mover, get_stator
+    from wrenchtab.physics.fieldmap import MapSettings, cache_path
+    from wrenchtab.physics.presets import get_mover, get_stator
     m = mo["map"]
     path = cache_path(get_mover(mover), MapSettings.from_dict(m), get_stator(stator).coil.height)
     cs = m["column_spacing_m"]
@@ -94,8 +95,8 @@ def _model_text(mo, mover, stator):
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
 def describe(mover, stator, field, as_json):
     """Describe a mover, a stator and the field model (default: the one K is computed with)."""
-    from .. import describe as _describe
-    from ..wrench import FieldModel
+    from wrenchtab import describe as _describe
+    from wrenchtab.physics.wrench_model import FieldModel
     d = _describe(mover, stator, FieldModel(field))
     if as_json:
         click.echo(json.dumps(d, indent=2))
@@ -126,9 +127,10 @@ def describe(mover, stator, field, as_json):
 def wrench(mover, stator, pose, coils, coil_positions, field, as_json):
     """Wrench matrix K (6 x n) from the physics: force (N/A) and torque (N m/A) per coil."""
     import numpy as np
-    from ..calibration import read_coil_positions
-    from ..presets import get_stator
-    from ..wrench import FieldModel, WrenchModel
+
+    from wrenchtab.physics.coil_positions import read_coil_positions
+    from wrenchtab.physics.presets import get_stator
+    from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
     p = _floats(pose, 6, "--pose")
     if coil_positions:
         stator = get_stator(stator).with_coil_positions(read_coil_positions(coil_positions))
@@ -145,13 +147,9 @@ def wrench(mover, stator, pose, coils, coil_positions, field, as_json):
         click.echo(f"{name:<8} " + " ".join(f"{v:>9.4f}" for v in row))
 
 
-def _tqdm_progress(quiet):
+def _build_progress(quiet):
     def make(total, initial):
-        if quiet:
-            return None
-        from tqdm import tqdm
-        return tqdm(total=total, initial=initial, unit="pose", unit_scale=True, dynamic_ncols=True,
-                    desc="build", disable=None, file=sys.stderr)
+        return None if quiet else progress_bar(total, "build", "pose", initial=initial)
     return make
 
 
@@ -184,7 +182,7 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
     Interrupt it at any time (Ctrl-C): finished chunks are kept, and the same command with
     --resume computes only what is missing. The output file appears only when complete.
     """
-    from ..builder import build as _build, resolve_spec
+    from wrenchtab.tables.builder import build as _build, resolve_spec
     spec = resolve_spec(mover, spec_path, dtype)
     if not quiet:
         what = (f"{spec.n_poses:,} coil-frame nodes of one coil's wrench" if spec.kind == "coil"
@@ -198,7 +196,7 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
     try:
         res = _build(spec, out, jobs=jobs, backend=backend, scheduler=scheduler, resume=resume,
                      force=force, chunk_size=chunk_size, threads=threads,
-                     progress=_tqdm_progress(quiet), log=(lambda m: None) if quiet else
+                     progress=_build_progress(quiet), log=(lambda m: None) if quiet else
                      (lambda m: click.echo(m, err=True)))
     except KeyboardInterrupt:
         click.echo("\ninterrupted: finished chunks are kept; run the same command with --resume "
@@ -244,9 +242,9 @@ def plan(mover, spec_path, max_error, median_error, memory, latency_budget, samp
     Prints the predicted error, memory, lookup cost and build time; `wrenchtab verify` on the built
     table checks the prediction.
     """
-    from .. import planner as P
-    from ..builder import resolve_spec
-    from ..spec import spec_from_dict
+    from wrenchtab.analysis import planner as P
+    from wrenchtab.tables.builder import resolve_spec
+    from wrenchtab.tables.spec import spec_from_dict
     spec = resolve_spec(mover, spec_path)
     for label, v in (("--max-error", max_error), ("--median-error", median_error)):
         if v is not None and not v > 0:
@@ -300,7 +298,7 @@ def plan(mover, spec_path, max_error, median_error, memory, latency_budget, samp
 @click.option("--no-verify", is_flag=True, help="Skip the checksum (faster on big files).")
 def info(path, as_json, no_verify):
     """What a table file holds: axes, size, completeness, checksum and how it was built."""
-    from ..tablefile import describe_file
+    from wrenchtab.tables.tablefile import describe_file
     d = describe_file(path, verify=not no_verify)
     if as_json:
         click.echo(json.dumps(d, indent=2))
@@ -338,7 +336,7 @@ def info(path, as_json, no_verify):
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
 def decouple(path, pose, wrench_, clamp, coil_positions, as_json):
     """Active coils, K and K+ at a pose from a table file (and the currents for a wrench)."""
-    from ..runtime import load
+    from wrenchtab.runtime.table import load
     p = _floats(pose, 6, "--pose")
     tbl = load(path)
     if coil_positions:
@@ -390,8 +388,9 @@ def export(path, target, out_dir, dtype, embed, check_n, as_json):
     """
     import os
     from pathlib import Path
-    from ..export import check_export, export_c
-    from ..runtime import load
+
+    from wrenchtab.export.c_export import check_export, export_c
+    from wrenchtab.runtime.table import load
     tbl = load(path)
     out_dir = out_dir or str(Path(path).with_suffix("")) + "_c"
     res = export_c(path, out_dir, dtype=dtype, embed=embed, table=tbl)
@@ -440,8 +439,8 @@ def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_
     error ||K_direct K+ - I||, the condition number of K on the controlled rows and the
     minimum-norm hover currents against the coil current limit.
     """
-    from ..runtime import load
-    from .. import verify as V
+    from wrenchtab.analysis import verify as V
+    from wrenchtab.runtime.table import load
     if max_error is not None and not max_error > 0:
         raise click.BadParameter(f"--max-error = {max_error}; expected a number > 0")
     if not (math.isfinite(current_limit) and current_limit > 0):
@@ -454,7 +453,7 @@ def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_
     else:
         z = tbl.axes["z"]
         at_d = {"z": float(0.5 * (z[0] + z[-1])), "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
-    bar = None if quiet else _tqdm_progress(False)(samples, 0)
+    bar = None if quiet else progress_bar(samples, "verify", "pose")
     try:
         poses, m, box = V.evaluate(tbl, samples, seed, box, bar)
     finally:
@@ -565,7 +564,7 @@ def simulate(mover, table_path, experiment, trajectory, params, duration, exact,
     Reports per-axis RMS and max tracking error, coil current peak and RMS, saturation and whether
     (and when, and why) the mover was lost. Exit status 1 when it was lost.
     """
-    from ..sim import Amplifier, get_experiment, simulate as _simulate
+    from wrenchtab.sim import Amplifier, get_experiment, simulate as _simulate
     if (experiment is None) == (trajectory is None):
         raise click.UsageError("give --experiment NAME or --trajectory FILE.csv (one of them)")
     amp = None
@@ -581,9 +580,7 @@ def simulate(mover, table_path, experiment, trajectory, params, duration, exact,
         noise_v = _floats(noise, 6, "--noise")
     bar = None
     if not quiet:
-        from tqdm import tqdm
-        bar = tqdm(total=None, unit="cycle", unit_scale=True, dynamic_ncols=True, desc="simulate", disable=None,
-                   file=sys.stderr)
+        bar = progress_bar(None, "simulate", "cycle")
 
     def progress(done, total):
         if bar is not None:

@@ -30,7 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from wrenchtab.base.checks import vector
+from wrenchtab.errors import InputError
+
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 NATURAL_FREQUENCY = 6.0     # Hz
@@ -68,16 +70,6 @@ for _k, _v in NOISE_PRESETS.items():
     NOISE_PRESETS[_k] = tuple(v if i < 3 else math.radians(v) for i, v in enumerate(_v))
 
 
-def _vec6(value, what, unit):
-    try:
-        v = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} = {value!r}; expected 6 numbers ({unit})") from None
-    if v.shape != (6,) or not np.all(np.isfinite(v)) or np.any(v < 0):
-        raise InputError(f"{what} = {np.asarray(value).tolist()}; expected 6 finite numbers >= 0 ({unit})")
-    return v
-
-
 @dataclass(frozen=True)
 class Gains:
     """PID gains per axis x, y, z, roll, pitch, yaw.
@@ -101,7 +93,7 @@ class Gains:
 
     def __post_init__(self):
         for name, unit in (("kp", "N/m, N m/rad"), ("ki", "N/(m s), N m/(rad s)"), ("kd", "N s/m, N m s/rad")):
-            object.__setattr__(self, name, _vec6(getattr(self, name), f"gains {name}", unit))
+            object.__setattr__(self, name, vector(getattr(self, name), 6, f"gains {name}", unit, nonnegative=True))
 
     def describe(self):
         return {"kp": self.kp.tolist(), "ki": self.ki.tolist(), "kd": self.kd.tolist(), "source": self.source,
@@ -110,7 +102,7 @@ class Gains:
 
 def controlled_axes(mover):
     """(6,) bool: the pose axes the mover's controlled wrench rows act on (Fx..Tz <-> x..yaw)."""
-    from ..mover import ROW_NAMES
+    from wrenchtab.physics.mover import ROW_NAMES
     return np.array([r in mover.controlled_rows for r in ROW_NAMES])
 
 
@@ -220,7 +212,7 @@ class PIDController:
         self.period = float(period)
         T = derivative_time_constant
         self.alpha = 0.0 if (T is None or T <= self.period) else 1.0 - self.period / T
-        self.kick_threshold = _vec6(kick_threshold, "kick threshold", "m/s, rad/s")
+        self.kick_threshold = vector(kick_threshold, 6, "kick threshold", "m/s, rad/s", nonnegative=True)
         self.feedforward = np.array(feedforward, dtype=float)
         self.integral = np.zeros(6)
         self.de_f = np.zeros(6)

@@ -48,8 +48,10 @@ from dataclasses import dataclass, field
 import math
 from typing import Callable, Optional
 
-from ..errors import InputError
+from wrenchtab.errors import InputError
+
 from .trajectory import TrajectoryBuilder
+
 
 DEG = math.pi / 180.0
 PAPER_SPEED, PAPER_ACCEL = 0.300, 2.5                   # m/s, m/s^2 (ASSUMED, thesis 6.4)

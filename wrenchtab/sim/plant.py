@@ -31,28 +31,18 @@ from typing import Optional
 
 import numpy as np
 
-from ..errors import InputError
-from ..kernels import rigid_body as _fast
-from ..wrench import WrenchModel
+from wrenchtab.base.checks import number
+from wrenchtab.errors import InputError
+from wrenchtab.physics.mover import STANDARD_GRAVITY as G
+from wrenchtab.physics.wrench_model import WrenchModel
 
-G = 9.80665  # m/s^2, standard gravity
+from .kernels import rigid_body as _fast
+
 
 AMPLIFIER_BANDWIDTH = 756.0   # Hz, thesis Section 3.3.2, ideal closed-loop amplifier
 AMPLIFIER_VOLTAGE = 73.0      # V, thesis Section 3.3.1, output saturation
 COIL_RESISTANCE = 2.6         # Ohm, thesis Section 3.3.2
 COIL_INDUCTANCE = 0.017       # H, thesis Section 3.3.2
-
-
-def _positive(value, what, unit, allow_none=False):
-    if value is None and allow_none:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} = {value!r}; expected a number > 0 ({unit})") from None
-    if not (math.isfinite(v) and v > 0):
-        raise InputError(f"{what} = {value!r} {unit}; expected a finite number > 0")
-    return v
 
 
 @dataclass(frozen=True)
@@ -78,11 +68,11 @@ class Amplifier:
     inductance: float = COIL_INDUCTANCE
 
     def __post_init__(self):
-        object.__setattr__(self, "current_limit", _positive(self.current_limit, "amplifier current limit", "A"))
-        object.__setattr__(self, "bandwidth", _positive(self.bandwidth, "amplifier bandwidth", "Hz"))
-        object.__setattr__(self, "voltage", _positive(self.voltage, "amplifier voltage", "V", allow_none=True))
-        object.__setattr__(self, "resistance", _positive(self.resistance, "coil resistance", "Ohm"))
-        object.__setattr__(self, "inductance", _positive(self.inductance, "coil inductance", "H"))
+        object.__setattr__(self, "current_limit", number(self.current_limit, "amplifier current limit", "A", minimum=0.0, strict=True))
+        object.__setattr__(self, "bandwidth", number(self.bandwidth, "amplifier bandwidth", "Hz", minimum=0.0, strict=True))
+        object.__setattr__(self, "voltage", number(self.voltage, "amplifier voltage", "V", minimum=0.0, strict=True, allow_none=True))
+        object.__setattr__(self, "resistance", number(self.resistance, "coil resistance", "Ohm", minimum=0.0, strict=True))
+        object.__setattr__(self, "inductance", number(self.inductance, "coil inductance", "H", minimum=0.0, strict=True))
         if self.voltage is not None and self.current_limit * self.resistance >= self.voltage:
             raise InputError(
                 f"amplifier current limit {self.current_limit} A needs {self.current_limit * self.resistance:.4g} V "
@@ -157,7 +147,7 @@ class RigidBody:
     """
 
     def __init__(self, mass, inertia, gravity=G, damping=(0.0,) * 6):
-        self.mass = _positive(mass, "mass", "kg")
+        self.mass = number(mass, "mass", "kg", minimum=0.0, strict=True)
         self.inertia = np.ascontiguousarray(inertia, dtype=float)
         if self.inertia.shape != (3,) or not np.all(self.inertia > 0):
             raise InputError(f"inertia = {inertia!r}; expected 3 principal moments > 0 (kg m^2)")

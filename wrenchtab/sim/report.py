@@ -7,6 +7,7 @@ import numpy as np
 
 from .controller import AXES
 
+
 _UNIT = ("m", "m", "m", "rad", "rad", "rad")
 MAX_INTERVALS = 20
 

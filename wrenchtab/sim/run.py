@@ -17,15 +17,18 @@ import time
 
 import numpy as np
 
-from ..allocation import METHODS, allocate_currents
-from ..errors import InputError, OutOfTableError, PoseError, TableError
-from ..presets import get_mover, get_stator
-from ..unwrap import YawUnwrapper
-from .controller import (AXES, INTEGRAL_RATIO, KICK_THRESHOLD, NOISE_PRESETS, PIDController,
-                         controlled_axes, derivative_time_constant_for, resolve_gains)
+from wrenchtab.base.checks import number
+from wrenchtab.errors import InputError, OutOfTableError, PoseError, TableError
+from wrenchtab.physics.presets import get_mover, get_stator
+from wrenchtab.runtime.allocation import METHODS, allocate_currents
+from wrenchtab.runtime.yaw_unwrap import YawUnwrapper
+
+from .controller import (AXES, INTEGRAL_RATIO, KICK_THRESHOLD, NOISE_PRESETS, PIDController, controlled_axes,
+                         derivative_time_constant_for, resolve_gains)
 from .experiments import get_experiment
-from .plant import G, Amplifier, Plant, damping_vector
+from .plant import Amplifier, G, Plant, damping_vector
 from .trajectory import Trajectory, read_trajectory_csv
+
 
 CONTROL_RATE = 1000.0     # Hz (paper Section 5.1, thesis Section 4.1)
 DEFAULT_SUBSTEPS = 2      # RK4 steps per control period: h = 0.5 ms (see README: converged)
@@ -96,16 +99,6 @@ class SimulationResult:
         return write_plots(self, outdir)
 
 
-def _number(value, what, unit, minimum=0.0, strict=False):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} = {value!r}; expected a number ({unit})") from None
-    if not math.isfinite(v) or v < minimum or (strict and v == minimum):
-        raise InputError(f"{what} = {value!r} {unit}; expected a finite number {'>' if strict else '>='} {minimum:g}")
-    return v
-
-
 def _noise_vector(noise):
     if noise is None or (isinstance(noise, str) and noise == "none"):
         return np.zeros(6), "none"
@@ -127,7 +120,7 @@ def _noise_vector(noise):
 def _load_table(table):
     if table is None:
         return None
-    from ..runtime import Table, load
+    from wrenchtab.runtime.table import Table, load
     if isinstance(table, Table):
         return table
     if isinstance(table, (str, Path)):
@@ -305,22 +298,22 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         amplifier = Amplifier(exp.amplifier_limit if exp is not None else 9.0)
     elif not isinstance(amplifier, Amplifier):
         raise InputError(f"amplifier = {amplifier!r}; expected a wrenchtab.sim.Amplifier")
-    limit = _number(current_limit if current_limit is not None else
+    limit = number(current_limit if current_limit is not None else
                     (exp.controller_limit if exp is not None else amplifier.current_limit),
-                    "current limit", "A", strict=True)
-    delay = _number(delay if delay is not None else (exp.delay if exp is not None else 0.0), "delay", "s")
+                    "current limit", "A", minimum=0.0, strict=True)
+    delay = number(delay if delay is not None else (exp.delay if exp is not None else 0.0), "delay", "s", minimum=0.0)
     sigma, noise_name = _noise_vector(noise if noise is not None else (exp.noise if exp is not None else None))
     damp = damping_vector(damping if damping is not None else (exp.damping if exp is not None else (0.0,) * 6))
-    ff_frac = _number(gravity_feedforward, "gravity feed-forward", "(fraction of m g)")
+    ff_frac = number(gravity_feedforward, "gravity feed-forward", "(fraction of m g)", minimum=0.0)
     Ts = 1.0 / CONTROL_RATE
-    duration = _number(duration if duration is not None else traj.duration, "duration", "s", strict=True)
+    duration = number(duration if duration is not None else traj.duration, "duration", "s", minimum=0.0, strict=True)
     n_ticks = int(round(duration / Ts))
     if n_ticks < 1:
         raise InputError(f"duration = {duration} s is shorter than one control period ({Ts} s)")
     h = Ts / substeps
     dsteps = int(round(delay / h))
     T_d = derivative_time_constant if derivative_time_constant is not None else derivative_time_constant_for(st)
-    T_d = _number(T_d, "derivative time constant", "s")
+    T_d = number(T_d, "derivative time constant", "s", minimum=0.0)
     g = resolve_gains(gains, mv, st, natural_frequency=natural_frequency, damping_ratio=damping_ratio,
                       integral_ratio=integral_ratio)
     lim = dict(LOSS_LIMITS)
@@ -328,7 +321,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         bad = set(limits) - set(LOSS_LIMITS)
         if bad:
             raise InputError(f"limits has unknown keys {sorted(bad)}; expected some of {sorted(LOSS_LIMITS)}")
-        lim.update({k: _number(v, f"limit {k}", "m or rad", strict=True) for k, v in limits.items()})
+        lim.update({k: number(v, f"limit {k}", "m or rad", minimum=0.0, strict=True) for k, v in limits.items()})
     axes_on = controlled_axes(mv)
     rows = tuple(int(r) for r in mv.row_indices)
 

@@ -6,14 +6,15 @@ only (speed in m/s, acceleration in m/s^2, along the 3-D path) or rotation axes 
 rad/s^2): it accelerates at the given rate to the given speed, cruises, and decelerates to rest
 (a triangle profile when the move is too short to reach the speed).
 """
-from dataclasses import dataclass
 import csv
+from dataclasses import dataclass
 import math
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from wrenchtab.errors import InputError
+
 from .controller import AXES
 
 

@@ -1,0 +1,301 @@
+"""How good a table is, and where: the table's K against the direct model over the workspace.
+
+``verify_table`` samples valid poses over the whole workspace of a table (every active array and
+quadrant of the stator, the table's full z, roll, pitch and yaw ranges, off-grid), computes the
+direct ``wrench_matrix`` and the table's K and K+, and reports per wrench row and overall: the
+relative error of K, the decoupling error ||K_direct K+_table - I||_2 (SI, so force and torque
+rows mix: N and N m), the condition number of K on the controlled rows, the minimum-norm hover
+currents (the wrench that holds the mover's weight with zero torque) against the amplifiers'
+current limit, and the wrench error those currents really produce (K_direct i - w_hover), in N
+and N m: the decoupling error in units an engineer can judge.
+"""
+import math
+
+import numpy as np
+
+from wrenchtab.errors import InputError, TableError
+from wrenchtab.physics.mover import ROW_NAMES, STANDARD_GRAVITY as G
+from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
+from wrenchtab.tables.coil_frame import coil_covered, coil_frame_points
+
+
+CURRENT_LIMIT = 9.0    # A, the seeds' current amplifiers (paper Section 2.1)
+REGION_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def workspace(table):
+    """The sampling box of a table: {axis: (lo, hi)} in SI."""
+    if table.kind == "coil":  # the mover anywhere over the stator; its height and tilt from the coils' axes
+        x, y = table.stator.column_x(), table.stator.row_y()
+        z = table.axes["z"]
+        return {"x": (float(x[0]), float(x[-1])), "y": (float(y[-1]), float(y[0])),
+                "z": (-float(z[-1]), -float(z[0])),
+                "roll": (float(table.axes["roll"][0]), float(table.axes["roll"][-1])),
+                "pitch": (float(table.axes["pitch"][0]), float(table.axes["pitch"][-1])),
+                "yaw": (-math.pi, math.pi)}
+    xg, yg = table.stator.array_centers()
+    reach = float(table.axes["x"][-1])
+    box = {"x": (xg.min() - reach, xg.max() + reach), "y": (yg.min() - reach, yg.max() + reach),
+           "z": (float(table.axes["z"][0]), float(table.axes["z"][-1])),
+           "roll": (float(table.axes["roll"][0]), float(table.axes["roll"][-1])),
+           "pitch": (float(table.axes["pitch"][0]), float(table.axes["pitch"][-1])),
+           "yaw": (-math.pi, math.pi)}
+    return box
+
+
+def parse_region(text, table):
+    """``"x=-0.1:0.1,z=0.02:0.025"`` -> the workspace box narrowed on those axes (SI)."""
+    box = workspace(table)
+    if not text:
+        return box
+    for part in text.split(","):
+        try:
+            name, rng = part.split("=")
+            lo, hi = (float(v) for v in rng.split(":"))
+        except ValueError:
+            raise InputError(f"region {part!r}; expected AXIS=LO:HI with AXIS in {list(REGION_AXES)} "
+                            "(SI units: m, rad), e.g. x=-0.1:0.1,z=0.02:0.025") from None
+        name = name.strip()
+        if name not in REGION_AXES:
+            raise InputError(f"region axis {name!r}; expected one of {list(REGION_AXES)}")
+        a, b = box[name]
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise InputError(f"region {name} = {lo}:{hi}; expected LO < HI")
+        if lo < a - 1e-12 or hi > b + 1e-12:
+            raise InputError(f"region {name} = {lo}:{hi} is outside the table's workspace "
+                            f"[{a:.6g}, {b:.6g}]")
+        box[name] = (lo, hi)
+    return box
+
+
+def reference_model(table):
+    """The direct model the table was built from (its description), the reference of ``verify``."""
+    desc = table.info["description"]["model"]
+    return WrenchModel(table.mover, table.stator, FieldModel.from_description(desc))
+
+
+def _coil_points(table, pose):
+    return coil_frame_points(table.stator.coil_centers(), table.activation[0],
+                             table.info.get("quarter_turn_sign", 0), pose)
+
+
+def reference_covers(table, wm, poses):
+    """True where the reference model computes every active coil of the pose (always, but for a
+    coil table checked against a model of limited reach: field maps)."""
+    if table.kind != "coil" or wm.min_coil_depth is None:
+        return np.ones(len(poses), bool)
+    return np.array([coil_covered(wm, _coil_points(table, p)[1]).all() for p in poses], dtype=bool)
+
+
+def sample_poses(table, n, seed=0, box=None, max_tries=200, wm=None):
+    """``n`` random poses (seeded) in ``box`` that the table accepts (valid, in range) and, given
+    the reference model ``wm``, that it covers."""
+    box = box or workspace(table)
+    rng = np.random.default_rng(seed)
+    lo = np.array([box[a][0] for a in REGION_AXES])
+    hi = np.array([box[a][1] for a in REGION_AXES])
+    out = []
+    for _ in range(max_tries):
+        cand = rng.uniform(lo, hi, (max(4 * n, 64), 6))
+        st = table.decouple_many(cand)["status"]
+        cand = cand[st == 0]
+        if wm is not None:
+            cand = cand[reference_covers(table, wm, cand)]
+        out.extend(cand)
+        if len(out) >= n:
+            return np.array(out[:n])
+    raise TableError(f"could not find {n} valid poses in the region {box}; widen it")
+
+
+def hover_wrench(mover, rows):
+    """The wrench (controlled rows) that holds the mover's weight: Fz = m g, all else 0."""
+    return np.array([mover.mass * G if r == "Fz" else 0.0 for r in rows])
+
+
+def near_invalid(table, poses):
+    """True where a pose's interpolation cell (for a coil table: any active coil's) touches a grid
+    node marked invalid."""
+    if table.valid.all():
+        return np.zeros(len(poses), dtype=bool)
+    names = list(table.axes)
+
+    def touches(q):
+        sl = []
+        for d, a in enumerate(names):
+            v = table.axes[a]
+            i = int(np.clip(np.searchsorted(v, q[d], side="right") - 1, 0, max(0, len(v) - 2)))
+            sl.append(slice(i, i + 2))
+        return not table.valid[tuple(sl)].all()
+
+    out = np.zeros(len(poses), dtype=bool)
+    for k, p in enumerate(poses):
+        qs = _coil_points(table, p)[1] if table.kind == "coil" else [table.q1_pose(p)[0]]
+        out[k] = any(touches(q) for q in qs)
+    return out
+
+
+def _stats(v):
+    v = np.asarray(v, dtype=float)
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def pose_metrics(table, poses, progress=None):
+    """Per-pose metrics: dict of arrays (errors per row and overall, decoupling error,
+    condition number, hover currents)."""
+    wm = reference_model(table)
+    rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
+    w_hover = hover_wrench(table.mover, table.controlled_rows)
+    many = table.decouple_many(poses)
+    n = len(poses)
+    m = {"row_error": np.zeros((n, 6)), "error": np.zeros(n), "decoupling": np.zeros(n),
+         "cond": np.zeros(n), "hover_max_A": np.zeros(n), "hover_sum_I2": np.zeros(n),
+         "hover_force_error_N": np.zeros(n), "hover_torque_error_Nm": np.zeros(n)}
+    force_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("F")]
+    torque_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("T")]
+    for k in range(n):
+        coils = many["coils"][k]
+        Kt, Pt = many["K"][k], many["K_pinv"][k]
+        used = coils >= 0  # a coil table's empty slots (-1) are zero columns
+        Kd = np.zeros_like(Kt)
+        Kd[:, used] = wm.wrench_matrix(poses[k], coils[used])
+        m["row_error"][k] = np.linalg.norm(Kt - Kd, axis=1) / np.linalg.norm(Kd, axis=1)
+        m["error"][k] = np.linalg.norm(Kt - Kd) / np.linalg.norm(Kd)
+        m["decoupling"][k] = np.linalg.norm(Kd[rows] @ Pt - np.eye(len(rows)), 2)
+        m["cond"][k] = np.linalg.cond(Kd[rows])
+        i = Pt @ w_hover
+        m["hover_max_A"][k] = np.abs(i).max()
+        m["hover_sum_I2"][k] = float(i @ i)
+        # what the mover really feels when the table's currents ask for the hover wrench
+        e = Kd[rows] @ i - w_hover
+        m["hover_force_error_N"][k] = np.linalg.norm(e[force_rows])
+        m["hover_torque_error_Nm"][k] = np.linalg.norm(e[torque_rows])
+        if progress:
+            progress.update(1)
+    return m
+
+
+def evaluate(table, samples=1000, seed=0, region=None, progress=None):
+    """Sample poses and compute their metrics: (poses, metrics, box)."""
+    box = parse_region(region, table) if isinstance(region, (str, type(None))) else region
+    poses = sample_poses(table, samples, seed, box, wm=reference_model(table) if table.kind == "coil" else None)
+    return poses, pose_metrics(table, poses, progress), box
+
+
+def summarize(table, poses, m, box, seed, limit=CURRENT_LIMIT):
+    """The verification report (a JSON-able dict) from ``evaluate``'s output."""
+    near = near_invalid(table, poses)
+    return {
+        "table": table.path,
+        "mover": table.mover.name,
+        "samples": int(len(poses)),
+        "seed": int(seed),
+        "region": {a: list(box[a]) for a in REGION_AXES},
+        "controlled_rows": list(table.controlled_rows),
+        "K_relative_error": {"overall": _stats(m["error"]),
+                             "rows": {r: _stats(m["row_error"][:, i]) for i, r in enumerate(ROW_NAMES)}},
+        "decoupling_error": _stats(m["decoupling"]),
+        "condition_number": _stats(m["cond"]),
+        "hover": {"wrench": hover_wrench(table.mover, table.controlled_rows).tolist(),
+                  "current_limit_A": limit,
+                  "max_abs_current_A": _stats(m["hover_max_A"]),
+                  "total_I2_A2": _stats(m["hover_sum_I2"]),
+                  "fraction_over_limit": float(np.mean(m["hover_max_A"] > limit)),
+                  "wrench_error": {"force_N": _stats(m["hover_force_error_N"]),
+                                   "torque_Nm": _stats(m["hover_torque_error_Nm"])}},
+        "near_invalid_nodes": {"samples": int(near.sum()),
+                               "K_relative_error": _stats(m["error"][near]) if near.any() else None},
+    }
+
+
+def verify_table(table, samples=1000, seed=0, region=None, progress=None):
+    """The verification report of ``table``: ``summarize(evaluate(...))``."""
+    poses, m, box = evaluate(table, samples, seed, region, progress)
+    return summarize(table, poses, m, box, seed)
+
+
+def xy_maps(table, at, n=41, progress=None):
+    """Maps over x-y of one active array's neighbourhood (for a coil table: of the middle of the
+    stator) at fixed z, roll, pitch, yaw.
+
+    Returns (x (n,), y (n,), dict of (n, n) maps: error, cond, hover_max_A); NaN where the table
+    refuses the pose.
+    """
+    if table.kind == "coil":  # the middle of the stator, two coil pitches each way
+        cx = cy = 0.0
+        reach = table.stator.pitch
+    else:
+        xg, yg = table.stator.array_centers()
+        reach = float(table.axes["x"][-1])
+        cx = xg[len(xg) // 2]
+        cy = yg[len(yg) // 2]
+    x = np.linspace(cx - 2 * reach, cx + 2 * reach, n)
+    y = np.linspace(cy - 2 * reach, cy + 2 * reach, n)
+    X, Y = np.meshgrid(x, y)
+    poses = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, at["z"]), np.full(X.size, at["roll"]),
+                             np.full(X.size, at["pitch"]), np.full(X.size, at["yaw"])])
+    ok = table.decouple_many(poses)["status"] == 0
+    maps = {k: np.full(X.size, np.nan) for k in ("error", "cond", "hover_max_A")}
+    if ok.any():
+        m = pose_metrics(table, poses[ok], progress)
+        for k in maps:
+            maps[k][ok] = m[k]
+    return x, y, {k: v.reshape(X.shape) for k, v in maps.items()}
+
+
+def write_plots(table, outdir, at, report_errors, n=41, progress=None, limit=CURRENT_LIMIT):
+    """PNG maps (interpolation error, condition number, max hover current) and a histogram."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    x, y, maps = xy_maps(table, at, n, progress)
+    where = (f"z = {at['z'] * 1e3:.1f} mm, roll = {math.degrees(at['roll']):.1f} deg, "
+             f"pitch = {math.degrees(at['pitch']):.1f} deg, yaw = {math.degrees(at['yaw']):.1f} deg")
+    files = []
+    specs = [("error", "K relative error (Frobenius) vs direct model", "relative error", "viridis", True),
+             ("cond", "condition number of K (controlled rows, SI)", "condition number", "magma", True),
+             ("hover_max_A", "max |coil current| to hover (min-norm)", "current (A)", "inferno", False)]
+    for key, title, label, cmap, log in specs:
+        fig, ax = plt.subplots(figsize=(6.4, 5.4), dpi=110)
+        data = maps[key]
+        if log:
+            from matplotlib.colors import LogNorm
+            finite = data[np.isfinite(data) & (data > 0)]
+            norm = LogNorm(vmin=max(finite.min(), 1e-8), vmax=finite.max()) if finite.size else None
+            im = ax.pcolormesh(x * 1e3, y * 1e3, data, cmap=cmap, norm=norm, shading="auto")
+        else:
+            im = ax.pcolormesh(x * 1e3, y * 1e3, data, cmap=cmap, shading="auto")
+        if key == "hover_max_A":
+            if np.nanmin(data) < limit < np.nanmax(data):
+                cs = ax.contour(x * 1e3, y * 1e3, data, levels=[limit], colors="cyan", linewidths=1.2)
+                ax.clabel(cs, fmt=f"{limit:g} A limit", fontsize=8)
+        xs = table.stator.column_x()
+        ys = table.stator.row_y()
+        ax.plot(*np.meshgrid(xs * 1e3, ys * 1e3), "w+", ms=6, alpha=0.7)
+        ax.set_xlim(x[0] * 1e3, x[-1] * 1e3)
+        ax.set_ylim(y[0] * 1e3, y[-1] * 1e3)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.set_title(f"{table.mover.name}: {title}\n{where}", fontsize=9)
+        fig.colorbar(im, ax=ax, label=label)
+        fig.tight_layout()
+        f = out / f"{table.mover.name}_{key}_map.png"
+        fig.savefig(f)
+        plt.close(fig)
+        files.append(str(f))
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+    errs = np.asarray(report_errors)
+    ax.hist(np.log10(np.maximum(errs, 1e-12)), bins=40, color="steelblue")
+    ax.set_xlabel("log10 K relative error (Frobenius)")
+    ax.set_ylabel("samples")
+    ax.set_title(f"{table.mover.name}: interpolation error over {len(errs)} random workspace poses", fontsize=9)
+    fig.tight_layout()
+    f = out / f"{table.mover.name}_error_histogram.png"
+    fig.savefig(f)
+    plt.close(fig)
+    files.append(str(f))
+    return files

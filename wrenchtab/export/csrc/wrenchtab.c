@@ -1,0 +1,1049 @@
+/* wrenchtab.c - see wrenchtab.h. The four steps mirror the Python runtime
+ * (wrenchtab/runtime/kernels/lookup.py and the kernels it calls) operation for operation; the offsets
+ * of the binary's parameters come from wt_layout.h, generated from wrenchtab/runtime/kernels/layout.py
+ * by the exporter. */
+#include "wrenchtab.h"
+#include "wt_layout.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define HEADER_BYTES 48u
+
+struct wt_table {
+    const int32_t *ip;
+    const double *fp;
+    const double *k64;   /* K coefficients when stored as float64, else NULL */
+    const float *k32;    /* K coefficients when stored as float32, else NULL */
+    int nc;
+};
+
+/* ---- little-endian reading and CRC-32 (IEEE 802.3, as zlib.crc32) ----------------------- */
+
+static uint32_t rd32(const unsigned char *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+static uint64_t rd64(const unsigned char *p)
+{
+    return (uint64_t)rd32(p) | ((uint64_t)rd32(p + 4) << 32);
+}
+
+static uint32_t crc32_bytes(const unsigned char *p, size_t n)
+{
+    uint32_t table[256];
+    uint32_t c;
+    size_t i;
+    int k;
+    for (i = 0; i < 256; i++) {
+        c = (uint32_t)i;
+        for (k = 0; k < 8; k++)
+            c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+        table[i] = c;
+    }
+    c = 0xFFFFFFFFu;
+    for (i = 0; i < n; i++)
+        c = table[(c ^ p[i]) & 0xFFu] ^ (c >> 8);
+    return c ^ 0xFFFFFFFFu;
+}
+
+static int host_is_little_endian(void)
+{
+    const uint32_t one = 1u;
+    unsigned char b[4];
+    memcpy(b, &one, 4);
+    return b[0] == 1u;
+}
+
+/* ---- loading -------------------------------------------------------------------------------- */
+
+typedef struct {
+    uint32_t version, value_bytes, n_int, n_flt, header_bytes;
+    uint64_t n_values, file_bytes;
+    size_t int_off, flt_off, data_off, crc_off;
+} layout;
+
+/* the first n bytes of a file: a wrong magic, or too short for the header */
+static int check_magic(const unsigned char *h, size_t n)
+{
+    if (memcmp(h, "WRENCHTB", n < 8u ? n : 8u) != 0)
+        return WT_ERR_MAGIC;
+    return n < HEADER_BYTES ? WT_ERR_TRUNCATED : WT_OK;
+}
+
+static int parse_header(const unsigned char *h, layout *L)
+{
+    if (memcmp(h, "WRENCHTB", 8) != 0)
+        return WT_ERR_MAGIC;
+    L->version = rd32(h + 8);
+    if (L->version != WT_FORMAT_VERSION)
+        return WT_ERR_VERSION;
+    L->value_bytes = rd32(h + 12);
+    L->n_int = rd32(h + 16);
+    L->n_flt = rd32(h + 20);
+    L->n_values = rd64(h + 24);
+    L->file_bytes = rd64(h + 32);
+    L->header_bytes = rd32(h + 40);
+    if ((L->value_bytes != 8u && L->value_bytes != 4u) || L->header_bytes != HEADER_BYTES ||
+        L->n_int < I_HEADER || L->n_int > 100000u || L->n_flt < F_HEADER || L->n_flt > 1000000u)
+        return WT_ERR_FORMAT;
+    L->int_off = HEADER_BYTES;
+    L->flt_off = (L->int_off + 4u * (size_t)L->n_int + 7u) & ~(size_t)7u;
+    L->data_off = L->flt_off + 8u * (size_t)L->n_flt;
+    if (L->n_values > (uint64_t)((SIZE_MAX - L->data_off - 4u) / L->value_bytes))
+        return WT_ERR_FORMAT;
+    L->crc_off = L->data_off + (size_t)L->n_values * L->value_bytes;
+    if (L->file_bytes != (uint64_t)L->crc_off + 4u)
+        return WT_ERR_FORMAT;
+    return WT_OK;
+}
+
+static int check_axes(const int32_t *ip, const double *fp, int32_t *ncorner_out, int32_t *nangle_out,
+                      uint64_t *nodes_out);
+
+/* a coil table (I_KIND 1): one coil's wrench per node, the stator's coils, the activation square */
+static int check_coil_params(const int32_t *ip, const double *fp, const layout *L)
+{
+    int32_t ncorner, nangle, j;
+    uint64_t nodes;
+    int st;
+    if (ip[I_NDIM] != 6 || ip[I_NCOIL] < 1 || ip[I_NCOLUMNS] < 1 || ip[I_NROWS_ST] < 1 ||
+        ip[I_NSTATOR] != ip[I_NCOLUMNS] * ip[I_NROWS_ST] || ip[I_NROWS] < 1 || ip[I_NROWS] > 6 ||
+        ip[I_NMAG] < 0 || ip[I_NMAG] > 100000 || ip[I_QSIGN] < -1 || ip[I_QSIGN] > 1)
+        return WT_ERR_FORMAT;
+    if (ip[I_NCOIL] > WT_MAX_COILS)
+        return WT_ERR_UNSUPPORTED;
+    if (L->n_int != (uint32_t)I_HEADER || ip[I_MAGS] != F_HEADER || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
+        ip[I_STATOR] != F_HEADER + MAG_STRIDE * ip[I_NMAG] ||
+        L->n_flt != (uint32_t)(ip[I_STATOR] + 3 * ip[I_NSTATOR]))
+        return WT_ERR_FORMAT;
+    st = check_axes(ip, fp, &ncorner, &nangle, &nodes);
+    if (st != WT_OK)
+        return st;
+    if (nangle > 64 || !ip[I_PERIODIC + 5])
+        return nangle > 64 ? WT_ERR_UNSUPPORTED : WT_ERR_FORMAT;
+    if (nodes * 6u != L->n_values)
+        return WT_ERR_FORMAT;
+    for (j = 0; j < ip[I_NROWS]; j++)
+        if (ip[I_ROWS + j] < 0 || ip[I_ROWS + j] > 5)
+            return WT_ERR_FORMAT;
+    for (j = 0; j < (int32_t)L->n_flt; j++)
+        if (!isfinite(fp[j]))
+            return WT_ERR_FORMAT;
+    if (!(fp[F_TOL] >= 0.0) || !(fp[F_YAW_PERIOD] > 0.0) || !(fp[F_HALF_SIDE] > 0.0) || !(fp[F_PITCH] > 0.0) ||
+        !(fp[F_MARGIN] >= 0.0))
+        return WT_ERR_FORMAT;
+    return WT_OK;
+}
+
+/* sizes, strides, orders and coefficient counts of the axes; the corner counts and the nodes of
+ * the coefficient grid */
+static int check_axes(const int32_t *ip, const double *fp, int32_t *ncorner_out, int32_t *nangle_out,
+                      uint64_t *nodes_out)
+{
+    int32_t nd = ip[I_NDIM], d, ncorner = 1, nangle = 1, taps;
+    uint64_t stride = 1;
+    for (d = nd - 1; d >= 0; d--) {
+        int32_t size = ip[I_SIZE + d], ncoef = ip[I_NCOEF + d], order = ip[I_ORDER + d], per = ip[I_PERIODIC + d];
+        if (size < 1 || (uint64_t)ip[I_STRIDE + d] != stride || (per != 0 && per != 1))
+            return WT_ERR_FORMAT;
+        if (size > 1 && !(fp[F_STEP + d] > 0.0))
+            return WT_ERR_FORMAT;
+        if (order == ORDER_LINEAR)
+            taps = size > 1 ? 2 : 1;
+        else if (order == ORDER_CUBIC && size >= 3)
+            taps = 4;
+        else
+            return WT_ERR_FORMAT;
+        if (ncoef != (order == ORDER_LINEAR ? size : (per ? size - 1 : size + 2)))
+            return WT_ERR_FORMAT;
+        stride *= (uint64_t)ncoef;
+        if (stride > ((uint64_t)1 << 40))
+            return WT_ERR_FORMAT;
+        ncorner *= taps;
+        if (d >= 3)
+            nangle *= taps;
+    }
+    if (ncorner > WT_MAX_CORNERS)
+        return WT_ERR_UNSUPPORTED;
+    *ncorner_out = ncorner;
+    *nangle_out = nangle;
+    *nodes_out = stride;
+    return WT_OK;
+}
+
+/* the parameters must describe a table the decoupler can index without going out of bounds */
+static int check_params(const int32_t *ip, const double *fp, const layout *L)
+{
+    int32_t nd = ip[I_NDIM], nc = ip[I_NCOIL], n = ip[I_ARRAY], j, ncorner, nangle;
+    uint64_t nodes;
+    int st;
+    if (ip[I_KIND] == 1)
+        return check_coil_params(ip, fp, L);
+    if (ip[I_KIND] != 0 || (nd != 5 && nd != 6))
+        return WT_ERR_FORMAT;
+    if (n < 1 || nc != n * n || ip[I_NXG] < 1 || ip[I_NYG] < 1 || ip[I_NCOLUMNS] < n ||
+        ip[I_NROWS] < 1 || ip[I_NROWS] > 6 || ip[I_NMAG] < 0 || ip[I_NMAG] > 100000)
+        return WT_ERR_FORMAT;
+    if (nc > WT_MAX_COILS)
+        return WT_ERR_UNSUPPORTED;
+    if (L->n_int != (uint32_t)(I_HEADER + 5 * nc) || ip[I_PERM] != I_HEADER || ip[I_COILOFF] != I_HEADER + 4 * nc ||
+        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
+        L->n_flt != (uint32_t)(ip[I_MAGS] + MAG_STRIDE * ip[I_NMAG]))
+        return WT_ERR_FORMAT;
+    st = check_axes(ip, fp, &ncorner, &nangle, &nodes);
+    if (st != WT_OK)
+        return st;
+    if (nodes * 6u * (uint64_t)nc != L->n_values)
+        return WT_ERR_FORMAT;
+    for (j = 0; j < ip[I_NROWS]; j++)
+        if (ip[I_ROWS + j] < 0 || ip[I_ROWS + j] > 5)
+            return WT_ERR_FORMAT;
+    for (j = 0; j < 4 * nc; j++)
+        if (ip[I_HEADER + j] < 0 || ip[I_HEADER + j] >= nc)
+            return WT_ERR_FORMAT;
+    for (j = 0; j < (int32_t)L->n_flt; j++)
+        if (!isfinite(fp[j]))
+            return WT_ERR_FORMAT;
+    if (!(fp[F_TOL] >= 0.0) || (nd == 6 && !(fp[F_YAW_PERIOD] > 0.0)))
+        return WT_ERR_FORMAT;
+    return WT_OK;
+}
+
+/* one allocation: the struct, then the file image at a 16-byte aligned offset */
+static int alloc_table(size_t bytes, wt_table **out, unsigned char **image)
+{
+    size_t head = (sizeof(wt_table) + 15u) & ~(size_t)15u;
+    unsigned char *mem;
+    if (bytes > SIZE_MAX - head)
+        return WT_ERR_NOMEM;
+    mem = (unsigned char *)malloc(head + bytes);
+    if (mem == NULL)
+        return WT_ERR_NOMEM;
+    *out = (wt_table *)(void *)mem;
+    *image = mem + head;
+    return WT_OK;
+}
+
+static int finish_load(wt_table *t, const unsigned char *img, const layout *L)
+{
+    int st;
+    if (rd32(img + L->crc_off) != crc32_bytes(img, L->crc_off))
+        return WT_ERR_CHECKSUM;
+    t->ip = (const int32_t *)(const void *)(img + L->int_off);
+    t->fp = (const double *)(const void *)(img + L->flt_off);
+    t->k64 = L->value_bytes == 8u ? (const double *)(const void *)(img + L->data_off) : NULL;
+    t->k32 = L->value_bytes == 4u ? (const float *)(const void *)(img + L->data_off) : NULL;
+    st = check_params(t->ip, t->fp, L);
+    if (st != WT_OK)
+        return st;
+    t->nc = t->ip[I_NCOIL];
+    return WT_OK;
+}
+
+int wt_load_memory(const void *data, size_t size, wt_table **table)
+{
+    layout L;
+    wt_table *t;
+    unsigned char *img;
+    int st;
+    if (data == NULL || table == NULL)
+        return WT_ERR_ARGUMENT;
+    *table = NULL;
+    if (!host_is_little_endian())
+        return WT_ERR_UNSUPPORTED;
+    st = check_magic((const unsigned char *)data, size);
+    if (st == WT_OK)
+        st = parse_header((const unsigned char *)data, &L);
+    if (st != WT_OK)
+        return st;
+    if (size < L.file_bytes)
+        return WT_ERR_TRUNCATED;
+    if (size > L.file_bytes)
+        return WT_ERR_FORMAT;
+    st = alloc_table((size_t)L.file_bytes, &t, &img);
+    if (st != WT_OK)
+        return st;
+    memcpy(img, data, (size_t)L.file_bytes);
+    st = finish_load(t, img, &L);
+    if (st != WT_OK) {
+        free(t);
+        return st;
+    }
+    *table = t;
+    return WT_OK;
+}
+
+int wt_load(const char *path, wt_table **table)
+{
+    unsigned char head[HEADER_BYTES];
+    layout L;
+    wt_table *t;
+    unsigned char *img;
+    size_t got;
+    long end;
+    int st;
+    FILE *f;
+    if (path == NULL || table == NULL)
+        return WT_ERR_ARGUMENT;
+    *table = NULL;
+    if (!host_is_little_endian())
+        return WT_ERR_UNSUPPORTED;
+    f = fopen(path, "rb");
+    if (f == NULL)
+        return WT_ERR_IO;
+    got = fread(head, 1, HEADER_BYTES, f);
+    st = check_magic(head, got);
+    if (st == WT_OK)
+        st = parse_header(head, &L);
+    if (st == WT_OK && (fseek(f, 0, SEEK_END) != 0 || (end = ftell(f)) < 0))
+        st = WT_ERR_IO;
+    if (st == WT_OK && (uint64_t)end < L.file_bytes)
+        st = WT_ERR_TRUNCATED;
+    if (st == WT_OK && (uint64_t)end > L.file_bytes)
+        st = WT_ERR_FORMAT;
+    if (st == WT_OK)
+        st = alloc_table((size_t)L.file_bytes, &t, &img);
+    if (st != WT_OK) {
+        fclose(f);
+        return st;
+    }
+    if (fseek(f, 0, SEEK_SET) != 0 || fread(img, 1, (size_t)L.file_bytes, f) != (size_t)L.file_bytes) {
+        fclose(f);
+        free(t);
+        return WT_ERR_IO;
+    }
+    fclose(f);
+    st = finish_load(t, img, &L);
+    if (st != WT_OK) {
+        free(t);
+        return st;
+    }
+    *table = t;
+    return WT_OK;
+}
+
+void wt_free(wt_table *t)
+{
+    free(t);
+}
+
+const char *wt_strerror(int status)
+{
+    switch (status) {
+    case WT_OK: return "ok";
+    case WT_ERR_NONFINITE: return "the pose has a non-finite value";
+    case WT_ERR_X_RANGE: return "pose x is beyond the outermost active array";
+    case WT_ERR_Y_RANGE: return "pose y is beyond the outermost active array";
+    case WT_ERR_Z_RANGE: return "pose z is outside the table range";
+    case WT_ERR_ROLL_RANGE: return "the first-quadrant roll is outside the table range";
+    case WT_ERR_PITCH_RANGE: return "the first-quadrant pitch is outside the table range";
+    case WT_ERR_IMPOSSIBLE: return "at this pose a magnet would cut through the coil top";
+    case WT_ERR_SINGULAR: return "K K^T is numerically singular on the controlled rows";
+    case WT_ERR_SLOTS: return "more coils in the activation square than the table has slots";
+    case WT_ERR_OFF_STATOR: return "the mover centre is beyond the stator's coils";
+    case WT_ERR_ARGUMENT: return "invalid argument (NULL pointer or unknown flag)";
+    case WT_ERR_IO: return "the table file cannot be opened or read";
+    case WT_ERR_MAGIC: return "not a wrenchtab table (wrong magic); export one with `wrenchtab export`";
+    case WT_ERR_VERSION: return "unsupported table format version; re-export it with a matching wrenchtab";
+    case WT_ERR_TRUNCATED: return "the table file is truncated; export it again";
+    case WT_ERR_CHECKSUM: return "the table fails its CRC-32 checksum: corrupt data; export it again";
+    case WT_ERR_FORMAT: return "the table header or parameters are inconsistent; export it again";
+    case WT_ERR_UNSUPPORTED: return "unsupported table or host (big-endian host, too many coils or corners)";
+    case WT_ERR_NOMEM: return "out of memory while loading the table";
+    default: return "unknown wrenchtab status";
+    }
+}
+
+int wt_n_coils(const wt_table *t) { return t ? t->nc : 0; }
+int wt_array_size(const wt_table *t) { return t ? t->ip[I_ARRAY] : 0; }
+int wt_n_controlled(const wt_table *t) { return t ? t->ip[I_NROWS] : 0; }
+int wt_n_axes(const wt_table *t) { return t ? t->ip[I_NDIM] : 0; }
+double wt_yaw_period(const wt_table *t) { return t && t->ip[I_NDIM] == 6 ? t->fp[F_YAW_PERIOD] : 0.0; }
+
+int wt_controlled_row(const wt_table *t, int j)
+{
+    if (t == NULL || j < 0 || j >= t->ip[I_NROWS])
+        return -1;
+    return t->ip[I_ROWS + j];
+}
+
+int wt_axis(const wt_table *t, int a, double *start, double *step, int *count)
+{
+    if (t == NULL || a < 0 || a >= t->ip[I_NDIM])
+        return WT_ERR_ARGUMENT;
+    if (start) *start = t->fp[F_ORIGIN + a];
+    if (step) *step = t->fp[F_STEP + a];
+    if (count) *count = t->ip[I_SIZE + a];
+    return WT_OK;
+}
+
+int wt_axis_order(const wt_table *t, int a)
+{
+    if (t == NULL || a < 0 || a >= t->ip[I_NDIM])
+        return -1;
+    return t->ip[I_ORDER + a];
+}
+
+/* ---- the orientation convention, R = Rx(roll) Ry(pitch) Rz(yaw), row-major --------------------- */
+
+static void rotation_entries(double roll, double pitch, double yaw, double r[9])
+{
+    double cr = cos(roll), sr = sin(roll), cp = cos(pitch), sp = sin(pitch), cy = cos(yaw), sy = sin(yaw);
+    r[0] = cp * cy;
+    r[1] = -cp * sy;
+    r[2] = sp;
+    r[3] = sr * sp * cy + cr * sy;
+    r[4] = -sr * sp * sy + cr * cy;
+    r[5] = -sr * cp;
+    r[6] = -cr * sp * cy + sr * sy;
+    r[7] = cr * sp * sy + sr * cy;
+    r[8] = cr * cp;
+}
+
+/* ---- Steps 1-2: active array and the exact first-quadrant pose ------------------------------ */
+
+static int nearest(const double *grid, int n, double v)
+{
+    int best = 0, i;
+    double dist = fabs(grid[0] - v), d;
+    for (i = 1; i < n; i++) {
+        d = fabs(grid[i] - v);
+        if (d < dist) {
+            dist = d;
+            best = i;
+        }
+    }
+    return best;
+}
+
+static double mover_clearance(const double *pose, const double *fp, const int32_t *ip)
+{
+    double r[9], low = INFINITY, cz, a0, a1, a2, depth, h;
+    const double *o;
+    int m;
+    rotation_entries(pose[3], pose[4], pose[5], r);
+    for (m = 0; m < ip[I_NMAG]; m++) {
+        o = fp + ip[I_MAGS] + m * MAG_STRIDE;
+        cz = r[6] * o[MAG_CENTER] + r[7] * o[MAG_CENTER + 1] + r[8] * o[MAG_CENTER + 2];
+        a0 = r[6] * o[MAG_AXES] + r[7] * o[MAG_AXES + 3] + r[8] * o[MAG_AXES + 6];
+        a1 = r[6] * o[MAG_AXES + 1] + r[7] * o[MAG_AXES + 4] + r[8] * o[MAG_AXES + 7];
+        a2 = r[6] * o[MAG_AXES + 2] + r[7] * o[MAG_AXES + 5] + r[8] * o[MAG_AXES + 8];
+        if (o[MAG_IS_DISC] > 0.5) {
+            h = 1.0 - a2 * a2;
+            depth = o[MAG_HALF + 2] * fabs(a2) + o[MAG_HALF] * sqrt(h > 0.0 ? h : 0.0);
+        } else {
+            depth = o[MAG_HALF] * fabs(a0) + o[MAG_HALF + 1] * fabs(a1) + o[MAG_HALF + 2] * fabs(a2);
+        }
+        h = pose[2] + cz - depth;
+        if (h < low)
+            low = h;
+    }
+    return low;
+}
+
+/* on a quadrant boundary two rotations map the pose into Q1: the other one than k, or -1 */
+static int boundary_alternative(double dx, double dy, int k, double eps)
+{
+    int p0, p1;
+    if (fabs(dx) <= eps) {
+        p0 = dy >= 0.0 ? 0 : 3;
+        p1 = dy >= 0.0 ? 1 : 2;
+    } else if (fabs(dy) <= eps) {
+        p0 = dx >= 0.0 ? 0 : 1;
+        p1 = dx >= 0.0 ? 3 : 2;
+    } else {
+        return -1;
+    }
+    if (k == p0)
+        return p1;
+    if (k == p1)
+        return p0;
+    return -1;
+}
+
+static int quadrant(double dx, double dy)
+{
+    if (dx >= 0.0 && dy >= 0.0)
+        return 0;
+    if (dx < 0.0 && dy >= 0.0)
+        return 1;
+    return dx < 0.0 ? 2 : 3;
+}
+
+/* S (dx, dy) for S = Rz(-k 90 deg) */
+static void rotate_xy(double dx, double dy, int k, double *x, double *y)
+{
+    switch (k) {
+    case 0: *x = dx; *y = dy; break;
+    case 1: *x = dy; *y = -dx; break;
+    case 2: *x = -dx; *y = -dy; break;
+    default: *x = -dy; *y = dx; break;
+    }
+}
+
+/* (c, s) of S^T = [[c, s], [-s, c]] for S = Rz(-k 90 deg) */
+static void back_rotation(int k, double *c, double *s)
+{
+    switch (k) {
+    case 0: *c = 1.0; *s = 0.0; break;
+    case 1: *c = 0.0; *s = -1.0; break;
+    case 2: *c = -1.0; *s = 0.0; break;
+    default: *c = 0.0; *s = 1.0; break;
+    }
+}
+
+static double boundary_eps(const double *fp)
+{
+    return fp[F_TOL] * (fp[F_STEP] > fp[F_STEP + 1] ? fp[F_STEP] : fp[F_STEP + 1]);
+}
+
+static double xy_reach(const double *fp, const int32_t *ip)
+{
+    return fp[F_ORIGIN] + (ip[I_SIZE] - 1) * fp[F_STEP] * (1.0 + fp[F_TOL]);
+}
+
+/* roll, pitch, yaw of S R, S = Rz(-k 90 deg): x-y-z Euler angles re-extracted, yaw modulo the period */
+static void q1_angles(const double *pose, const double *fp, int k, double *out)
+{
+    double r[9], s00, s01, s02, s12, yaw, period, s;
+    rotation_entries(pose[3], pose[4], pose[5], r);
+    switch (k) {
+    case 0: s00 = r[0]; s01 = r[1]; s02 = r[2]; s12 = r[5]; break;
+    case 1: s00 = r[3]; s01 = r[4]; s02 = r[5]; s12 = -r[2]; break;
+    case 2: s00 = -r[0]; s01 = -r[1]; s02 = -r[2]; s12 = -r[5]; break;
+    default: s00 = -r[3]; s01 = -r[4]; s02 = -r[5]; s12 = r[2]; break;
+    }
+    out[0] = atan2(-s12, r[8]);
+    s = s02 < -1.0 ? -1.0 : (s02 > 1.0 ? 1.0 : s02);
+    out[1] = asin(s);
+    yaw = atan2(-s01, s00);
+    period = fp[F_YAW_PERIOD];
+    if (period > 0.0) {
+        yaw = fmod(yaw, period); /* Python's floored modulo */
+        if (yaw != 0.0 && yaw < 0.0)
+            yaw += period;
+        if (yaw >= period)
+            yaw -= period;
+    } else {
+        yaw = 0.0;
+    }
+    out[2] = yaw;
+}
+
+/* q = Q1 pose relative to the array (ix, iy); info = (ix, iy, k, alternative k) */
+static int q1_pose_at(const double *pose, const double *fp, const int32_t *ip, int ix, int iy, int k_want,
+                      int clamp, double *q, int *info)
+{
+    double dx = pose[0] - fp[ip[I_GRIDS] + ix], dy = pose[1] - fp[ip[I_GRIDS] + ip[I_NXG] + iy], reach;
+    int k, alt;
+    if (!clamp) {
+        reach = xy_reach(fp, ip);
+        if (fabs(dx) > reach)
+            return WT_ERR_X_RANGE;
+        if (fabs(dy) > reach)
+            return WT_ERR_Y_RANGE;
+    }
+    k = quadrant(dx, dy);
+    alt = boundary_alternative(dx, dy, k, boundary_eps(fp));
+    if (k_want >= 0) {
+        alt = k_want == alt ? k : alt;
+        k = k_want;
+    }
+    rotate_xy(dx, dy, k, &q[0], &q[1]);
+    q[2] = pose[2];
+    q1_angles(pose, fp, k, q + 3);
+    info[0] = ix;
+    info[1] = iy;
+    info[2] = k;
+    info[3] = alt;
+    return WT_OK;
+}
+
+/* ---- Step 3: tensor-product interpolation, linear or cubic B-spline per axis -------------------- */
+
+/* taps of axis d at v: weights tw[], coefficient offsets (index * stride) to[]; count or -1 */
+static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int clamp, double *tw, long long *to)
+{
+    int n = ip[I_SIZE + d], i, j, m;
+    double v0 = fp[F_ORIGIN + d], t, tol, top, r, u, um, u2, u3;
+    long long stride = ip[I_STRIDE + d];
+    if (n == 1) {
+        if (fabs(v - v0) <= 1e-12 || clamp) {
+            tw[0] = 1.0;
+            to[0] = 0;
+            return 1;
+        }
+        return -1;
+    }
+    t = (v - v0) / fp[F_STEP + d];
+    tol = fp[F_TOL];
+    if (t < 0.0) {
+        if (t < -tol && !clamp)
+            return -1;
+        t = 0.0;
+    }
+    top = n - 1.0;
+    if (t > top) {
+        if (t > top + tol && !clamp)
+            return -1;
+        t = top;
+    }
+    r = floor(t + 0.5);
+    if (fabs(t - r) <= tol) /* on a node up to the rounding of the Euler round trip */
+        t = r;
+    i = (int)floor(t);
+    if (i > n - 2)
+        i = n - 2;
+    u = t - i;
+    if (ip[I_ORDER + d] == ORDER_LINEAR) {
+        tw[0] = 1.0 - u;
+        tw[1] = u;
+        to[0] = (long long)i * stride;
+        to[1] = (long long)(i + 1) * stride;
+        return 2;
+    }
+    um = 1.0 - u;
+    u2 = u * u;
+    u3 = u2 * u;
+    tw[0] = um * um * um / 6.0;
+    tw[1] = (3.0 * u3 - 6.0 * u2 + 4.0) / 6.0;
+    tw[2] = (-3.0 * u3 + 3.0 * u2 + 3.0 * u + 1.0) / 6.0;
+    tw[3] = u3 / 6.0;
+    if (ip[I_PERIODIC + d]) {
+        m = ip[I_NCOEF + d];
+        for (j = 0; j < 4; j++)
+            to[j] = (long long)((i - 1 + j + m) % m) * stride;
+    } else {
+        for (j = 0; j < 4; j++)
+            to[j] = (long long)(i + j) * stride;
+    }
+    return 4;
+}
+
+/* taps of every axis at the Q1 pose q (axis d at [MAX_TAPS d]); a status naming the first axis out of range */
+static int table_taps(const double *fp, const int32_t *ip, const double *q, int clamp, double *tw, long long *to,
+                      int *nt)
+{
+    int d, k;
+    for (d = 0; d < ip[I_NDIM]; d++) {
+        k = axis_taps(fp, ip, d, q[d], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+        if (k < 0)
+            return WT_ERR_X_RANGE + d;
+        nt[d] = k;
+    }
+    return WT_OK;
+}
+
+/* the corners of the cell over axes d0 .. d1-1: the tensor product of their taps, the first axis
+ * running fastest */
+static int corners(const double *tw, const long long *to, const int *nt, int d0, int d1, double *cw, long long *co)
+{
+    int m = 1, d, c, j;
+    double w;
+    long long o;
+    cw[0] = 1.0;
+    co[0] = 0;
+    for (d = d0; d < d1; d++) {
+        for (c = 0; c < m; c++) {
+            w = cw[c];
+            o = co[c];
+            for (j = 0; j < nt[d]; j++) {
+                cw[j * m + c] = w * tw[MAX_TAPS * d + j];
+                co[j * m + c] = o + to[MAX_TAPS * d + j];
+            }
+        }
+        m *= nt[d];
+    }
+    return m;
+}
+
+/* acc = sum of the weighted corners' 6 n coefficients, in the Python runtime's order: zero
+ * weights dropped, then eight corners per pass */
+static void accumulate(const wt_table *t, int n, double *cw, long long *co, double *acc)
+{
+    int m96 = 6 * t->nc, m = 0, c, j;
+    for (c = 0; c < n; c++) {
+        if (cw[c] != 0.0) {
+            cw[m] = cw[c];
+            co[m] = co[c] * m96;
+            m++;
+        }
+    }
+    for (j = 0; j < m96; j++)
+        acc[j] = 0.0;
+    c = 0;
+    if (t->k64 != NULL) {
+        const double *k = t->k64;
+        for (; c + 8 <= m; c += 8) {
+            const double *s0 = k + co[c], *s1 = k + co[c + 1], *s2 = k + co[c + 2], *s3 = k + co[c + 3];
+            const double *s4 = k + co[c + 4], *s5 = k + co[c + 5], *s6 = k + co[c + 6], *s7 = k + co[c + 7];
+            double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
+            double w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
+            for (j = 0; j < m96; j++)
+                acc[j] += ((w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]))
+                          + ((w4 * s4[j] + w5 * s5[j]) + (w6 * s6[j] + w7 * s7[j]));
+        }
+        for (; c < m; c++) {
+            const double *s0 = k + co[c];
+            for (j = 0; j < m96; j++)
+                acc[j] += cw[c] * s0[j];
+        }
+    } else {
+        const float *k = t->k32;
+        for (; c + 8 <= m; c += 8) {
+            const float *s0 = k + co[c], *s1 = k + co[c + 1], *s2 = k + co[c + 2], *s3 = k + co[c + 3];
+            const float *s4 = k + co[c + 4], *s5 = k + co[c + 5], *s6 = k + co[c + 6], *s7 = k + co[c + 7];
+            double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
+            double w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
+            for (j = 0; j < m96; j++)
+                acc[j] += ((w0 * (double)s0[j] + w1 * (double)s1[j]) + (w2 * (double)s2[j] + w3 * (double)s3[j]))
+                          + ((w4 * (double)s4[j] + w5 * (double)s5[j]) + (w6 * (double)s6[j] + w7 * (double)s7[j]));
+        }
+        for (; c < m; c++) {
+            const float *s0 = k + co[c];
+            for (j = 0; j < m96; j++)
+                acc[j] += cw[c] * (double)s0[j];
+        }
+    }
+}
+
+/* ---- Step 4: K+ = A^T (A A^T)^-1 on the controlled rows A, row-equilibrated Cholesky --------- */
+
+static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
+{
+    int r = ip[I_NROWS], a, b, c, u;
+    double inv[6], d_inv[6], G[36], Y[6 * WT_MAX_COILS], s, l, sa;
+    for (a = 0; a < r; a++) {
+        const double *ka = K + ip[I_ROWS + a] * nc;
+        for (b = 0; b <= a; b++) {
+            const double *kb = K + ip[I_ROWS + b] * nc;
+            s = 0.0;
+            for (c = 0; c < nc; c++)
+                s += ka[c] * kb[c];
+            G[a * 6 + b] = s;
+        }
+    }
+    for (a = 0; a < r; a++) {
+        if (!(G[a * 7] > 0.0))
+            return WT_ERR_SINGULAR;
+        inv[a] = 1.0 / sqrt(G[a * 7]);
+    }
+    for (a = 0; a < r; a++) {
+        for (b = 0; b <= a; b++)
+            G[a * 6 + b] *= inv[a] * inv[b];
+        sa = inv[a];
+        for (c = 0; c < nc; c++)
+            Y[a * nc + c] = K[ip[I_ROWS + a] * nc + c] * sa;
+    }
+    for (a = 0; a < r; a++) { /* Cholesky, in place */
+        s = G[a * 6 + a];
+        for (u = 0; u < a; u++)
+            s -= G[a * 6 + u] * G[a * 6 + u];
+        if (!(s > PIVOT_RTOL))
+            return WT_ERR_SINGULAR;
+        G[a * 6 + a] = sqrt(s);
+        d_inv[a] = 1.0 / G[a * 6 + a];
+        for (b = a + 1; b < r; b++) {
+            s = G[b * 6 + a];
+            for (u = 0; u < a; u++)
+                s -= G[b * 6 + u] * G[a * 6 + u];
+            G[b * 6 + a] = s * d_inv[a];
+        }
+    }
+    for (a = 0; a < r; a++) { /* forward: Y <- L^-1 Y */
+        for (u = 0; u < a; u++) {
+            l = G[a * 6 + u];
+            for (c = 0; c < nc; c++)
+                Y[a * nc + c] -= l * Y[u * nc + c];
+        }
+        for (c = 0; c < nc; c++)
+            Y[a * nc + c] *= d_inv[a];
+    }
+    for (a = r - 1; a >= 0; a--) { /* backward: Y <- L^-T Y */
+        for (u = a + 1; u < r; u++) {
+            l = G[u * 6 + a];
+            for (c = 0; c < nc; c++)
+                Y[a * nc + c] -= l * Y[u * nc + c];
+        }
+        for (c = 0; c < nc; c++)
+            Y[a * nc + c] *= d_inv[a];
+    }
+    for (c = 0; c < 6 * nc; c++)
+        Kp[c] = 0.0;
+    for (a = 0; a < r; a++)
+        for (c = 0; c < nc; c++)
+            Kp[c * 6 + ip[I_ROWS + a]] = Y[a * nc + c] * inv[a];
+    return WT_OK;
+}
+
+/* ---- coil tables: one coil's wrench in the mover frame, every coil of the activation square ----- */
+
+/* roll, pitch, yaw of S R^T, S = Rz(-k 90 deg): a coil's orientation in the mover frame, turned
+ * into the first quadrant; yaw modulo the coil's period */
+static void coil_angles(const double *r, int k, double period, double *out)
+{
+    double q00, q01, q02, q12, s, yaw;
+    switch (k) {
+    case 0: q00 = r[0]; q01 = r[3]; q02 = r[6]; q12 = r[7]; break;
+    case 1: q00 = r[1]; q01 = r[4]; q02 = r[7]; q12 = -r[6]; break;
+    case 2: q00 = -r[0]; q01 = -r[3]; q02 = -r[6]; q12 = -r[7]; break;
+    default: q00 = -r[1]; q01 = -r[4]; q02 = -r[7]; q12 = r[6]; break;
+    }
+    out[0] = atan2(-q12, r[8]);
+    s = q02 < -1.0 ? -1.0 : (q02 > 1.0 ? 1.0 : q02);
+    out[1] = asin(s);
+    yaw = fmod(atan2(-q01, q00), period); /* Python's floored modulo */
+    if (yaw != 0.0 && yaw < 0.0)
+        yaw += period;
+    if (yaw >= period)
+        yaw -= period;
+    out[2] = yaw;
+}
+
+/* indices i in [0, n) with first + i step within [p + lo, p + hi] */
+static void candidate_range(double p, double lo, double hi, double first, double step, int n, int *i0, int *i1)
+{
+    double a = (p + lo - first) / step, b = (p + hi - first) / step, t;
+    if (a > b) {
+        t = a;
+        a = b;
+        b = t;
+    }
+    *i0 = (int)ceil(a) > 0 ? (int)ceil(a) : 0;
+    *i1 = (int)floor(b) < n - 1 ? (int)floor(b) : n - 1;
+}
+
+typedef struct {
+    int have[4], status[4], nang[4];
+    double aw[4][64];
+    long long ao[4][64];
+} angle_cache;
+
+static void coil_angle_corners(const double *fp, const int32_t *ip, const double *r, int k, int clamp, angle_cache *ac)
+{
+    double ang[3], tw[6 * MAX_TAPS], cw[64];
+    long long to[6 * MAX_TAPS], co[64];
+    int nt[6], d, kk, c, m;
+    coil_angles(r, k, fp[F_YAW_PERIOD], ang);
+    ac->status[k] = WT_OK;
+    for (d = 3; d < 6; d++) {
+        kk = axis_taps(fp, ip, d, ang[d - 3], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+        if (kk < 0) {
+            ac->status[k] = WT_ERR_X_RANGE + d;
+            break;
+        }
+        nt[d] = kk;
+    }
+    if (ac->status[k] == WT_OK) {
+        m = corners(tw, to, nt, 3, 6, cw, co);
+        for (c = 0; c < m; c++) {
+            ac->aw[k][c] = cw[c];
+            ac->ao[k][c] = co[c] * 6;
+        }
+        ac->nang[k] = m;
+    }
+    ac->have[k] = 1;
+}
+
+static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *coils, double *K, double *K_pinv)
+{
+    const int32_t *ip = t->ip;
+    const double *fp = t->fp;
+    double r[9], tw[6 * MAX_TAPS], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
+    double y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], r8[6], s8[6], ca, sa, sign, f0, f1, f2, t0, t1, t2;
+    long long to[6 * MAX_TAPS];
+    int nt[6], slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST], qsign = ip[I_QSIGN];
+    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, c, lane, m, np8;
+    angle_cache ac;
+    for (k = 0; k < 4; k++)
+        ac.have[k] = 0;
+    rotation_entries(pose[3], pose[4], pose[5], r);
+    if (pose[0] < x0 - 0.5 * pitch || pose[0] > x0 + (ncol - 0.5) * pitch)
+        return WT_ERR_OFF_STATOR;
+    if (pose[1] > y0 + 0.5 * pitch || pose[1] < y0 - (nrow - 0.5) * pitch)
+        return WT_ERR_OFF_STATOR;
+    reach = half * sqrt(2.0) + fp[F_MARGIN] + 0.05 * pitch;
+    candidate_range(pose[0], -reach, reach, x0, pitch, ncol, &c0, &c1);
+    candidate_range(pose[1], -reach, reach, y0, -pitch, nrow, &r0, &r1);
+    for (row = r0; row <= r1; row++) {
+        for (col = c0; col <= c1; col++) {
+            const double *o;
+            j = row * ncol + col;
+            o = fp + ip[I_STATOR] + 3 * j;
+            dx = o[0] - pose[0];
+            dy = o[1] - pose[1];
+            dz = o[2] - pose[2];
+            cx = r[0] * dx + r[3] * dy + r[6] * dz;
+            cy = r[1] * dx + r[4] * dy + r[7] * dz;
+            if (fabs(cx) > half || fabs(cy) > half)
+                continue;
+            if (slot == slots)
+                return WT_ERR_SLOTS;
+            cz = r[2] * dx + r[5] * dy + r[8] * dz;
+            if (qsign != 0) {
+                if (cx >= 0.0 && cy >= 0.0)
+                    k = 0;
+                else if (cx < 0.0 && cy >= 0.0)
+                    k = 1;
+                else
+                    k = cx < 0.0 ? 2 : 3;
+            } else {
+                k = 0;
+            }
+            rotate_xy(cx, cy, k, &qx, &qy);
+            if (!ac.have[k])
+                coil_angle_corners(fp, ip, r, k, clamp, &ac);
+            for (d = 0; d < 3; d++) {
+                kk = axis_taps(fp, ip, d, d == 0 ? qx : (d == 1 ? qy : cz), clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+                if (kk < 0)
+                    return WT_ERR_X_RANGE + d;
+                nt[d] = kk;
+            }
+            if (ac.status[k] != WT_OK)
+                return ac.status[k];
+            for (lane = 0; lane < 6; lane++) {
+                w[lane] = 0.0;
+                r8[lane] = 0.0;
+            }
+            /* position corners (x fastest), each summing the angle corners in order; eight position
+               corners make a chunk whose weighted sum starts from zero and is then added to the
+               column, as the Python runtime does */
+            np8 = 0;
+            for (iz = 0; iz < nt[2]; iz++) {
+                double wz = tw[2 * MAX_TAPS + iz];
+                long long oz = to[2 * MAX_TAPS + iz];
+                for (iy = 0; iy < nt[1]; iy++) {
+                    double wy = tw[MAX_TAPS + iy];
+                    long long oyz = to[MAX_TAPS + iy] + oz;
+                    for (ix = 0; ix < nt[0]; ix++) {
+                        double wp = (tw[ix] * wy) * wz;
+                        long long base = (to[ix] + oyz) * 6;
+                        for (lane = 0; lane < 6; lane++)
+                            s8[lane] = 0.0;
+                        for (c = 0; c < ac.nang[k]; c++) {
+                            double wc = ac.aw[k][c];
+                            long long at = base + ac.ao[k][c];
+                            if (t->k64 != NULL)
+                                for (lane = 0; lane < 6; lane++)
+                                    s8[lane] = s8[lane] + wc * t->k64[at + lane];
+                            else
+                                for (lane = 0; lane < 6; lane++)
+                                    s8[lane] = s8[lane] + wc * (double)t->k32[at + lane];
+                        }
+                        for (lane = 0; lane < 6; lane++)
+                            r8[lane] = r8[lane] + wp * s8[lane];
+                        if (++np8 == 8) {
+                            for (lane = 0; lane < 6; lane++) {
+                                w[lane] += r8[lane];
+                                r8[lane] = 0.0;
+                            }
+                            np8 = 0;
+                        }
+                    }
+                }
+            }
+            if (np8 > 0)
+                for (lane = 0; lane < 6; lane++)
+                    w[lane] += r8[lane];
+            back_rotation(k, &ca, &sa);
+            sign = (qsign >= 0 || k % 2 == 0) ? 1.0 : -1.0;
+            f0 = sign * (ca * w[0] + sa * w[1]);
+            f1 = sign * (-sa * w[0] + ca * w[1]);
+            f2 = sign * w[2];
+            t0 = sign * (ca * w[3] + sa * w[4]);
+            t1 = sign * (-sa * w[3] + ca * w[4]);
+            t2 = sign * w[5];
+            coils[slot] = j;
+            K[slot] = r[0] * f0 + r[1] * f1 + r[2] * f2;
+            K[slots + slot] = r[3] * f0 + r[4] * f1 + r[5] * f2;
+            K[2 * slots + slot] = r[6] * f0 + r[7] * f1 + r[8] * f2;
+            K[3 * slots + slot] = r[0] * t0 + r[1] * t1 + r[2] * t2;
+            K[4 * slots + slot] = r[3] * t0 + r[4] * t1 + r[5] * t2;
+            K[5 * slots + slot] = r[6] * t0 + r[7] * t1 + r[8] * t2;
+            slot++;
+        }
+    }
+    for (m = slot; m < slots; m++) {
+        coils[m] = -1;
+        for (d = 0; d < 6; d++)
+            K[d * slots + m] = 0.0;
+    }
+    return pinv_rows(K, slots, ip, K_pinv);
+}
+
+/* ---- the whole control cycle -------------------------------------------------------------------- */
+
+int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int *coils, double *K,
+                   double *K_pinv)
+{
+    const int32_t *ip;
+    const double *fp;
+    double q[6], tw[6 * MAX_TAPS], acc[6 * WT_MAX_COILS], cw[WT_MAX_CORNERS], ca, sa, a, b;
+    long long to[6 * MAX_TAPS], co[WT_MAX_CORNERS];
+    int nt[6], info[4], status, first = WT_OK, attempt, nc, k, m, j, pbase, first_coil, n, ix, iy;
+    int clamp = (flags & WT_CLAMP) != 0u;
+    if (t == NULL || pose == NULL || coils == NULL || K == NULL || K_pinv == NULL || (flags & ~WT_CLAMP) != 0u)
+        return WT_ERR_ARGUMENT;
+    ip = t->ip;
+    fp = t->fp;
+    for (k = 0; k < 6; k++)
+        if (!isfinite(pose[k]))
+            return WT_ERR_NONFINITE;
+    if (ip[I_KIND] == 1) {
+        if (mover_clearance(pose, fp, ip) < 0.0)
+            return WT_ERR_IMPOSSIBLE;
+        return coil_decouple(t, pose, clamp, coils, K, K_pinv);
+    }
+    ix = nearest(fp + ip[I_GRIDS], ip[I_NXG], pose[0]);
+    iy = nearest(fp + ip[I_GRIDS] + ip[I_NXG], ip[I_NYG], pose[1]);
+    status = q1_pose_at(pose, fp, ip, ix, iy, -1, clamp, q, info);
+    if (status != WT_OK)
+        return status;
+    nc = t->nc;
+    for (attempt = 0; attempt < 2; attempt++) {
+        status = table_taps(fp, ip, q, clamp, tw, to, nt);
+        if (status == WT_OK)
+            break;
+        if (attempt == 1)
+            return first;
+        if (info[3] < 0)
+            return status;
+        /* on a quadrant boundary: the other rotation may land inside the table's angle box */
+        first = status;
+        q1_pose_at(pose, fp, ip, info[0], info[1], info[3], clamp, q, info);
+    }
+    if (mover_clearance(pose, fp, ip) < 0.0)
+        return WT_ERR_IMPOSSIBLE;
+    n = corners(tw, to, nt, 0, ip[I_NDIM], cw, co);
+    accumulate(t, n, cw, co, acc);
+    /* rows back by S^T, columns remapped (paper eqs. 25-26) */
+    k = info[2];
+    back_rotation(k, &ca, &sa);
+    pbase = ip[I_PERM] + k * nc;
+    first_coil = info[1] * ip[I_NCOLUMNS] + info[0];
+    for (m = 0; m < nc; m++) {
+        j = ip[pbase + m];
+        coils[m] = first_coil + ip[ip[I_COILOFF] + m];
+        a = acc[j];
+        b = acc[nc + j];
+        K[m] = ca * a + sa * b;
+        K[nc + m] = -sa * a + ca * b;
+        K[2 * nc + m] = acc[2 * nc + j];
+        a = acc[3 * nc + j];
+        b = acc[4 * nc + j];
+        K[3 * nc + m] = ca * a + sa * b;
+        K[4 * nc + m] = -sa * a + ca * b;
+        K[5 * nc + m] = acc[5 * nc + j];
+    }
+    return pinv_rows(K, nc, ip, K_pinv);
+}
+
+int wt_decouple(const wt_table *t, const double pose[6], int *coils, double *K, double *K_pinv)
+{
+    return wt_decouple_ex(t, pose, 0u, coils, K, K_pinv);
+}

@@ -1,0 +1,171 @@
+"""The field-map disk cache: one file per mover, settings and coil height, keyed by a hash of
+them, written atomically under a lock, checked on load (a damaged or foreign file is rebuilt)."""
+import datetime
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from wrenchtab.base.progress import progress_bar
+from wrenchtab.physics.fieldmap.build import build_map_set
+from wrenchtab.physics.fieldmap.lattice import mover_layout
+from wrenchtab.physics.fieldmap.plan import plan_maps
+
+
+FORMAT = "wrenchtab-fieldmap"
+FORMAT_VERSION = 2
+
+
+def cache_dir():
+    """Where field maps are cached: ``$WRENCHTAB_CACHE``, else ``$XDG_CACHE_HOME/wrenchtab``, else
+    ``~/.cache/wrenchtab``; maps live in its ``fieldmaps/``."""
+    root = os.environ.get("WRENCHTAB_CACHE")
+    if not root:
+        root = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+                            "wrenchtab")
+    return Path(root) / "fieldmaps"
+
+
+def map_identity(mover, settings, coil_height):
+    """The content the cache key is a hash of: the magnets, the settings, the coil height, the format."""
+    maps = {k: v for k, v in settings.describe().items() if k not in _RULE_FIELDS}
+    return {"format": FORMAT, "format_version": FORMAT_VERSION,
+            "magnets": [m.describe() for m in mover.magnets], "settings": maps, "coil_height_m": coil_height}
+
+
+_RULE_FIELDS = ("column_spacing_m", "bottom_column_spacing_m", "tilt_column_spacing_m")  # not in the maps
+
+
+def map_key(identity):
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+
+
+_SETS = ("top", "bottom", "m1top", "m23top", "m1bottom", "m23bottom")
+_PARTS = ("data", "ilev", "flev", "par")
+
+
+def _digest(maps):
+    h = hashlib.sha256()
+    for name in _SETS:
+        for part, arr in zip(_PARTS, maps[name]):
+            h.update(name.encode() + part.encode())
+            h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()
+
+
+def _save(path, maps, meta):
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    arrays = {f"{n}_{p}": a for n in _SETS for p, a in zip(_PARTS, maps[n])}
+    with open(tmp, "wb") as f:
+        np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _load(path, key):
+    """The cached maps at ``path`` if they are complete, ours and intact, else (None, reason)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+                return None, "written by another format version"
+            if meta.get("key") != key:
+                return None, "built for another mover or other settings"
+            maps = {n: tuple(z[f"{n}_{p}"] for p in _PARTS) for n in _SETS}
+    except (OSError, ValueError, KeyError, EOFError, json.JSONDecodeError) as exc:
+        return None, f"unreadable ({type(exc).__name__}: {exc})"
+    except Exception as exc:  # zipfile.BadZipFile and friends: a damaged file
+        return None, f"damaged ({type(exc).__name__})"
+    if _digest(maps) != meta.get("sha256"):
+        return None, "its checksum does not match (damaged)"
+    maps["meta"] = meta
+    return maps, None
+
+
+class _Lock:
+    """An exclusive lock file next to the cache entry, so that parallel workers build a map once."""
+
+    def __init__(self, path):
+        self.path = path.with_name(path.name + ".lock")
+        self.f = None
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(self.path, "a+")
+        try:
+            import fcntl
+            fcntl.flock(self.f, fcntl.LOCK_EX)
+        except (ImportError, OSError):
+            pass
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            import fcntl
+            fcntl.flock(self.f, fcntl.LOCK_UN)
+        except (ImportError, OSError):
+            pass
+        self.f.close()
+
+
+_LOADED = {}
+
+
+def cache_path(mover, settings, coil_height):
+    """Path of the cache file of ``mover``'s maps (it may not exist yet)."""
+    return cache_dir() / f"{map_key(map_identity(mover, settings, coil_height))[:24]}.npz"
+
+
+def load_or_build(mover, settings, coil_height, progress="tqdm", log=None):
+    """The map set of ``mover`` for ``settings`` and coils of height ``coil_height`` (m): from this
+    process, from the disk cache, or built (and cached). Returns a dict of map-set tuples and ``meta``."""
+    identity = map_identity(mover, settings, coil_height)
+    key = map_key(identity)
+    if key in _LOADED:
+        return _LOADED[key]
+    path = cache_path(mover, settings, coil_height)
+    with _Lock(path):
+        maps, why = (None, "not built yet") if not path.exists() else _load(path, key)
+        if maps is None:
+            if log is not None and path.exists():
+                log(f"field map cache {path} is {why}; rebuilding it")
+            layout = mover_layout(mover)
+            plan = plan_maps(layout, settings, coil_height)
+            make = _bar(f"field map of {mover.name}") if progress == "tqdm" else progress
+            built = build_map_set(layout, settings, plan, make)
+            meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "key": key, "identity": identity,
+                    "plan": plan.describe(), "symmetry": layout.symmetry, "lattice_pitch_m": layout.pitch,
+                    "zb_m": layout.zb, "footprint_m": layout.footprint.tolist(),
+                    "build_seconds": built["seconds"],
+                    "created": datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds")}
+            maps = {n: built[n] for n in _SETS}
+            meta["sha256"] = _digest(maps)
+            meta["bytes"] = int(sum(a.nbytes for n in _SETS for a in maps[n]))
+            try:
+                _save(path, maps, meta)
+                meta["path"] = str(path)
+            except OSError as exc:  # a read-only cache still gives a working model
+                if log is not None:
+                    log(f"could not write the field map cache {path}: {exc}")
+            maps["meta"] = meta
+        else:
+            maps["meta"]["path"] = str(path)
+    maps["meta"]["cache_path"] = str(path)
+    _LOADED[key] = maps
+    return maps
+
+
+def forget_loaded():
+    """Drop the maps held in this process (the disk cache stays)."""
+    _LOADED.clear()
+
+
+
+
+def _bar(desc):
+    def make(total):
+        return progress_bar(total, desc, "eval", delay=3.0, leave=False)
+    return make

@@ -1,0 +1,161 @@
+"""Planar coil-array stators and the choice of the active coil array (paper Step 1, eqs. 19-22).
+
+Coil index order: row-major in reading order seen from above -- row 0 is the largest y, column 0
+the smallest x; ``index = row * n_columns + column``. Coil centres are the centres of the coils'
+top surfaces, which lie in the system plane z = 0 for an ideal stator. A real stator may carry
+measured coil positions (thesis Section 4.4.2): ``coil_centers()`` then returns them, while the
+choice of the active array and the lookup tables keep the ideal grid.
+"""
+from dataclasses import dataclass, replace
+import math
+
+import numpy as np
+
+from wrenchtab.errors import CoilIndexError, GeometryError
+
+from .coil import CoilGeometry
+
+
+@dataclass(frozen=True, eq=False)
+class Stator:
+    """A rectangular array of identical coils at a regular pitch, centred on the system origin.
+
+    Parameters
+    ----------
+    name : str
+    n_columns, n_rows : int
+        Coils along x and along y.
+    pitch : float
+        Centre-to-centre spacing (m).
+    coil : CoilGeometry
+    array_size : int
+        Side of the square active array used for decoupling (4 in the paper).
+    measured_centers : ndarray (n_coils, 3) or None
+        Measured coil top-centre positions (m) in stator index order; None = the ideal grid.
+    """
+
+    name: str
+    n_columns: int
+    n_rows: int
+    pitch: float
+    coil: CoilGeometry
+    array_size: int = 4
+    measured_centers: object = None
+
+    def __post_init__(self):
+        for k in ("n_columns", "n_rows", "array_size"):
+            v = getattr(self, k)
+            if not (isinstance(v, int) and v > 0):
+                raise GeometryError(f"stator {k} = {v!r}; expected a positive integer")
+        if self.array_size > min(self.n_columns, self.n_rows):
+            raise GeometryError(
+                f"stator array_size = {self.array_size} is larger than the stator "
+                f"({self.n_columns} x {self.n_rows} coils)")
+        if not (isinstance(self.pitch, (int, float)) and math.isfinite(self.pitch) and self.pitch > 0):
+            raise GeometryError(f"stator pitch = {self.pitch!r} m; expected a number > 0")
+        if self.pitch < self.coil.outer_width:
+            raise GeometryError(
+                f"stator pitch = {self.pitch} m is smaller than the coil outer width "
+                f"{self.coil.outer_width} m; coils would overlap")
+        if self.measured_centers is not None:
+            c = np.array(self.measured_centers, dtype=float)
+            if c.shape != (self.n_coils, 3) or not np.all(np.isfinite(c)):
+                raise GeometryError(f"measured coil centres have shape {c.shape}; expected ({self.n_coils}, 3) "
+                                    "finite positions (m), one per coil in stator index order")
+            c.setflags(write=False)
+            object.__setattr__(self, "measured_centers", c)
+
+    @property
+    def n_coils(self):
+        return self.n_columns * self.n_rows
+
+    def column_x(self):
+        return (np.arange(self.n_columns) - 0.5 * (self.n_columns - 1)) * self.pitch
+
+    def row_y(self):
+        return (0.5 * (self.n_rows - 1) - np.arange(self.n_rows)) * self.pitch
+
+    def coil_centers(self):
+        """(n_coils, 3) coil top-centre positions (m) in stator index order: the measured ones
+        when the stator has them, else the ideal grid."""
+        if self.measured_centers is not None:
+            return self.measured_centers.copy()
+        return self.ideal_coil_centers()
+
+    def coil_offsets(self):
+        """(n_coils, 3) measured minus ideal coil positions (m); zeros for an ideal stator."""
+        return self.coil_centers() - self.ideal_coil_centers()
+
+    def with_coil_positions(self, positions):
+        """This stator with measured coil positions: an (n_coils, 3) array (m), or a dict
+        {coil index: (x, y, z)} whose unlisted coils keep their ideal place; None = ideal."""
+        if positions is None:
+            return replace(self, measured_centers=None)
+        if isinstance(positions, dict):
+            c = self.coil_centers()
+            for k, v in positions.items():
+                i = int(self.check_coils([k])[0])
+                v = np.asarray(v, dtype=float)
+                if v.shape != (3,):
+                    raise GeometryError(f"position of coil {k} = {v.tolist()}; expected (x, y, z) in m")
+                c[i] = v
+            positions = c
+        return replace(self, measured_centers=positions)
+
+    def ideal_coil_centers(self):
+        """(n_coils, 3) coil top-centre positions (m) of the ideal grid."""
+        xx, yy = np.meshgrid(self.column_x(), self.row_y())
+        return np.column_stack([xx.ravel(), yy.ravel(), np.zeros(self.n_coils)])
+
+    def array_centers(self):
+        """Centres of all possible active arrays: (x_grid (m), y_grid (m)), paper eqs. 19-20."""
+        n = self.array_size
+        x = self.column_x()
+        y = self.row_y()
+        xg = np.array([x[s:s + n].mean() for s in range(self.n_columns - n + 1)])
+        yg = np.array([y[s:s + n].mean() for s in range(self.n_rows - n + 1)])
+        return xg, yg
+
+    def active_array(self, x, y):
+        """Nearest active array to the mover at (x, y) (m).
+
+        Returns (first column, first row, centre x, centre y) (paper eqs. 21-22).
+        """
+        xg, yg = self.array_centers()
+        ix = int(np.argmin(np.abs(xg - x)))
+        iy = int(np.argmin(np.abs(yg - y)))
+        return ix, iy, float(xg[ix]), float(yg[iy])
+
+    def active_coils(self, x, y):
+        """Stator indices of the active array's coils, row-major from its top-left coil."""
+        c0, r0, _, _ = self.active_array(x, y)
+        n = self.array_size
+        rows = np.arange(r0, r0 + n)[:, None]
+        cols = np.arange(c0, c0 + n)[None, :]
+        return (rows * self.n_columns + cols).ravel()
+
+    def check_coils(self, coils):
+        """Validate coil indices; returns an int64 array."""
+        try:
+            idx = np.asarray(coils)
+        except Exception:
+            raise CoilIndexError(f"coils = {coils!r}; expected integer coil indices") from None
+        if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer):
+            raise CoilIndexError(f"coils = {coils!r}; expected a non-empty 1-D list of integers")
+        bad = idx[(idx < 0) | (idx >= self.n_coils)]
+        if bad.size:
+            raise CoilIndexError(
+                f"coil index {int(bad[0])} is outside stator {self.name!r}; expected 0 .. "
+                f"{self.n_coils - 1}")
+        return idx.astype(np.int64)
+
+    def describe(self):
+        return {
+            "name": self.name,
+            "pitch_m": self.pitch,
+            "n_columns": self.n_columns,
+            "n_rows": self.n_rows,
+            "array_size": self.array_size,
+            "coil_centers_m": self.coil_centers().tolist(),
+            "coil": self.coil.describe(),
+        }
