@@ -1,6 +1,6 @@
 """Accuracy at equal memory: the K error of built tables against their memory, per scheme.
 
-For each disc mover: the paper's grid (linear, the shipped spec), *rebalanced linear* grids (the
+For each disc mover: the paper's grid (linear, tables/<mover>_paper.toml), *rebalanced linear* grids (the
 planner restricted to linear axes) and *planned* grids (the planner with linear and cubic axes,
 within the lookup-latency budget) at a few memory budgets. Every grid is built, and its K error
 is measured as ``wrenchtab verify`` does (random valid poses over the whole workspace, the direct
@@ -58,7 +58,7 @@ def run(quick=False):
     samples_plan = 40 if quick else 200
     samples_verify = 150 if quick else 2000
     for mover in ("four_disc", "single_disc"):
-        template = _quick_template(mover) if quick else load_spec(find_shipped_spec(mover))
+        template = _quick_template(mover) if quick else load_spec(find_shipped_spec(f"{mover}_paper"))
         t0 = time.perf_counter()
         m = PL.measure(template, samples=samples_plan, seed=3)
         t_measure = time.perf_counter() - t0
@@ -74,8 +74,8 @@ def run(quick=False):
                     entries.append((scheme, spec, c))
         for scheme, spec, cand in entries:
             out = tmp / f"{spec.name}.h5"
-            if scheme == "paper grid" and not quick and (REPO / "tables" / f"{mover}.h5").exists():
-                out = REPO / "tables" / f"{mover}.h5"
+            if scheme == "paper grid" and not quick and (REPO / "tables" / f"{mover}_paper.h5").exists():
+                out = REPO / "tables" / f"{mover}_paper.h5"
             else:
                 build(spec, out, jobs=1 if quick else 2)
             tbl, r = _measure_table(out, samples_verify, seed=4)

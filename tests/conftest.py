@@ -41,9 +41,25 @@ def halbach_table(tmp_path_factory):
     d = tmp_path_factory.mktemp("halbach")
     ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
     spec = spec_from_dict({"name": "halbach_tiny", "mover": "halbach", "stator": "magfloor", "array_size": 6,
-                           "model": {"quadrature_order": [1, 1, 1]},
+                           "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
                            "axes": {"x": ax(0.0, 40.0, 20.0, "mm"), "y": ax(0.0, 40.0, 20.0, "mm"),
                                     "z": ax(20.0, 26.0, 6.0, "mm"), "roll": ax(-1.0, 1.0, 2.0, "deg"),
                                     "pitch": ax(-1.0, 1.0, 2.0, "deg"), "yaw": ax(0.0, 180.0, 90.0, "deg")}})
     build(spec, d / "halbach_tiny.h5")
     return wrenchtab.load(d / "halbach_tiny.h5")
+
+
+@pytest.fixture(scope="session")
+def halbach_coil_table(tmp_path_factory):
+    """A tiny coil-frame table of the Halbach mover on the MagFloor (36 slots; the direct model with
+    a coarse quadrature: the tests that use it check the runtime and the export, not the physics)."""
+    d = tmp_path_factory.mktemp("coil_small")
+    ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
+    spec = spec_from_dict({"name": "coil_small", "kind": "coil", "mover": "halbach", "stator": "magfloor",
+                           "activation": {"side": 406.4, "units": "mm", "slots": 36},
+                           "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
+                           "axes": {"x": ax(0.0, 210.0, 70.0, "mm"), "y": ax(0.0, 210.0, 70.0, "mm"),
+                                    "z": ax(-31.0, -14.0, 8.5, "mm"), "roll": ax(-2.0, 2.0, 2.0, "deg"),
+                                    "pitch": ax(-2.0, 2.0, 2.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})
+    build(spec, d / "coil_small.h5")
+    return wrenchtab.load(d / "coil_small.h5")

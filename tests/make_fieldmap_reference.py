@@ -20,7 +20,10 @@ Cases: gaps 0.5, 1, 2, 4, 8 mm; coil under the array centre, an edge and a corne
 the array), mover-frame coil centres as in ``POSITIONS``; zero tilt at four yaws and four tilts
 (roll, pitch up to +-2 deg), ``ORIENTATIONS``. The gap of a case is the smallest distance, along the mover's z,
 between the magnets' bottom plane and the coil's top face; the mover origin sits at
-``MOVER_XY`` and at the height that gives that gap.
+``MOVER_XY`` and at the height that gives that gap. And the ``BESIDE`` cases (orientation
+"beside"): coils straddling or beyond an edge or a corner of the mover, tilted toward them, at 0.5,
+1 and 2 mm between the mover's lowest magnet point and the coil tops, where part of the coil's
+top face rises above the magnets' bottom plane extended (``--beside`` computes only those).
 
 Usage (about an hour on one core for the whole set; ``--merge`` adds cases to an existing file):
     python tests/make_fieldmap_reference.py --out tests/data/halbach_fieldmap_reference.json
@@ -57,6 +60,16 @@ ORIENTATIONS = {"flat_a": (0.0, 0.0, 0.3), "flat_b": (0.0, 0.0, 2.0), "flat_c": 
                 "tilt_a": (2 * DEG, 2 * DEG, 0.3), "tilt_b": (-2 * DEG, 1 * DEG, 1.1),
                 "tilt_c": (1 * DEG, -2 * DEG, -2.4), "tilt_d": (2 * DEG, -1.5 * DEG, 0.0)}
 MOVER_XY = (0.0123, -0.0071)
+# coils beside a tilted mover, whose top faces rise above the magnets' bottom plane extended: the
+# coil's centre (mover frame, m) beyond an edge or a corner of the magnet footprint (+-165.1 mm), and
+# the mover's (roll, pitch) (rad) lowering that side (at yaw BESIDE_YAW = 0 the mover's axes are the
+# system's before the tilt); the case's gap is the height of the mover's
+# lowest magnet point above the coil tops (z = 0)
+BESIDE = {"edge_beyond": ((0.190, 0.020), (0.0, 1.5 * DEG)), "edge_far": ((0.203, -0.060), (0.0, 2.0 * DEG)),
+          "corner_beyond": ((0.190, 0.190), (-1.0 * DEG, 1.5 * DEG)),
+          "corner_diag": ((0.200, 0.150), (-2.0 * DEG, 1.0 * DEG))}
+BESIDE_GAPS = (0.0005, 0.001, 0.002)
+BESIDE_YAW = 0.0
 
 
 def _gauss_panels(a, b, n_points, order=4):
@@ -141,6 +154,18 @@ def case_geometry(desc, coil, gap, position, orientation):
     return np.array([MOVER_XY[0], MOVER_XY[1], pz, roll, pitch, yaw]), C
 
 
+def case_geometry_beside(mover, gap, name):
+    """Mover pose (6,) and coil top centre (3,) (system frame) of a case of ``BESIDE``: the mover at
+    MOVER_XY with its lowest magnet point ``gap`` above the coil tops."""
+    (cx, cy), (roll, pitch) = BESIDE[name]
+    pose = np.array([MOVER_XY[0], MOVER_XY[1], 0.0, roll, pitch, BESIDE_YAW])
+    pose[2] = gap - float(mover.lowest_points(pose[None])[0])
+    R = rotation_matrix(roll, pitch, BESIDE_YAW)
+    C = pose[:3] + R @ np.array([cx, cy, 0.0])
+    C[2] = 0.0
+    return pose, C
+
+
 def wrench(desc, pose, C, pts, cur, field="closed-form", arrays=None):
     """One-coil wrench (6,) per ampere, system frame, torque about the mover origin."""
     p = np.asarray(pose[:3])
@@ -176,6 +201,7 @@ def main(argv=None):
     ap.add_argument("--cases", default=None, help="comma-separated position:orientation filters")
     ap.add_argument("--orientations", default=None, help="comma-separated orientation names, default all")
     ap.add_argument("--merge", action="store_true", help="add the cases to those already in --out")
+    ap.add_argument("--beside", action="store_true", help="only the cases of coils beside a tilted mover (BESIDE)")
     args = ap.parse_args(argv)
     desc = wrenchtab.describe("halbach", "magfloor", wrenchtab.FieldModel("exact"))
     coil = desc["stator"]["coil"]
@@ -184,9 +210,14 @@ def main(argv=None):
     want = None if args.cases is None else set(args.cases.split(","))
     out = []
     t_all = time.perf_counter()
-    for gap in gaps:
-        for pos in POSITIONS:
-            for oname, orient in ORIENTATIONS.items():
+    mover = wrenchtab.get_mover("halbach")
+    families = [] if args.beside else [(gap, pos, oname, orient) for gap in gaps for pos in POSITIONS
+                                       for oname, orient in ORIENTATIONS.items()]
+    families += [(gap, name, "beside", None) for gap in BESIDE_GAPS for name in BESIDE] if (
+        args.beside or args.gaps is None) else []
+    for gap, pos, oname, orient in families:
+        if True:
+            if True:
                 if pos == "outside" and not oname.startswith("flat"):
                     continue
                 if want is not None and f"{pos}:{oname}" not in want:
@@ -194,7 +225,10 @@ def main(argv=None):
                 if args.orientations is not None and oname not in args.orientations.split(","):
                     continue
                 t = time.perf_counter()
-                pose, C = case_geometry(desc, coil, gap, pos, orient)
+                if oname == "beside":
+                    pose, C = case_geometry_beside(mover, gap, pos)
+                else:
+                    pose, C = case_geometry(desc, coil, gap, pos, orient)
                 res = []
                 r2 = math.sqrt(2)
                 for kappa, n_t, d_max in ((args.kappa, args.n_t, args.d_max),

@@ -43,14 +43,18 @@ def fixed_clock(monkeypatch):
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1765000000")
 
 
-def test_shipped_specs_are_the_papers_table_3():
-    s = load_spec(REPO / "tables" / "single_disc.toml")
-    f = load_spec(REPO / "tables" / "four_disc.toml")
+def test_shipped_paper_specs_are_the_papers_table_3():
+    s = load_spec(REPO / "tables" / "single_disc_paper.toml")
+    f = load_spec(REPO / "tables" / "four_disc_paper.toml")
     assert s.n_poses == 23_814 and s.shape == (21, 21, 6, 3, 3)
     assert f.n_poses == 222_264 and f.shape == (21, 21, 8, 3, 3, 7)
     np.testing.assert_allclose(s.axes[2].values, np.arange(26.35, 36.36, 2.0) * 1e-3, rtol=1e-12)
     np.testing.assert_allclose(f.axes[5].values, np.radians(np.arange(0, 91, 15)), rtol=1e-12)
     assert [a.units for a in f.axes] == ["m", "m", "m", "rad", "rad", "rad"]
+    # the default specs reach one z step below the paper's lowest node, where its experiments fly
+    s2, f2 = load_spec(REPO / "tables" / "single_disc.toml"), load_spec(REPO / "tables" / "four_disc.toml")
+    assert f2.axes[2].values[0] == pytest.approx(0.014) and f2.shape == (21, 21, 9, 3, 3, 7)
+    assert s2.axes[2].values[0] == pytest.approx(0.02435) and s2.shape == (21, 21, 7, 3, 3)
 
 
 def test_entries_equal_wrench_matrix_at_grid_poses(tmp_path):
@@ -112,9 +116,16 @@ def test_float32_tables(tmp_path):
         np.testing.assert_array_equal(a["K"][...], b["K"][...].astype(np.float32))
 
 
+def _default_sigint():
+    """A child that gets Ctrl-C as a terminal gives it: a harness that runs the tests in the
+    background (a non-interactive shell's ``cmd &``) passes SIGINT on as *ignored*, and Python then
+    installs no KeyboardInterrupt handler, so the build would run to the end (exit 0)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _run_build(args, **kw):
     return subprocess.Popen([sys.executable, "-m", "wrenchtab.cli.main", "build", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_default_sigint, **kw)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
@@ -198,11 +209,12 @@ def test_truncated_and_corrupted_files_are_refused(tmp_path):
     b = bytearray(data)
     b[off + 800] ^= 0xFF
     bad.write_bytes(bytes(b))
-    with pytest.raises(wrenchtab.TableError, match="fails its checksum"):
+    with pytest.raises(wrenchtab.TableError, match="fails its integrity check"):
         describe_file(bad)
     r = CliRunner().invoke(main, ["info", str(bad)])
     assert r.exit_code == 2 and "rebuild it" in r.output
-    for attr, val, match in [("format_version", 3, "version 3.*upgrade wrenchtab"),
+    for attr, val, match in [("format_version", 4, "version 4.*upgrade wrenchtab"),
+                             ("format_version", 2, "version 2.*rebuild it"),
                              ("complete", False, "incomplete"), ("format", "other", "not a wrenchtab table")]:
         p = tmp_path / f"{attr}.h5"
         p.write_bytes(data)

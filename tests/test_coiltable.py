@@ -27,7 +27,7 @@ def _ax(a, b, st, u, interp="linear"):
 def _coil_spec(name, mover="halbach", xy=(0.0, 210.0, 30.0), yaw_interp="linear", extra=None):
     d = {"name": name, "kind": "coil", "mover": mover, "stator": "magfloor",
          "activation": {"side": 406.4, "units": "mm", "slots": 36},
-         "model": {"quadrature_order": [1, 1, 1]},
+         "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
          "axes": {"x": _ax(*xy, "mm"), "y": _ax(*xy, "mm"), "z": _ax(-31.0, -14.0, 8.5, "mm"),
                   "roll": _ax(-2.0, 2.0, 2.0, "deg"), "pitch": _ax(-2.0, 2.0, 2.0, "deg"),
                   "yaw": _ax(0.0, 90.0, 22.5, "deg", yaw_interp)}}
@@ -55,7 +55,7 @@ def test_spec_records_the_quarter_turn_antisymmetry(coil_tables):
     tbl = coil_tables["linear"]
     assert tbl.kind == "coil" and tbl.n_coils == 36 and tbl.info["quarter_turn_sign"] == -1
     assert tbl.activation == pytest.approx((0.2032, 36))
-    assert tbl.info["format_version"] == 2
+    assert tbl.info["format_version"] == 3
 
 
 def test_columns_equal_the_direct_model_when_the_coil_sits_on_a_node(coil_tables):
@@ -309,57 +309,57 @@ def test_face_gap_is_the_highest_point_of_the_coils_top_outline():
         assert g == pytest.approx(zb - top, abs=1e-7)
 
 
-def test_nodes_the_model_does_not_cover_are_continued_along_z(tmp_path, monkeypatch):
-    """With a model that serves coil faces only below a depth (as field maps do), a coil table
-    computes the covered nodes, marks the others invalid and continues them along z: the
-    quadratic through the model at the shallowest covered depth and 1.5 and 3 mm below (checked
-    against numpy's fit through those values). The direct model, which covers every node, gives
-    the continuation's error: small next to the boundary."""
-    from wrenchtab.tables.builder import coil_face_gaps
-    from wrenchtab.tables.coil_frame import coil_frame_wrenches
-    from wrenchtab.tables.tablefile import read_table
-    depth = 4e-3
-    spec = _coil_spec("fill", extra={"axes": {"x": _ax(0.0, 210.0, 70.0, "mm"), "y": _ax(0.0, 210.0, 70.0, "mm"),
-                                              "z": _ax(-31.0, -13.0, 3.0, "mm"),
-                                              "roll": _ax(-2.0, 2.0, 2.0, "deg"), "pitch": _ax(-2.0, 2.0, 2.0, "deg"),
-                                              "yaw": _ax(0.0, 90.0, 45.0, "deg")}})
-    nodes = spec.poses(0, spec.n_poses)
-    exact = wrenchtab.WrenchModel(spec.mover, spec.stator, spec.model)
-    truth = coil_frame_wrenches(exact, nodes)[..., 0]
-    monkeypatch.setattr(wrenchtab.WrenchModel, "min_coil_depth", property(lambda self: depth))
-    out = tmp_path / "fill.h5"
-    res = build(spec, out)
-    data = read_table(out)
-    gap = coil_face_gaps(spec, nodes)
-    covered = gap >= depth + 1e-9
-    assert 0 < res["n_invalid"] == int((~covered).sum()) < covered.size // 2
-    np.testing.assert_array_equal(data.valid.ravel(), covered)
-    K = data.K[..., 0].reshape(-1, 6)
-    assert np.isfinite(K).all()
-    scale = np.abs(truth).max()
-    np.testing.assert_allclose(K[covered], truth[covered], rtol=0, atol=1e-12 * scale)  # (mirror copies round)
-    rng = np.random.default_rng(50)
-    idx = rng.choice(np.flatnonzero(~covered), 25, replace=False)
-    for i in idx:
-        z_top = nodes[i, 2] + gap[i] - (depth + 2e-9)
-        zs = z_top - 1.5e-3 * np.arange(3)
-        pts = np.repeat(nodes[i][None], 3, axis=0)
-        pts[:, 2] = zs
-        V = coil_frame_wrenches(exact, pts)[..., 0]
-        fit = np.polynomial.polynomial.polyfit(zs, V, 2)
-        np.testing.assert_allclose(K[i], np.polynomial.polynomial.polyval(nodes[i, 2], fit),
-                                   rtol=1e-7, atol=1e-9 * scale)
-    near = (~covered) & (gap > depth - 1.5e-3)  # within one continuation step of the boundary
-    err = np.linalg.norm(K[near] - truth[near], axis=1) / np.linalg.norm(truth[near], axis=1)
-    assert near.sum() >= 5 and np.median(err) < 1e-2
-    # verify samples only poses the (limited) reference covers, and finds the continued cells
-    from wrenchtab.analysis import verify as V
-    tbl = wrenchtab.load(out)
-    poses, m, box = V.evaluate(tbl, 12, seed=3, region="z=0.014:0.02,roll=-0.01:0.01,pitch=-0.01:0.01")
-    wm2 = V.reference_model(tbl)
-    assert V.reference_covers(tbl, wm2, poses).all() and np.isfinite(m["error"]).all()
-    rep = V.summarize(tbl, poses, m, box, 3)
-    assert rep["near_invalid_nodes"]["samples"] == int(V.near_invalid(tbl, poses).sum())
+def test_a_spec_beyond_the_models_reach_is_refused_before_the_build(tmp_path, monkeypatch):
+    """A coil-table spec with nodes whose coil face lies beyond what the field model serves is an
+    error before any work starts (no node is extrapolated)."""
+    spec = _coil_spec("reach", extra={"axes": {"x": _ax(0.0, 210.0, 70.0, "mm"), "y": _ax(0.0, 210.0, 70.0, "mm"),
+                                               "z": _ax(-31.0, -13.0, 3.0, "mm"),
+                                               "roll": _ax(-2.0, 2.0, 2.0, "deg"), "pitch": _ax(-2.0, 2.0, 2.0, "deg"),
+                                               "yaw": _ax(0.0, 90.0, 45.0, "deg")}})
+    monkeypatch.setattr(wrenchtab.WrenchModel, "min_coil_depth", property(lambda self: 4e-3))
+    out = tmp_path / "reach.h5"
+    with pytest.raises(wrenchtab.TableError, match=r"spec 'reach': at the coil-frame node .* coil's top face .* "
+                                                    r"beyond the field model's reach"):
+        build(spec, out)
+    assert not out.exists() and not Path(str(out) + ".parts").exists()
+
+
+def _face_in_magnets_brute(mover, coil, node, n=120):
+    """Independent check: sample the coil's top face (its rounded-square outline and a grid inside)
+    and test every point against every magnet box."""
+    a, r = coil.straight_half_length, coil.outer_corner_radius
+    g = np.linspace(-(a + r), a + r, n)
+    A, B = np.meshgrid(g, g)
+    A, B = A.ravel(), B.ravel()
+    keep = np.hypot(np.maximum(np.abs(A) - a, 0), np.maximum(np.abs(B) - a, 0)) <= r
+    A, B = A[keep], B[keep]
+    Q = Rotation.from_euler("XYZ", node[3:6]).as_matrix()
+    P = node[:3] + A[:, None] * Q[:, 0] + B[:, None] * Q[:, 1]
+    for m in mover.magnets:
+        rot, half = m.kernel_frame()
+        local = (P - m.center) @ rot
+        if np.any(np.all(np.abs(local) < half - 1e-9, axis=1)):
+            return True
+    return False
+
+
+def test_valid_marks_the_nodes_where_the_coil_cuts_a_magnet():
+    """``coil_cuts_magnets`` (the exact clipping test behind a coil table's ``valid``) against
+    dense sampling of the face, off the easy points: nodes near the mover's edges and corners,
+    tilted, at heights around the magnets' bottom plane."""
+    from wrenchtab.physics.contact import coil_cuts_magnets
+    mover = wrenchtab.get_mover("halbach")
+    coil = wrenchtab.get_stator("magfloor").coil
+    rng = np.random.default_rng(52)
+    nodes = np.column_stack([rng.uniform(0.10, 0.23, (400, 2)), rng.uniform(-0.0165, -0.009, 400),
+                             rng.uniform(-0.04, 0.04, (400, 2)), rng.uniform(0, math.pi / 2, 400)])
+    got = coil_cuts_magnets(mover, coil, nodes)
+    want = np.array([_face_in_magnets_brute(mover, coil, n) for n in nodes])
+    disagree = np.flatnonzero(got != want)
+    # sampling at ~0.6 mm can miss a cut thinner than its step (face points inside a magnet by less
+    # than the slope x step): only a few borderline nodes may differ, and only that way round
+    assert len(disagree) <= 4 and not np.any(want[disagree] & ~got[disagree]), disagree
+    assert 80 < want.sum() < 320  # both outcomes well represented
 
 
 def test_simulation_drives_only_the_coils_of_filled_slots(coil_tables):

@@ -63,7 +63,7 @@ def cubic_table(tmp_path_factory):
     """four_disc with cubic z, roll, pitch and yaw (coarse quadrature: the runtime is under test)."""
     d = tmp_path_factory.mktemp("cubic")
     spec = spec_from_dict({"name": "cubic", "mover": "four_disc", "stator": "proto64",
-                           "model": {"quadrature_order": [2, 2, 2]},
+                           "model": {"field": "exact", "quadrature_order": [2, 2, 2]},
                            "axes": {"x": _ax(0.0, 40.0, 10.0, "mm"), "y": _ax(0.0, 40.0, 10.0, "mm"),
                                     "z": _ax(20.0, 30.0, 2.5, "mm", "cubic"),
                                     "roll": _ax(-10.0, 10.0, 10.0, "deg", "cubic"),
@@ -78,7 +78,7 @@ def cubic_xy_table(tmp_path_factory):
     """single_disc with cubic x and y (and linear angles)."""
     d = tmp_path_factory.mktemp("cubic_xy")
     spec = spec_from_dict({"name": "cubic_xy", "mover": "single_disc", "stator": "proto64",
-                           "model": {"quadrature_order": [2, 2, 2]},
+                           "model": {"field": "exact", "quadrature_order": [2, 2, 2]},
                            "axes": {"x": _ax(0.0, 40.0, 8.0, "mm", "cubic"), "y": _ax(0.0, 40.0, 8.0, "mm", "cubic"),
                                     "z": _ax(26.35, 36.35, 5.0, "mm"), "roll": _ax(-10.0, 10.0, 10.0, "deg"),
                                     "pitch": _ax(-10.0, 10.0, 10.0, "deg")}})
@@ -89,7 +89,7 @@ def cubic_xy_table(tmp_path_factory):
 @pytest.mark.parametrize("which", ["cubic_table", "cubic_xy_table"])
 def test_cubic_table_equals_independent_splines_off_grid(request, which):
     tbl = request.getfixturevalue(which)
-    assert "cubic" in tbl.interpolation and tbl.info["format_version"] == 2
+    assert "cubic" in tbl.interpolation and tbl.info["format_version"] == 3
     poses = sample_poses(tbl, 120, seed=31)
     _check(tbl, poses, Reference(tbl), min_arrays=3)
 
@@ -154,9 +154,9 @@ def test_cubic_table_c_export_is_bit_identical(request, which, tmp_path):
     assert res["ok"] and res["K_rel_max"] == 0.0 and res["K_pinv_rel_max"] == 0.0
 
 
-def test_linear_specs_write_format_1_and_bad_cubic_specs_are_refused(tables, tmp_path):
+def test_tables_record_each_axis_interpolation_and_bad_cubic_specs_are_refused(tables, tmp_path):
     with h5py.File(tables["four_disc"].path) as f:
-        assert int(f.attrs["format_version"]) == 1 and "interpolation" not in f.attrs
+        assert int(f.attrs["format_version"]) == 3 and json.loads(f.attrs["interpolation"]) == ["linear"] * 6
     base = {"name": "t", "mover": "four_disc", "stator": "proto64",
             "axes": {"x": _ax(0.0, 40.0, 20.0, "mm"), "y": _ax(0.0, 40.0, 20.0, "mm"), "z": _ax(20.0, 30.0, 10.0, "mm"),
                      "roll": _ax(-10.0, 10.0, 20.0, "deg"), "pitch": _ax(-10.0, 10.0, 20.0, "deg"),
@@ -174,8 +174,8 @@ def test_linear_specs_write_format_1_and_bad_cubic_specs_are_refused(tables, tmp
     p = tmp_path / "future.h5"
     shutil.copyfile(tables["four_disc"].path, p)
     with h5py.File(p, "r+") as f:
-        f.attrs["format_version"] = 3
-    with pytest.raises(wrenchtab.TableError, match="format version 3; this wrenchtab reads versions 1, 2: upgrade"):
+        f.attrs["format_version"] = 4
+    with pytest.raises(wrenchtab.TableError, match="format version 4; this wrenchtab reads version 3: upgrade"):
         wrenchtab.load(p)
 
 
@@ -186,7 +186,7 @@ def float32_tables(tmp_path_factory):
     out = {}
     for name, yaw in (("linear", "linear"), ("cubic", "cubic")):
         spec = spec_from_dict({"name": f"f32_{name}", "mover": "four_disc", "stator": "proto64", "dtype": "float32",
-                               "model": {"quadrature_order": [2, 2, 2]},
+                               "model": {"field": "exact", "quadrature_order": [2, 2, 2]},
                                "axes": {"x": _ax(0.0, 40.0, 10.0, "mm"), "y": _ax(0.0, 40.0, 10.0, "mm"),
                                         "z": _ax(20.0, 30.0, 5.0, "mm"), "roll": _ax(-10.0, 10.0, 10.0, "deg"),
                                         "pitch": _ax(-10.0, 10.0, 10.0, "deg"),
@@ -234,3 +234,24 @@ def test_float32_cubic_table_c_export_is_bit_identical(float32_tables, tmp_path)
     assert res["dtype"] == "float32"
     check = check_export(tbl, tmp_path, n=300, seed=6, dtype="float32")
     assert check["ok"] and check["K_rel_max"] == 0.0 and check["K_pinv_rel_max"] == 0.0
+
+
+def test_splines_never_read_the_nodes_where_the_mover_cannot_be(cubic_table):
+    """A cubic axis's spline is solved through the valid nodes and a continuation of them: whatever a
+    node where the mover cannot be holds, the coefficients are the same bit for bit."""
+    from dataclasses import replace as dc_replace
+    from wrenchtab.runtime.packed_table import pack
+    from wrenchtab.tables.splines import fill_from_valid
+    from wrenchtab.tables.tablefile import read_table
+    data = read_table(cubic_table.path)
+    assert 0 < (~data.valid).sum() < data.valid.size  # the fixture has both kinds of node
+    garbage = np.array(data.K, copy=True)
+    garbage[~data.valid] = 1e6 * np.random.default_rng(5).standard_normal(garbage[~data.valid].shape)
+    a = pack(data).coefficients
+    b = pack(dc_replace(data, K=garbage)).coefficients
+    np.testing.assert_array_equal(a, b)
+    # the continuation: linear between valid neighbours along the cubic axis, valid nodes untouched
+    cubic = [d for d, o in enumerate(data.interpolation) if o == "cubic"]
+    filled, n = fill_from_valid(garbage, data.valid, cubic, [name == "yaw" for name in data.axes])
+    np.testing.assert_array_equal(filled[data.valid], data.K[data.valid])
+    assert n >= (~data.valid).sum() * 0.5 and np.abs(filled).max() < 10 * np.abs(data.K[data.valid]).max()

@@ -7,6 +7,8 @@ import struct
 import subprocess
 import zlib
 
+import wrenchtab
+
 from click.testing import CliRunner
 import numpy as np
 import pytest
@@ -64,8 +66,11 @@ def test_c_equals_python_runtime(exported, rng, mover):
     for clamp in (False, True):
         c = run_check_tool(exe, d / TABLE_FILE, W, clamp=clamp)
         py = tbl.decouple_many(W, clamp=clamp)
-        np.testing.assert_array_equal(c["status"], py["status"])
+        np.testing.assert_array_equal(c["status"] & 0xFF, py["status"])
         ok = py["status"] == 0
+        # the clamp is visible: WT_CLAMPED in C, ``clamped`` in Python, exactly where a value was moved
+        np.testing.assert_array_equal((c["status"][ok] & 0x100) != 0, py["clamped"][ok])
+        assert py["clamped"][ok].any() == clamp
         np.testing.assert_array_equal(c["coils"][ok], py["coils"][ok])
         assert _rel(c["K"][ok], py["K"][ok]).max() <= 1e-12
         if not clamp:
@@ -115,11 +120,11 @@ def _load(exe, path, mode="load"):
     return int(code), msg
 
 
-def _image(tbl, dtype="float64", K=None, version=2):
+def _image(tbl, dtype="float64", K=None, version=3):
     parts = table_image_parts(tbl, dtype)
     if K is not None:
         parts[3] = np.ascontiguousarray(K, dtype="<f8").tobytes()
-    if version != 2:
+    if version != 3:
         parts[0] = parts[0][:8] + struct.pack("<I", version) + parts[0][12:]
     data = b"".join(bytes(p) for p in parts)
     return data + struct.pack("<I", zlib.crc32(data))
@@ -136,7 +141,7 @@ def test_c_load_errors(exported, tmp_path):
         "empty": (b"", 24, "truncated"),
         "magic": (b"WRENCHTX" + good[8:], 22, "wrong magic"),
         "not_a_table": (b"\x89HDF\r\n\x1a\n" + good[8:], 22, "wrong magic"),
-        "version": (_image(tbl, version=3), 23, "format version"),
+        "version": (_image(tbl, version=2), 23, "format version"),
         "short_header": (good[:30], 24, "truncated"),
         "truncated": (good[:len(good) // 2], 24, "truncated"),
         "trailing": (good + b"\0\0\0\0", 26, "inconsistent"),
@@ -263,3 +268,65 @@ def test_six_by_six_table_exports_bit_identical(halbach_table, tmp_path):
     status = (tmp_path / "wt_status.h").read_text()
     for name, code in layout.STATUS_CODES.items():
         assert f"WT_{name} = {code}," in status and getattr(layout, name) == code
+
+
+def test_the_c_loader_rejects_a_changed_byte_in_every_region(exported, tmp_path):
+    """Flip one byte in each region of the binary (header, int parameters, padding, float
+    parameters, K, the CRC itself): the loader refuses every one (CRC-32 catches any single-byte
+    change; the header checks name the worse ones first)."""
+    tbl, d, exe = exported["four_disc"]
+    good = (d / TABLE_FILE).read_bytes()
+    header, ints, floats, K = (bytes(p) for p in table_image_parts(tbl, "float64"))
+    starts = {"header": 12, "ints": len(header) + 4, "padding_or_last_int": len(header) + len(ints) - 1,
+              "floats": len(header) + len(ints) + 8, "K": len(header) + len(ints) + len(floats) + len(K) // 2,
+              "crc": len(good) - 2}
+    assert len(good) == len(header) + len(ints) + len(floats) + len(K) + 4
+    for name, at in starts.items():
+        bad = bytearray(good)
+        bad[at] ^= 0x5A
+        p = tmp_path / f"{name}.bin"
+        p.write_bytes(bytes(bad))
+        code, msg = _load(exe, p)
+        assert code in (22, 23, 24, 25, 26, 27), (name, code, msg)
+
+
+def test_yaw_period_is_the_movers_in_both_languages(exported, coil_export):
+    for tbl, d, exe in [exported["four_disc"], exported["single_disc"], coil_export]:
+        out = subprocess.run([str(exe), "load", str(d / TABLE_FILE)], check=True, capture_output=True,
+                             text=True).stdout.split("\n")[1]
+        c_period = float(out.split("yaw_period ")[1])
+        assert c_period == pytest.approx(tbl.yaw_period or 0.0, abs=0, rel=1e-15), (tbl.path, c_period)
+
+
+@pytest.fixture(scope="module")
+def coil_export(halbach_coil_table, tmp_path_factory):
+    d = tmp_path_factory.mktemp("c_coil")
+    export_c(halbach_coil_table.path, d, table=halbach_coil_table)
+    return halbach_coil_table, d, compile_check_tool(d)
+
+
+def test_export_refuses_to_overwrite_files_it_did_not_write_and_checks_in_a_scratch_folder(exported, tmp_path):
+    tbl = exported["four_disc"][0]
+    (tmp_path / "README.md").write_text("the project's own readme")
+    with pytest.raises(wrenchtab.TableError, match=r"already holds README\.md, which this export did not write"):
+        export_c(tbl.path, tmp_path, table=tbl)
+    assert (tmp_path / "README.md").read_text() == "the project's own readme"
+    r = CliRunner().invoke(main, ["export", tbl.path, "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "--force" in r.output
+    r = CliRunner().invoke(main, ["export", tbl.path, "--out", str(tmp_path), "--force", "--check", "50"])
+    assert r.exit_code == 0, r.output
+    assert "refused poses" in r.output and "clamp mismatches 0" in r.output
+    export_c(tbl.path, tmp_path, table=tbl)  # its own files again: fine
+    left = {p.name for p in tmp_path.iterdir()}
+    assert not left & {"wt_check", "poses.f64", "out.bin"}, left  # --check left nothing behind
+    (tmp_path / "Makefile").write_text("edited by hand\n")
+    with pytest.raises(wrenchtab.TableError, match="Makefile"):
+        export_c(tbl.path, tmp_path, table=tbl)
+
+
+def test_check_without_a_compiler_is_a_clear_error(exported, tmp_path, monkeypatch):
+    tbl = exported["four_disc"][0]
+    monkeypatch.setenv("CC", "no-such-cc-here")
+    r = CliRunner().invoke(main, ["export", tbl.path, "--out", str(tmp_path / "c"), "--check", "5"])
+    assert r.exit_code == 2 and "the C compiler 'no-such-cc-here' is not on this machine" in r.output
+    assert (tmp_path / "c" / TABLE_FILE).exists()

@@ -55,8 +55,26 @@ def test_reference_covers_the_cases_and_is_converged(reference):
     assert (0.0, 0.0) in tilts and max(max(abs(r), abs(p)) for r, p in tilts) == pytest.approx(2.0)
     assert len({round(c["pose"][5], 6) for c in cases}) >= 4
     assert max(c["refinement_difference"] for c in cases) <= 2e-5
-    # every case sits at its gap: the nearest point of the coil top is `gap` below the magnets
+    # the cases beside a tilted mover: the mover's lowest magnet point `gap` above the coil tops, and
+    # part of the coil's top face above the magnets' bottom plane extended
+    beside = [c for c in cases if c["orientation"] == "beside"]
+    assert len(beside) == 12 and {c["gap_m"] for c in beside} == {0.0005, 0.001, 0.002}
+    mover = wrenchtab.get_mover("halbach")
+    above = 0
+    for c in beside:
+        p, C = np.array(c["pose"]), np.array(c["coil_xyz_m"])
+        assert mover.lowest_points(p[None])[0] == pytest.approx(c["gap_m"], abs=1e-12) and C[2] == 0.0
+        R = rotation_matrix(*p[3:])
+        ac = R.T @ (C - p[:3])
+        a, ro = 0.0075, 0.030
+        sup = a * (abs(R[0, 2]) + abs(R[1, 2])) + ro * math.hypot(R[0, 2], R[1, 2])
+        above += -0.0127 - ac[2] - sup < 0
+        assert max(abs(ac[0]), abs(ac[1])) > 0.1651  # the coil's centre beyond the magnet footprint
+    assert above >= 6  # every 0.5 mm case and most 1 mm ones rise above the bottom plane extended
+    # every other case sits at its gap: the nearest point of the coil top is `gap` below the magnets
     for c in cases:
+        if c["orientation"] == "beside":
+            continue
         p, C = np.array(c["pose"]), np.array(c["coil_xyz_m"])
         R = rotation_matrix(*p[3:])
         ac = R.T @ (C - p[:3])
@@ -248,8 +266,10 @@ def test_a_table_can_be_built_and_verified_with_the_map_model(tmp_path, halbach)
 
 
 @pytest.mark.parametrize("pose, coil, match", [
-    ([0, 0, 0.0129, 0, 0, 0], [0, 0, 0], r"coil gap = 0\.2 mm .* below the field map's range \[0\.45, "),
-    ([0, 0, 0.0120, 0, 0, 0], [0, 0, 0], r"coil top reaches 0\.7 mm above the magnets' bottom plane"),
+    ([0, 0, 0.0129, 0, 0, 0], [0, 0, 0], r"top face comes within 0\.45 mm of a magnet, closer than the field maps serve"),
+    ([0, 0, 0.0120, 0, 0, 0], [0, 0, 0], r"the coil's top face reaches into a magnet: the mover cannot be there"),
+    ([0.01, 0, 0.0185, 0, 3 * DEG, 0], [0.31, 0.0, 0], r"top reaches 11\.89 mm above the magnets' bottom plane .*beyond "
+                                                      r"the field map's reach of 8\.55 mm"),
     ([0, 0, 0.0500, 0, 0, 0], [0, 0, 0], r"reaches 37\.3 mm below the magnets' bottom plane, beyond"),
     ([0, 0, 0.0200, 4 * DEG, 0, 0], [0, 0, 0], r"mover tilt .* = 4 deg is beyond the field map's 3 deg"),
     ([0, 0, 0.0200, 0, 0, 0], [0.35, 0.0, 0], r"reaches \|x\| or \|y\| = 0\.3875 m .* extent \|x\|, \|y\| <= 0\.37 m"),

@@ -11,7 +11,7 @@ import math
 import h5py
 import numpy as np
 import pytest
-from scipy.interpolate import CubicSpline, RegularGridInterpolator
+from scipy.interpolate import interp1d, CubicSpline, RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
 from wrenchtab.analysis.verify import sample_poses
@@ -27,8 +27,14 @@ class Reference:
             order = [a for a in ("x", "y", "z", "roll", "pitch", "yaw") if a in names]
             self.axes = [f["axes"][a][...] for a in order]
             K = f["K"][...].astype(float)
+            valid = f["valid"][...].astype(bool)
             self.local = f["coil_centers"][...][:, :2]
         self.methods = list(tbl.interpolation)
+        self.period = tbl.yaw_period if len(self.axes) == 6 else None
+        # along a cubic axis the runtime's splines read the valid nodes only: the others are replaced
+        # by the line's piecewise-linear continuation of its valid nodes (scipy's interp1d here)
+        for a in [d for d, m in enumerate(self.methods) if m == "cubic"]:
+            K, valid = self._continue(K, valid, a, bool(a == 5 and self.period))
         self.K = K
         self.rgi = (RegularGridInterpolator(self.axes, K, method="linear", bounds_error=True)
                     if set(self.methods) == {"linear"} else self.tensor_interpolate)
@@ -39,8 +45,28 @@ class Reference:
         self.centers = np.array([[grid[r:r + n, c:c + n].reshape(-1, 2).mean(axis=0)
                                   for c in range(st.n_columns - n + 1)] for r in range(st.n_rows - n + 1)])
         self.n, self.ncol = n, st.n_columns
-        self.period = tbl.yaw_period if len(self.axes) == 6 else None
         self.rows = [ROW_NAMES.index(r) for r in tbl.controlled_rows]
+
+    def _continue(self, K, valid, a, periodic):
+        x = self.axes[a]
+        Kl = np.moveaxis(K, a, -3).copy()  # (..., n, 6, coils)
+        vl = np.moveaxis(valid, a, -1).copy()
+        for idx in np.ndindex(vl.shape[:-1]):
+            ok = vl[idx]
+            if ok.all() or not ok.any():
+                continue
+            xs, ys = x[ok], Kl[idx][ok]
+            if periodic:  # the line's valid nodes one period either side (the last node is the first)
+                span = x[-1] - x[0]
+                keep = xs < x[-1] - 1e-12
+                xs = np.concatenate([xs[keep] - span, xs[keep], xs[keep] + span])
+                ys = np.concatenate([ys[keep]] * 3)
+            if len(xs) == 1:
+                Kl[idx][~ok] = ys[0]
+            else:
+                Kl[idx][~ok] = interp1d(xs, ys, axis=0, fill_value="extrapolate", assume_sorted=True)(x[~ok])
+            vl[idx] = True
+        return np.moveaxis(Kl, -3, a), np.moveaxis(vl, -1, a)
 
     def tensor_interpolate(self, points):
         """The tensor product of 1-D interpolants at each of ``points`` (P, ndim): linear along a
@@ -179,7 +205,7 @@ def test_odd_array_size_equals_scipy_off_grid_and_exports(tmp_path):
     from wrenchtab.tables.spec import spec_from_dict
     ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
     spec = spec_from_dict({"name": "four_disc_3x3", "mover": "four_disc", "stator": "proto64", "array_size": 3,
-                           "model": {"quadrature_order": [2, 2, 2]},
+                           "model": {"field": "exact", "quadrature_order": [2, 2, 2]},
                            "axes": {"x": ax(0.0, 40.0, 20.0, "mm"), "y": ax(0.0, 40.0, 20.0, "mm"),
                                     "z": ax(20.0, 30.0, 10.0, "mm"), "roll": ax(-10.0, 10.0, 20.0, "deg"),
                                     "pitch": ax(-10.0, 10.0, 20.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})

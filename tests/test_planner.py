@@ -91,7 +91,7 @@ def test_cli_plan_writes_a_spec_and_refuses_what_it_cannot_meet(tmp_path):
     assert planned.name == "single_disc_planned" and planned.source["model"]["quadrature_order"] == [2, 2, 2]
     assert rep["memory_bytes"] <= 2 ** 20 and rep["predicted_K_relative_error"]["median"] > 0
     bad = CliRunner().invoke(main, ["plan", "--spec", str(tmp_path / "template.toml"), "--memory", "lots"])
-    assert bad.exit_code == 2 and "memory = 'lots'; expected a size such as 160MiB" in bad.output
+    assert bad.exit_code == 2 and "memory = 'lots'; expected a size of at least 1 byte such as 160MiB" in bad.output
     bad = CliRunner().invoke(main, ["plan", "--spec", str(tmp_path / "template.toml"), "--max-error", "1e-12",
                                     "--memory", "1MiB", "--samples", "20"])
     assert bad.exit_code == 2 and "no grid meets" in bad.output and "the best is median" in bad.output
@@ -107,7 +107,7 @@ def test_coil_table_samples_are_the_active_coils_wrenches():
     stator positions)."""
     spec = spec_from_dict({"name": "plan_coil", "kind": "coil", "mover": "halbach", "stator": "magfloor",
                            "activation": {"side": 406.4, "units": "mm", "slots": 36},
-                           "model": {"quadrature_order": [1, 1, 1]},
+                           "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
                            "axes": {"x": _ax(0.0, 210.0, 30.0), "y": _ax(0.0, 210.0, 30.0),
                                     "z": _ax(-31.0, -14.0, 8.5), "roll": _ax(-2.2, 2.2, 2.2, "deg"),
                                     "pitch": _ax(-2.2, 2.2, 2.2, "deg"), "yaw": _ax(0.0, 90.0, 30.0, "deg")}})

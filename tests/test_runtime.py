@@ -146,7 +146,8 @@ def test_batched_and_buffer_paths_agree(tables, rng):
         assert tbl.decouple_into(buf, ibuf) == 0
         np.testing.assert_array_equal(buf[tbl.layout["K"]].reshape(6, 16), K)
         np.testing.assert_array_equal(buf[tbl.layout["K_pinv_T"]].reshape(6, 16).T, P)
-        np.testing.assert_array_equal(ibuf[2:18], c)
+        np.testing.assert_array_equal(ibuf[tbl.layout["coils"]], c)
+        assert ibuf[tbl.layout["clamped"]] == 0 and not d.clamped
 
 
 def test_hot_path_is_compiled_at_load(tables):
@@ -210,7 +211,7 @@ def test_default_table_and_corrupt_tables(tables, tmp_path, monkeypatch):
         off = f["K"].id.get_offset()
     data[off + 8000] ^= 0x40
     bad.write_bytes(bytes(data))
-    with pytest.raises(wrenchtab.TableError, match="fails its checksum"):
+    with pytest.raises(wrenchtab.TableError, match="fails its integrity check"):
         wrenchtab.load(bad)
 
 

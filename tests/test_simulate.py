@@ -334,3 +334,21 @@ def test_cli_simulate_json_log_and_errors(tables, tmp_path):
     r = CliRunner().invoke(main, ["simulate", "--mover", "single_disc", "--table", path, "--experiment",
                                   "paper-four-yaw"])
     assert r.exit_code == 2 and "flies the 'four_disc' mover" in r.output
+
+
+def test_a_pose_the_plants_model_cannot_serve_loses_the_mover_with_the_reason(monkeypatch):
+    """The plant's model refusing a pose (it left the model's range) ends the run as a loss with the
+    model's own message, not with a traceback."""
+    real = wrenchtab.WrenchModel.compute
+    calls = [0]
+
+    def compute(self, poses, coil_xyz, serial=False, strict=True):
+        calls[0] += 1
+        if calls[0] > 40:
+            raise wrenchtab.PoseError("the coil top reaches 9 mm above the magnets' bottom plane (a test)")
+        return real(self, poses, coil_xyz, serial, strict)
+
+    monkeypatch.setattr(wrenchtab.WrenchModel, "compute", compute)
+    r = simulate("paper-four-translation", decoupling="exact", duration=0.05)
+    assert r.lost and "the plant's field model cannot serve the mover's pose" in r.lost["reason"]
+    assert "9 mm above the magnets' bottom plane (a test)" in r.lost["reason"] and 0 < r.lost["time_s"] < 0.05

@@ -97,4 +97,9 @@ def test_verify_refuses_bad_files(table, tmp_path):
         d["mover"]["magnets"] = []
         f.attrs["description"] = json.dumps(d)
     r = CliRunner().invoke(main, ["verify", str(bad), "--samples", "5"])
+    assert r.exit_code == 2 and "fails its integrity check" in r.output  # the description is digested
+    from wrenchtab.tables.tablefile import file_digest
+    with h5py.File(bad, "r+") as f:  # a consistent file that describes an impossible mover
+        f.attrs["digest"] = file_digest(f, {})
+    r = CliRunner().invoke(main, ["verify", str(bad), "--samples", "5"])
     assert r.exit_code == 2 and "table mover" in r.output and "no magnets" in r.output

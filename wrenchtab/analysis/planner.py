@@ -29,7 +29,7 @@ from wrenchtab.errors import InputError, TableError
 from wrenchtab.physics.wrench_model import WrenchModel
 from wrenchtab.runtime.kernels import lookup as _lookup
 from wrenchtab.runtime.packed_table import pack
-from wrenchtab.tables.coil_frame import coil_covered, coil_frame_points, continued_coil_wrenches
+from wrenchtab.tables.coil_frame import coil_frame_points, coil_frame_wrenches
 from wrenchtab.tables.splines import coefficient_count, spline_matrix
 from wrenchtab.tables.tablefile import TableData
 
@@ -133,11 +133,11 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None, region=None):
     t0 = time.perf_counter()
     n_eval = [0]
     if spec.kind == "coil":
-        poses, points, owner, slot = coil_samples(spec, samples, rng, wm, region)
+        poses, points, owner, slot = coil_samples(spec, samples, rng, region)
 
-        def direct(P):  # continued along z where the model does not reach, as a table's nodes are
+        def direct(P):  # the model's wrench at any node, as a table's nodes are
             n_eval[0] += len(P)
-            return continued_coil_wrenches(wm, P).reshape(len(P), 6)
+            return coil_frame_wrenches(wm, P).reshape(len(P), 6)
 
         def gather(E):  # (coil samples, 6) -> (poses, slots * 6)
             out = np.zeros((len(poses), spec.activation[1] * 6))
@@ -183,11 +183,11 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None, region=None):
     return Measurements(spec, poses, K, options, secs)
 
 
-def coil_samples(spec, n, rng, wm=None, region=None):
+def coil_samples(spec, n, rng, region=None):
     """Random valid mover poses for a coil table over the middle of the stator, and each active
     coil's first-quadrant coil-frame pose: (poses (P, 6), points (S, 6), pose of each point (S,),
     its slot (S,)). A pose is kept when the mover is physically possible and every active coil's
-    pose lies inside the table's box (and, given the model ``wm``, is one the model computes)."""
+    pose lies inside the table's box."""
     lo = np.array([a.values[0] for a in spec.axes])
     hi = np.array([a.values[-1] for a in spec.axes])
     half, slots = spec.activation
@@ -206,8 +206,6 @@ def coil_samples(spec, n, rng, wm=None, region=None):
             if len(act) == 0 or len(act) > slots:
                 continue
             if ((pts < lo - 1e-12) | (pts > hi + 1e-12)).any():
-                continue
-            if wm is not None and not coil_covered(wm, pts).all():
                 continue
             k = len(poses)
             poses.append(p)
@@ -468,31 +466,41 @@ def _toml_value(v):
 
 
 def parse_bytes(text):
-    """'160MiB', '1.5 GiB', '200MB', '1e8' -> bytes."""
+    """'160MiB', '1.5 GiB', '200MB', '1e8' -> bytes (a finite size > 0)."""
     t = str(text).strip().replace(" ", "")
     units = {"KIB": 2 ** 10, "MIB": 2 ** 20, "GIB": 2 ** 30, "KB": 1e3, "MB": 1e6, "GB": 1e9, "B": 1}
+    value = None
     for u, f in units.items():
         if t.upper().endswith(u):
             try:
-                return int(float(t[:-len(u)]) * f)
+                value = float(t[:-len(u)]) * f
             except ValueError:
-                break
-    try:
-        return int(float(t))
-    except ValueError:
-        raise InputError(f"memory = {text!r}; expected a size such as 160MiB, 1.5GiB or 200MB") from None
+                pass
+            break
+    if value is None:
+        try:
+            value = float(t)
+        except ValueError:
+            value = None
+    if value is None or not math.isfinite(value) or value < 1:
+        raise InputError(f"memory = {text!r}; expected a size of at least 1 byte such as 160MiB, 1.5GiB or 200MB")
+    return int(value)
 
 
 def parse_microseconds(text):
-    """'20us', '0.02ms', '2e-5s' -> us."""
+    """'20us', '0.02ms', '2e-5s' -> us (a finite time > 0)."""
     t = str(text).strip().replace(" ", "").lower()
+    value = None
     for u, f in (("us", 1.0), ("µs", 1.0), ("ms", 1e3), ("s", 1e6)):
         if t.endswith(u):
             try:
-                return float(t[:-len(u)]) * f
+                value = float(t[:-len(u)]) * f
             except ValueError:
-                break
-    raise InputError(f"latency budget = {text!r}; expected a time such as 20us or 0.02ms")
+                pass
+            break
+    if value is None or not math.isfinite(value) or value <= 0:
+        raise InputError(f"latency budget = {text!r}; expected a time > 0 such as 20us or 0.02ms")
+    return value
 
 
 def corner_limit(spec, budget_us, probe=(64, 128, 256, 512, 1024), seed=0):

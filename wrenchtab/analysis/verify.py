@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
-from wrenchtab.errors import InputError, TableError
+from wrenchtab.errors import InputError, PoseError, TableError
 from wrenchtab.physics.mover import ROW_NAMES, STANDARD_GRAVITY as G
 from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
-from wrenchtab.tables.coil_frame import coil_covered, coil_frame_points
+from wrenchtab.tables.coil_frame import coil_face_gaps, coil_frame_points
 
 
 CURRENT_LIMIT = 9.0    # A, the seeds' current amplifiers (paper Section 2.1)
@@ -68,10 +68,28 @@ def parse_region(text, table):
     return box
 
 
-def reference_model(table):
-    """The direct model the table was built from (its description), the reference of ``verify``."""
+def reference_model(table, allow_other_map=False):
+    """The model the table was built from (its description), the reference of ``verify``. A table
+    built from field maps records their digest: maps that differ (other settings, other code) are
+    refused unless ``allow_other_map``."""
     desc = table.info["description"]["model"]
-    return WrenchModel(table.mover, table.stator, FieldModel.from_description(desc))
+    wm = WrenchModel(table.mover, table.stator, FieldModel.from_description(desc))
+    check_field_map(table, wm, allow_other_map)
+    return wm
+
+
+def check_field_map(table, wm, allow_other_map=False):
+    """Refuse the model ``wm`` as the reference of ``table`` when its field maps are not those the
+    table was built from."""
+    rec = table.info.get("field_map")
+    if wm.field_map is None or rec is None or allow_other_map:
+        return
+    have = wm.field_map.meta.get("sha256")
+    if have != rec.get("sha256"):
+        raise TableError(f"{table.path!r} was built from field maps with digest {str(rec.get('sha256'))[:16]}..., "
+                         f"and this wrenchtab's maps for it have digest {str(have)[:16]}... (other code or "
+                         "settings): rebuild the table, or allow other maps (--allow-other-map, "
+                         "allow_other_map=True) to compare against these")
 
 
 def _coil_points(table, pose):
@@ -79,17 +97,8 @@ def _coil_points(table, pose):
                              table.info.get("quarter_turn_sign", 0), pose)
 
 
-def reference_covers(table, wm, poses):
-    """True where the reference model computes every active coil of the pose (always, but for a
-    coil table checked against a model of limited reach: field maps)."""
-    if table.kind != "coil" or wm.min_coil_depth is None:
-        return np.ones(len(poses), bool)
-    return np.array([coil_covered(wm, _coil_points(table, p)[1]).all() for p in poses], dtype=bool)
-
-
-def sample_poses(table, n, seed=0, box=None, max_tries=200, wm=None):
-    """``n`` random poses (seeded) in ``box`` that the table accepts (valid, in range) and, given
-    the reference model ``wm``, that it covers."""
+def sample_poses(table, n, seed=0, box=None, max_tries=200):
+    """``n`` random poses (seeded) in ``box`` that the table accepts (physically possible, in range)."""
     box = box or workspace(table)
     rng = np.random.default_rng(seed)
     lo = np.array([box[a][0] for a in REGION_AXES])
@@ -98,10 +107,7 @@ def sample_poses(table, n, seed=0, box=None, max_tries=200, wm=None):
     for _ in range(max_tries):
         cand = rng.uniform(lo, hi, (max(4 * n, 64), 6))
         st = table.decouple_many(cand)["status"]
-        cand = cand[st == 0]
-        if wm is not None:
-            cand = cand[reference_covers(table, wm, cand)]
-        out.extend(cand)
+        out.extend(cand[st == 0])
         if len(out) >= n:
             return np.array(out[:n])
     raise TableError(f"could not find {n} valid poses in the region {box}; widen it")
@@ -139,10 +145,10 @@ def _stats(v):
     return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
 
 
-def pose_metrics(table, poses, progress=None):
+def pose_metrics(table, poses, progress=None, allow_other_map=False):
     """Per-pose metrics: dict of arrays (errors per row and overall, decoupling error,
     condition number, hover currents)."""
-    wm = reference_model(table)
+    wm = reference_model(table, allow_other_map)
     rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
     w_hover = hover_wrench(table.mover, table.controlled_rows)
     many = table.decouple_many(poses)
@@ -152,12 +158,22 @@ def pose_metrics(table, poses, progress=None):
          "hover_force_error_N": np.zeros(n), "hover_torque_error_Nm": np.zeros(n)}
     force_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("F")]
     torque_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("T")]
+    m["served"] = np.ones(n, dtype=bool)
     for k in range(n):
         coils = many["coils"][k]
         Kt, Pt = many["K"][k], many["K_pinv"][k]
         used = coils >= 0  # a coil table's empty slots (-1) are zero columns
         Kd = np.zeros_like(Kt)
-        Kd[:, used] = wm.wrench_matrix(poses[k], coils[used])
+        try:
+            Kd[:, used] = wm.wrench_matrix(poses[k], coils[used])
+        except PoseError:  # a coil closer to the magnets than the reference serves (field maps: 0.45 mm)
+            m["served"][k] = False
+            for key in m:
+                if key != "served":
+                    m[key][k] = np.nan
+            if progress:
+                progress.update(1)
+            continue
         m["row_error"][k] = np.linalg.norm(Kt - Kd, axis=1) / np.linalg.norm(Kd, axis=1)
         m["error"][k] = np.linalg.norm(Kt - Kd) / np.linalg.norm(Kd)
         m["decoupling"][k] = np.linalg.norm(Kd[rows] @ Pt - np.eye(len(rows)), 2)
@@ -174,20 +190,37 @@ def pose_metrics(table, poses, progress=None):
     return m
 
 
-def evaluate(table, samples=1000, seed=0, region=None, progress=None):
+def evaluate(table, samples=1000, seed=0, region=None, progress=None, allow_other_map=False):
     """Sample poses and compute their metrics: (poses, metrics, box)."""
     box = parse_region(region, table) if isinstance(region, (str, type(None))) else region
-    poses = sample_poses(table, samples, seed, box, wm=reference_model(table) if table.kind == "coil" else None)
-    return poses, pose_metrics(table, poses, progress), box
+    poses = sample_poses(table, samples, seed, box)
+    return poses, pose_metrics(table, poses, progress, allow_other_map), box
+
+
+def faces_above_bottom_plane(table, poses):
+    """True where an active coil's top face rises above the magnets' bottom plane extended (a coil
+    beside a tilted mover; always False for an array table)."""
+    if table.kind != "coil":
+        return np.zeros(len(poses), dtype=bool)
+    coil = table.stator.coil
+    return np.array([len(pts) > 0 and bool((coil_face_gaps(table.mover, coil, pts) < 0).any())
+                     for pts in (_coil_points(table, p)[1] for p in poses)], dtype=bool)
 
 
 def summarize(table, poses, m, box, seed, limit=CURRENT_LIMIT):
     """The verification report (a JSON-able dict) from ``evaluate``'s output."""
-    near = near_invalid(table, poses)
+    served = m.get("served", np.ones(len(poses), dtype=bool))
+    near = near_invalid(table, poses) & served
+    above = faces_above_bottom_plane(table, poses) & served
+    poses, m = poses[served], {k: v[served] for k, v in m.items()}
+    near, above = near[served], above[served]
+    if not len(poses):
+        raise TableError("no sampled pose is one the reference model serves (every one has a coil closer to the "
+                         "magnets than it serves); sample a region with larger gaps")
     return {
         "table": table.path,
         "mover": table.mover.name,
-        "samples": int(len(poses)),
+        "samples": int(len(poses)),  # the poses in the statistics
         "seed": int(seed),
         "region": {a: list(box[a]) for a in REGION_AXES},
         "controlled_rows": list(table.controlled_rows),
@@ -204,12 +237,19 @@ def summarize(table, poses, m, box, seed, limit=CURRENT_LIMIT):
                                    "torque_Nm": _stats(m["hover_torque_error_Nm"])}},
         "near_invalid_nodes": {"samples": int(near.sum()),
                                "K_relative_error": _stats(m["error"][near]) if near.any() else None},
+        "faces_above_bottom_plane": {"samples": int(above.sum()),
+                                     "K_relative_error": _stats(m["error"][above]) if above.any() else None},
+        "outside_the_reference": {"samples": int((~served).sum()),
+                                  "why": "a coil closer to the magnets than the reference model serves (field maps: "
+                                         "their smallest depth); not in the statistics above"},
+        "other_poses": {"samples": int((~near & ~above).sum()),
+                        "K_relative_error": _stats(m["error"][~near & ~above]) if (~near & ~above).any() else None},
     }
 
 
-def verify_table(table, samples=1000, seed=0, region=None, progress=None):
+def verify_table(table, samples=1000, seed=0, region=None, progress=None, allow_other_map=False):
     """The verification report of ``table``: ``summarize(evaluate(...))``."""
-    poses, m, box = evaluate(table, samples, seed, region, progress)
+    poses, m, box = evaluate(table, samples, seed, region, progress, allow_other_map)
     return summarize(table, poses, m, box, seed)
 
 
@@ -234,6 +274,9 @@ def xy_maps(table, at, n=41, progress=None):
     poses = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, at["z"]), np.full(X.size, at["roll"]),
                              np.full(X.size, at["pitch"]), np.full(X.size, at["yaw"])])
     ok = table.decouple_many(poses)["status"] == 0
+    if not ok.any():
+        raise TableError(f"the table answers no pose of the x-y map at z = {at['z']:.6g} m, roll = {at['roll']:.6g}, "
+                         f"pitch = {at['pitch']:.6g}, yaw = {at['yaw']:.6g} rad; choose another cut (--at)")
     maps = {k: np.full(X.size, np.nan) for k in ("error", "cond", "hover_max_A")}
     if ok.any():
         m = pose_metrics(table, poses[ok], progress)

@@ -155,7 +155,7 @@ def _build_progress(quiet):
 
 @main.command()
 @click.option("--mover", default=None, metavar="NAME",
-              help="Build the shipped spec tables/NAME.toml (single_disc, four_disc, their _accurate variants, halbach).")
+              help="Build the shipped spec tables/NAME.toml (single_disc, four_disc, their _paper and _accurate variants, halbach).")
 @click.option("--spec", "spec_path", default=None, type=click.Path(dir_okay=False), metavar="FILE",
               help="Build any other TOML table spec.")
 @click.option("--out", default=None, type=click.Path(dir_okay=False), metavar="PATH",
@@ -204,7 +204,7 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
         sys.exit(130)
     if not quiet:
         rate = res["computed_poses"] / res["compute_seconds"] if res.get("compute_seconds") else 0.0
-        invalid = ("continued along z where the field model does not reach" if spec.kind == "coil"
+        invalid = ("physically impossible: the coil cuts a magnet" if spec.kind == "coil"
                    else "physically impossible")
         click.echo(f"wrote {res['path']}: {res['n_poses']:,} poses ({res.get('n_invalid', 0):,} "
                    f"{invalid}, marked in 'valid'), computed {res['computed_poses']:,} in "
@@ -228,7 +228,7 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
               "limits the interpolation corners by measurement.")
 @click.option("--samples", default=120, show_default=True, type=click.IntRange(min=20),
               help="Random valid poses the errors are measured at (each axis costs a few direct evaluations per pose).")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @click.option("--name", default=None, help="Name of the planned table.  [default: <mover>_planned]")
 @click.option("--out", default=None, type=click.Path(dir_okay=False), metavar="FILE",
               help="Write the planned spec (TOML) here; build it with `wrenchtab build --spec FILE`.")
@@ -314,8 +314,8 @@ def info(path, as_json, no_verify):
     click.echo(f"  K {d['shape']} {d['dtype']}: {d['n_poses']:,} poses, {d['size_bytes'] / 2**20:.1f} MiB "
                f"(file {d['file_bytes'] / 2**20:.1f} MiB)")
     if d.get("kind") == "coil":
-        click.echo(f"  {d['n_invalid']:,} nodes where the field model does not reach the coil's face (continued "
-                   "along z), marked 0 in 'valid'")
+        click.echo(f"  {d['n_invalid']:,} nodes physically impossible (the coil's face reaches into a magnet), "
+                   "marked 0 in 'valid'")
     else:
         click.echo(f"  {d['n_invalid']:,} poses physically impossible (a magnet below the coil top), marked "
                    "0 in 'valid'")
@@ -379,8 +379,9 @@ def decouple(path, pose, wrench_, clamp, coil_positions, as_json):
 @click.option("--check", "check_n", default=0, type=click.IntRange(min=0), metavar="N",
               help="Compile the exported code (with $CC, default gcc) and compare it with the Python "
               "runtime on N random poses; exit 1 if they differ.")
+@click.option("--force", is_flag=True, help="Overwrite files in DIR that an earlier export did not write.")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
-def export(path, target, out_dir, dtype, embed, check_n, as_json):
+def export(path, target, out_dir, dtype, embed, check_n, force, as_json):
     """Compile a table for a real-time controller: binary table, C decoupler, example, Makefile.
 
     The C code (C99, libc + libm, no allocation after wt_load, reentrant) implements the same
@@ -393,7 +394,7 @@ def export(path, target, out_dir, dtype, embed, check_n, as_json):
     from wrenchtab.runtime.table import load
     tbl = load(path)
     out_dir = out_dir or str(Path(path).with_suffix("")) + "_c"
-    res = export_c(path, out_dir, dtype=dtype, embed=embed, table=tbl)
+    res = export_c(path, out_dir, dtype=dtype, embed=embed, table=tbl, force=force)
     if check_n:
         res["check"] = check_export(tbl, out_dir, n=check_n, cc=os.environ.get("CC", "gcc"), dtype=res["dtype"])
     if as_json:
@@ -403,9 +404,10 @@ def export(path, target, out_dir, dtype, embed, check_n, as_json):
                    f"(table {res['binary_bytes'] / 2**20:.1f} MiB, K as {res['dtype']})")
         if check_n:
             c = res["check"]
-            click.echo(f"check on {c['poses']} poses: {'OK' if c['ok'] else 'MISMATCH'} - status mismatches "
-                       f"{c['status_mismatch']}, coil mismatches {c['coil_mismatch']}, max rel. difference "
-                       f"K {c['K_rel_max']:.1e}, K+ {c['K_pinv_rel_max']:.1e}")
+            click.echo(f"check on {c['poses']} valid and {c['refused_poses']} refused poses (with and without "
+                       f"clamping): {'OK' if c['ok'] else 'MISMATCH'} - status mismatches {c['status_mismatch']}, "
+                       f"clamp mismatches {c['clamp_mismatch']}, coil mismatches {c['coil_mismatch']}, max rel. "
+                       f"difference K {c['K_rel_max']:.1e}, K+ {c['K_pinv_rel_max']:.1e}")
     if check_n and not res["check"]["ok"]:
         sys.exit(1)
 
@@ -418,7 +420,7 @@ def _fmt_stats(d, scale=1.0, fmt="{:.2e}"):
 @click.argument("path", type=click.Path(dir_okay=False))
 @click.option("--samples", default=1000, show_default=True, type=click.IntRange(min=1),
               help="Random poses over the workspace.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the pose sample.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the pose sample.")
 @click.option("--region", default=None, metavar="AXIS=LO:HI,...",
               help="Narrow the sampled workspace, SI units (m, rad), e.g. x=-0.1:0.1,z=0.02:0.025.")
 @click.option("--plots", "plots", default=None, type=click.Path(file_okay=False), metavar="DIR",
@@ -447,12 +449,17 @@ def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_
         raise click.BadParameter(f"--current-limit = {current_limit}; expected a current > 0 (A)")
     tbl = load(path)
     box = V.parse_region(region, tbl)
+    ws = V.workspace(tbl)
     if at is not None:
         vals = _floats(at, 4, "--at")
         at_d = dict(zip(("z", "roll", "pitch", "yaw"), vals))
+        for k in ("z", "roll", "pitch"):
+            lo, hi = ws[k]
+            if not lo - 1e-12 <= at_d[k] <= hi + 1e-12:
+                raise click.BadParameter(f"--at {k} = {at_d[k]:.6g} {'m' if k == 'z' else 'rad'} is outside the "
+                                         f"table's workspace [{lo:.6g}, {hi:.6g}]", param_hint="--at")
     else:
-        z = tbl.axes["z"]
-        at_d = {"z": float(0.5 * (z[0] + z[-1])), "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
+        at_d = {"z": float(0.5 * (ws["z"][0] + ws["z"][1])), "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
     bar = None if quiet else progress_bar(samples, "verify", "pose")
     try:
         poses, m, box = V.evaluate(tbl, samples, seed, box, bar)
@@ -503,7 +510,7 @@ def _params(items):
             out[key.strip()] = float(val)
         except ValueError:
             sep = ""
-        if not sep or not key.strip():
+        if not sep or not key.strip() or not math.isfinite(out.get(key.strip(), 0.0)):
             raise click.BadParameter(f"--param {item!r}; expected NAME=VALUE with a number in SI units")
     return out
 
@@ -542,7 +549,7 @@ def _params(items):
 @click.option("--noise", default=None, metavar="none|PRESET|sx,...",
               help="Measurement noise: none, proto64-lasers, proto64-cameras, magfloor-cameras (thesis Table 5.3), or "
               "6 standard deviations in m and rad.  [default: none paper, magfloor-cameras thesis]")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the measurement noise.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the measurement noise.")
 @click.option("--damping", default=None, metavar="cx,cy,cz,croll,cpitch,cyaw",
               help="Linear damping (N s/m x3, N m s/rad x3) for the cover sheet's eddy currents.  "
               "[default: none paper, 70,70,70,0,0,0 thesis]")

@@ -1,13 +1,13 @@
 """Export a table for a real-time controller: a little-endian binary image of the runtime's
 packed table and a C99 decoupler that mirrors ``wrenchtab.runtime.kernels.lookup`` step for step.
 
-The binary (``wrenchtab_table.bin``, format version 2, documented in docs/c-export.md):
+The binary (``wrenchtab_table.bin``, format version 3, documented in docs/c-export.md):
 
 ====== ======================= ===========================================================
 offset type                    content
 ====== ======================= ===========================================================
 0      8 bytes                 magic ``WRENCHTB``
-8      uint32                  format version (2)
+8      uint32                  format version (3)
 12     uint32                  bytes per K value: 8 (float64) or 4 (float32)
 16     uint32                  n_int, the number of int32 parameters
 20     uint32                  n_flt, the number of float64 parameters
@@ -27,6 +27,8 @@ end-4  uint32                  CRC-32 (IEEE, as ``zlib.crc32``) of all bytes bef
 Where each parameter sits is written once, in ``wrenchtab.runtime.kernels.layout``; the exporter
 generates the C decoupler's ``wt_layout.h`` and ``wt_status.h`` from it.
 """
+import hashlib
+import json
 from pathlib import Path
 import shutil
 import struct
@@ -43,7 +45,8 @@ from wrenchtab.runtime.table import load
 
 
 MAGIC = b"WRENCHTB"
-BINARY_VERSION = 2
+CLAMPED_BIT = 0x100  # WT_CLAMPED, or-ed into WT_OK by the C decoupler when it clamped the pose
+BINARY_VERSION = 3
 HEADER_BYTES = 48
 TABLE_FILE = "wrenchtab_table.bin"
 EMBED_FILE = "wrenchtab_table_data.h"
@@ -130,11 +133,29 @@ def _readme(table, dtype, embed):
                               "without a file system."))
 
 
-def export_c(path, out_dir, dtype=None, embed=False, table=None):
+MANIFEST = ".wrenchtab-export.json"  # what an export wrote, with each file's SHA-256
+
+
+def _sha(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _ours(out):
+    """{file name: sha256} of the files an earlier export wrote into ``out`` (its manifest)."""
+    try:
+        d = json.loads((out / MANIFEST).read_text())
+        return {str(k): str(v) for k, v in d["files"].items()}
+    except (OSError, ValueError, KeyError, AttributeError):
+        return {}
+
+
+def export_c(path, out_dir, dtype=None, embed=False, table=None, force=False):
     """Write the C decoupler for table file ``path`` into ``out_dir``.
 
     ``dtype`` (``"float64"`` or ``"float32"``) is the type of the K values in the binary; by
-    default the table file's own. Returns a dict of the written files and the binary's size.
+    default the table file's own. A file in ``out_dir`` that an earlier export did not write, or
+    that was edited since, is not overwritten (TableError) unless ``force``. Returns a dict of the
+    written files and the binary's size.
     """
     table = table or load(path)
     if dtype is None:
@@ -142,6 +163,12 @@ def export_c(path, out_dir, dtype=None, embed=False, table=None):
     if dtype not in ("float64", "float32"):
         raise TableError(f"dtype = {dtype!r}; expected 'float64' or 'float32'")
     out = Path(out_dir)
+    names = list(SOURCES) + list(GENERATED) + [TABLE_FILE, "README.md"] + ([EMBED_FILE] if embed else [])
+    ours = _ours(out)
+    clash = [n for n in names if (out / n).exists() and ours.get(n) != _sha(out / n)]
+    if clash and not force:
+        raise TableError(f"{str(out)!r} already holds {', '.join(clash)}, which this export did not write (or which "
+                         "were changed since); export into an empty or new directory, or pass --force to overwrite")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -160,17 +187,27 @@ def export_c(path, out_dir, dtype=None, embed=False, table=None):
         files.append(out / EMBED_FILE)
     (out / "README.md").write_text(_readme(table, dtype, embed))
     files.append(out / "README.md")
+    (out / MANIFEST).write_text(json.dumps({"table": str(table.path), "files": {f.name: _sha(f) for f in files}},
+                                           indent=1, sort_keys=True))
     return {"files": [str(f) for f in files], "binary_bytes": size, "dtype": dtype}
 
 
-def compile_check_tool(export_dir, cc="gcc", flags=("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror")):
+def compile_check_tool(export_dir, cc="gcc", flags=("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"), work=None):
     """Compile ``wt_check`` (a driver that runs the exported decoupler over a file of poses, used
-    by the tests and benchmarks) against the sources in ``export_dir``; returns its path."""
+    by the tests and benchmarks) against the sources in ``export_dir``, into ``work`` (default: the
+    export directory); returns its path. A missing or failing compiler is a TableError with its
+    message."""
     d = Path(export_dir)
-    exe = d / "wt_check"
+    exe = Path(work or d) / "wt_check"
     cmd = [cc, *flags, "-D_POSIX_C_SOURCE=199309L", "-o", str(exe), str(_CSRC / "wt_check.c"),
            str(d / "wrenchtab.c"), "-I", str(d), "-lm"]
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    try:
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
+    except FileNotFoundError:
+        raise TableError(f"the C compiler {cc!r} is not on this machine; install one or name it in $CC "
+                         "(the export itself was written)") from None
+    except subprocess.CalledProcessError as exc:
+        raise TableError(f"the C compiler {cc!r} failed on the exported code:\n{exc.stderr.strip()}") from None
     return exe
 
 
@@ -178,7 +215,7 @@ def run_check_tool(exe, binary, poses, clamp=False):
     """Run the C decoupler on ``poses`` (P, 6): dict of ``status`` (P,), ``coils`` (P, n),
     ``K`` (P, 6, n), ``K_pinv`` (P, n, 6)."""
     P = np.ascontiguousarray(poses, dtype="<f8")
-    d = Path(exe).parent
+    d = Path(exe).parent  # the check tool's own folder
     pin, pout = d / "poses.f64", d / "out.bin"
     pin.write_bytes(P.tobytes())
     subprocess.run([str(exe), "run", str(binary), str(pin), str(pout), "1" if clamp else "0"],
@@ -202,26 +239,68 @@ def _rel_max(a, b):
     return float((np.abs(a - b).max(axis=(1, 2)) / np.where(scale > 0, scale, 1.0)).max()) if len(a) else 0.0
 
 
-def check_export(table, export_dir, n=1000, seed=0, cc="gcc", dtype="float64"):
-    """Compile the exported decoupler in ``export_dir`` and compare it with the Python runtime on
-    ``n`` seeded random valid poses over the workspace.
+def probe_poses(table, n, seed=0):
+    """Poses the table refuses, for ``check_export``: beyond every axis of the workspace (by up to
+    half its span), non-finite values, and poses where the mover would cut the coils."""
+    from wrenchtab.analysis.verify import REGION_AXES, workspace
+    rng = np.random.default_rng(seed + 1)
+    box = workspace(table)
+    lo = np.array([box[a][0] for a in REGION_AXES])
+    hi = np.array([box[a][1] for a in REGION_AXES])
+    span = hi - lo
+    P = rng.uniform(lo - 0.5 * span, hi + 0.5 * span, (n, 6))
+    k = max(1, n // 8)
+    P[:k, rng.integers(0, 6, k)] = np.nan
+    P[k:2 * k, rng.integers(0, 6, k)] = np.inf
+    low = P[2 * k:3 * k]
+    low[:, 2] = rng.uniform(-0.01, 0.004, len(low))  # into the coils
+    low[:, 3:5] = rng.uniform(-0.01, 0.01, (len(low), 2))
+    return P
 
-    For a float32 export the Python side uses the same float32-rounded K values, so both compute
-    from identical data. Returns a dict: poses, status / coil mismatches, the max relative
-    difference of K and K+ (per pose max abs difference over max abs value) and ``ok``
-    (everything equal, K and K+ within 1e-12).
+
+def check_export(table, export_dir, n=1000, seed=0, cc="gcc", dtype="float64"):
+    """Compile the exported decoupler in ``export_dir`` and compare it with the Python runtime.
+
+    On ``n`` seeded random valid poses over the workspace: statuses, coils, K and K+. On ``n // 2``
+    poses the table refuses (``probe_poses``): the statuses, without and with the clamp (the C
+    status then carries ``WT_CLAMPED`` where Python's ``clamped`` is set). For a float32 export the
+    Python side uses the same float32-rounded K values, so both compute from identical data. Returns
+    a dict: poses, status / clamp / coil mismatches, the max relative difference of K and K+ (per pose
+    max abs difference over max abs value) and ``ok`` (everything equal, K and K+ within 1e-12).
     """
+    import tempfile
     from wrenchtab.analysis.verify import sample_poses
-    exe = compile_check_tool(export_dir, cc=cc)
+    with tempfile.TemporaryDirectory(prefix="wrenchtab-check-") as work:
+        return _check_export(table, export_dir, n, seed, cc, dtype, sample_poses, work)
+
+
+def _check_export(table, export_dir, n, seed, cc, dtype, sample_poses, work):
+    exe = compile_check_tool(export_dir, cc=cc, work=work)
     packed = rounded(table.packed, np.dtype(dtype))
+    binary = Path(export_dir) / TABLE_FILE
     P = sample_poses(table, n, seed=seed)
-    c = run_check_tool(exe, Path(export_dir) / TABLE_FILE, P)
+    c = run_check_tool(exe, binary, P)
     py = packed.decouple_many(P)
     rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
     res = {"poses": int(len(P)), "status_mismatch": int((c["status"] != py["status"]).sum()),
            "coil_mismatch": int((c["coils"] != py["coils"]).any(axis=1).sum()),
            "K_rel_max": _rel_max(c["K"], py["K"]),
            "K_pinv_rel_max": _rel_max(c["K_pinv"][:, :, rows], py["K_pinv"][:, :, rows])}
-    res["ok"] = (res["status_mismatch"] == 0 and res["coil_mismatch"] == 0 and res["K_rel_max"] <= 1e-12
-                 and res["K_pinv_rel_max"] <= 1e-12)
+    bad = probe_poses(table, max(8, n // 2), seed)
+    res["refused_poses"] = int(len(bad))
+    res["refused_by_python"] = 0
+    res["clamp_mismatch"] = 0
+    for clamp in (False, True):
+        cb = run_check_tool(exe, binary, bad, clamp=clamp)
+        pb = packed.decouple_many(bad, clamp=clamp)
+        st_c = cb["status"] & 0xFF
+        res["status_mismatch"] += int((st_c != pb["status"]).sum())
+        ok = (pb["status"] == 0) & (st_c == 0)
+        res["clamp_mismatch"] += int((((cb["status"] & CLAMPED_BIT) != 0) != pb["clamped"])[ok].sum())
+        res["coil_mismatch"] += int((cb["coils"][ok] != pb["coils"][ok]).any(axis=1).sum())
+        res["K_rel_max"] = max(res["K_rel_max"], _rel_max(cb["K"][ok], pb["K"][ok]))
+        if not clamp:
+            res["refused_by_python"] = int((pb["status"] != 0).sum())
+    res["ok"] = (res["status_mismatch"] == 0 and res["coil_mismatch"] == 0 and res["clamp_mismatch"] == 0
+                 and res["K_rel_max"] <= 1e-12 and res["K_pinv_rel_max"] <= 1e-12)
     return res

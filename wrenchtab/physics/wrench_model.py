@@ -6,11 +6,12 @@ field maps of a cuboid mover, ``wrenchtab.physics.fieldmap``), builds what the m
 poses and coil indices.
 """
 from dataclasses import dataclass
+import json
 from typing import Optional, Tuple
 
 import numpy as np
 
-from wrenchtab.errors import GeometryError, PoseError
+from wrenchtab.errors import GeometryError, InputError, PoseError
 
 from .coil import coil_quadrature_rule
 from .fieldmap import MapSettings, MapWrenchModel, map_support
@@ -127,6 +128,33 @@ def check_poses(pose):
     return np.ascontiguousarray(arr)
 
 
+def check_batch(poses, coil_xyz):
+    """Validate the arrays of ``WrenchModel.compute``: poses (P, 6) and coil top centres (P or 1, C, 3),
+    finite; returns them as C-contiguous float64."""
+    try:
+        P = np.ascontiguousarray(np.asarray(poses, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise PoseError(f"poses = {poses!r:.80}; expected an (n, 6) array of numbers: x, y, z (m), roll, pitch, "
+                        "yaw (rad)") from None
+    if P.ndim != 2 or P.shape[1] != 6 or P.shape[0] == 0:
+        raise PoseError(f"poses have shape {P.shape}; expected (n, 6) with n >= 1: x, y, z (m), roll, pitch, yaw (rad)")
+    if not np.all(np.isfinite(P)):
+        p, k = np.argwhere(~np.isfinite(P))[0]
+        raise PoseError(f"pose {p} {('x', 'y', 'z', 'roll', 'pitch', 'yaw')[k]} = {P[p, k]} is not finite; "
+                        "expected a finite number")
+    try:
+        C = np.ascontiguousarray(np.asarray(coil_xyz, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise InputError(f"coil_xyz = {coil_xyz!r:.80}; expected an (n or 1, coils, 3) array of coil top centres "
+                         "(m)") from None
+    if C.ndim != 3 or C.shape[2] != 3 or C.shape[0] not in (1, P.shape[0]) or C.shape[1] == 0:
+        raise InputError(f"coil_xyz has shape {C.shape}; expected ({P.shape[0]} or 1, coils >= 1, 3) for "
+                         f"{P.shape[0]} poses: coil top centres (m)")
+    if not np.all(np.isfinite(C)):
+        raise InputError("coil_xyz has a NaN or infinite value; expected finite coil top centres (m)")
+    return P, C
+
+
 class WrenchModel:
     """A mover, a stator and a field model, with everything the kernel needs built once."""
 
@@ -144,18 +172,20 @@ class WrenchModel:
                                  self.model.nodes_per_face)
         self.rule = coil_quadrature_rule(self.stator.coil, self.model.quadrature_order)
 
-    def compute(self, poses, coil_xyz, serial=False):
-        """Batch: poses (P, 6), coil_xyz (P or 1, C, 3) -> K (P, 6, C).
+    def compute(self, poses, coil_xyz, serial=False, strict=True):
+        """Batch: poses (P, 6), coil_xyz (P or 1, C, 3) coil top centres (m) -> K (P, 6, C).
 
-        Poses are not validated (see ``wrench_matrix``); the map model checks that its maps cover
-        every coil at every pose and raises PoseError otherwise. ``serial=True`` runs on the
-        calling thread only (for callers that are threads themselves); the result is the same bit
-        for bit.
+        Shapes and finiteness are checked (a PoseError or InputError names what is wrong); whether
+        the mover is physically possible is not (see ``wrench_matrix``): a table build evaluates
+        nodes where a coil cuts the magnets too. The map model checks that its maps reach every
+        coil at every pose and raises PoseError otherwise; with ``strict`` (default) also where a coil
+        comes closer to the magnets than they serve (``strict=False``: a table's nodes next to contact).
+        ``serial=True`` runs on the calling thread only (for callers that are threads themselves); the
+        result is the same bit for bit.
         """
-        poses = np.ascontiguousarray(poses, dtype=float)
-        coil_xyz = np.ascontiguousarray(coil_xyz, dtype=float)
+        poses, coil_xyz = check_batch(poses, coil_xyz)
         if self.field_map is not None:
-            return self.field_map.compute(poses, coil_xyz, serial)
+            return self.field_map.compute(poses, coil_xyz, serial, strict)
         out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
         fn = _fast.wrench_batch_serial if serial else _fast.wrench_batch
         fn(poses, coil_xyz, self.rule[0], self.rule[1], *self.arrays, out)
@@ -229,7 +259,29 @@ def wrench_matrix(mover, stator, pose, coils=None, model=None):
     >>> K.shape
     (6, 16)
     """
-    return WrenchModel(mover, stator, model).wrench_matrix(pose, coils)
+    return cached_model(mover, stator, model).wrench_matrix(pose, coils)
+
+
+_MODELS = {}
+_MODELS_KEPT = 4
+
+
+def cached_model(mover, stator, model=None):
+    """The ``WrenchModel`` of (mover, stator, model), built once per process and kept for the next
+    calls (the few most recent ones): what the functional API uses, so that it costs what holding
+    a ``WrenchModel`` costs."""
+    mv, st = get_mover(mover), get_stator(stator)
+    model = model if model is not None else FieldModel()
+    if not isinstance(model, FieldModel):
+        raise GeometryError(f"model = {model!r}; expected a wrenchtab.FieldModel")
+    key = json.dumps([mv.describe(), st.describe(), model.describe()], sort_keys=True)
+    wm = _MODELS.pop(key, None)
+    if wm is None:
+        wm = WrenchModel(mv, st, model)
+        while len(_MODELS) >= _MODELS_KEPT:
+            _MODELS.pop(next(iter(_MODELS)))
+    _MODELS[key] = wm  # most recent last
+    return wm
 
 
 def describe(mover, stator="proto64", model=None):

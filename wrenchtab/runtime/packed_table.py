@@ -14,7 +14,7 @@ import numpy as np
 from wrenchtab.errors import TableError
 from wrenchtab.physics.coil import COIL_PERIOD
 from wrenchtab.physics.mover import ROW_NAMES
-from wrenchtab.tables.splines import coefficient_count, spline_coefficients
+from wrenchtab.tables.splines import coefficient_count, fill_from_valid, spline_coefficients
 
 from .kernels import layout as L, lookup as _lookup
 from .kernels.lookup import KC_LANES
@@ -90,15 +90,20 @@ class PackedTable:
 
     def decouple_many(self, poses, clamp=False):
         """The lookup at many poses (P, 6): dict of ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv``
-        (P, n, 6) (zero columns for uncontrolled rows) and ``status`` (P,)."""
+        (P, n, 6) (zero columns for uncontrolled rows), ``status`` (P,) and ``clamped`` (P,) bool
+        (``clamp`` moved the pose into the table's range)."""
         P = np.ascontiguousarray(poses, dtype=np.float64)
+        if P.ndim != 2 or P.shape[1] != 6:
+            raise TableError(f"poses have shape {P.shape}; expected (n, 6)")
         n = self.n_coils
         out = {"coils": np.zeros((len(P), n), np.int64), "K": np.zeros((len(P), 6, n)),
-               "K_pinv": np.zeros((len(P), n, 6)), "status": np.zeros(len(P), np.int64)}
+               "K_pinv": np.zeros((len(P), n, 6)), "status": np.zeros(len(P), np.int64),
+               "clamped": np.zeros(len(P), np.int64)}
         buf = np.zeros(self.layout.buf_size)
         ibuf = np.zeros(self.layout.ibuf_size, dtype=np.int64)
-        _lookup.decouple_batch(P, clamp, *self.arrays, buf, ibuf, out["coils"], out["K"], out["K_pinv"],
-                               out["status"])
+        _lookup.decouple_batch(P, bool(clamp), *self.arrays, buf, ibuf, out["coils"], out["K"], out["K_pinv"],
+                               out["status"], out["clamped"])
+        out["clamped"] = out["clamped"].astype(bool)
         return out
 
 
@@ -137,6 +142,7 @@ def pack(data, dtype=np.float64):
     lay = L.Layout(nc, orders)
     xg, yg = st.array_centers()
     fl[L.F_YAW_PERIOD] = float(data.yaw_period) if (data.yaw_period and "yaw" in names) else 0.0
+    fl[L.F_MOVER_YAW_PERIOD] = fl[L.F_YAW_PERIOD]
     fl[L.F_TOL] = 1e-9
     mags = _magnet_records(data.mover)
     it[L.I_NCOIL] = nc
@@ -236,7 +242,11 @@ def _axis_params(data, periodic, fl, it):
         it[L.I_PERIODIC + d] = int(periodic[d])
     it[L.I_STRIDE:L.I_STRIDE + nd] = np.cumprod((1,) + coef_shape[::-1])[:-1][::-1]
     it[L.I_NDIM] = nd
-    coefficients = spline_coefficients(data.K, cubic, periodic) if cubic else data.K
+    if cubic:  # the splines read valid nodes only (``splines.fill_from_valid``)
+        values = data.K if data.valid.all() else fill_from_valid(data.K, data.valid, cubic, periodic)[0]
+        coefficients = spline_coefficients(values, cubic, periodic)
+    else:
+        coefficients = data.K
     eff = tuple(o if len(data.axes[a]) > 1 else L.ORDER_LINEAR for o, a in zip(orders, names))
     return eff, coef_shape, coefficients
 
@@ -267,6 +277,7 @@ def pack_coil(data, dtype=np.float64, stator_xyz=None):
     orders, coef_shape, coefficients = _axis_params(data, periodic, fl, it)
     lay = L.Layout(slots, orders)
     fl[L.F_YAW_PERIOD] = COIL_PERIOD
+    fl[L.F_MOVER_YAW_PERIOD] = float(data.yaw_period) if data.yaw_period else 0.0
     fl[L.F_TOL] = 1e-9
     fl[L.F_HALF_SIDE] = half
     x = st.column_x()

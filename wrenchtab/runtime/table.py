@@ -15,7 +15,7 @@ from wrenchtab.errors import GeometryError, InputError, OutOfTableError, PoseErr
 from wrenchtab.physics.mover import ROW_NAMES
 from wrenchtab.tables.coil_frame import active_coils
 from wrenchtab.tables.spec import shipped_spec_dirs
-from wrenchtab.tables.tablefile import read_table
+from wrenchtab.tables.tablefile import read_K, read_table
 
 from .kernels import layout as L, lookup as _fast
 from .packed_table import pack, with_coil_offsets, with_stator_positions
@@ -24,6 +24,7 @@ from .packed_table import pack, with_coil_offsets, with_stator_positions
 DEFAULT_TABLE_ENV = "WRENCHTAB_TABLE"
 AXIS_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 _F64 = np.dtype(np.float64)  # the native float64 dtype is a singleton: an `is` test suffices
+_I64 = np.dtype(np.int64)
 _STATUS_AXIS = {L.ERR_X_RANGE: 0, L.ERR_Y_RANGE: 1, L.ERR_Z_RANGE: 2,
                 L.ERR_ROLL_RANGE: 3, L.ERR_PITCH_RANGE: 4}
 
@@ -35,20 +36,41 @@ class Decoupling:
     Attributes
     ----------
     coils : ndarray (n,) int
-        Stator indices of the active coils, in the order of K's columns.
+        Stator indices of the active coils, in the order of K's columns. A coil table's empty
+        slots (fewer coils in the activation square than the table has slots) hold -1: never index
+        a stator array with ``coils`` without ``active`` (numpy reads -1 as the last coil).
     K : ndarray (6, n)
-        Wrench matrix: Fx, Fy, Fz (N/A), Tx, Ty, Tz (N m/A) about the mover origin.
+        Wrench matrix: Fx, Fy, Fz (N/A), Tx, Ty, Tz (N m/A) about the mover origin (zero columns in
+        empty slots).
     K_pinv : ndarray (n, r)
         Right pseudoinverse K_c^T (K_c K_c^T)^-1 of the r controlled rows K_c (a transposed
         view: Fortran-ordered; ``np.ascontiguousarray`` it if C order matters).
     rows : tuple of str
         The controlled rows, e.g. ("Fx", "Fy", "Fz", "Tx", "Ty").
+    clamped : bool
+        True when ``clamp=True`` moved the pose into the table's range (the K is that of the
+        nearest pose the table covers, not of the pose asked for).
     """
 
     coils: np.ndarray
     K: np.ndarray
     K_pinv: np.ndarray
     rows: tuple
+    clamped: bool = False
+
+    @property
+    def active(self):
+        """(n,) bool: the slots that hold a coil (False for a coil table's empty slots)."""
+        return self.coils >= 0
+
+    def stator_currents(self, wrench, n_coils, limit=None, method="pinv"):
+        """``currents`` scattered into a stator-wide (n_coils,) array (A): zero for every coil that is
+        not active, empty slots dropped."""
+        i = self.currents(wrench, limit, method)
+        out = np.zeros(int(n_coils))
+        a = self.active
+        out[self.coils[a]] = i[a]
+        return out
 
     def currents(self, wrench, limit=None, method="pinv"):
         """Coil currents (A) giving ``wrench`` on the controlled rows.
@@ -144,11 +166,13 @@ class Table:
                 c.setflags(write=False)
                 self._coil_sets.append(c)
         b = lay.buffer_offsets()
+        self._nbuf, self._nibuf = lay.buf_size, lay.ibuf_size
         self._coil_slice = slice(b["B_COILS"], b["B_COILS"] + n)
         #: flat offsets in ``buf`` for ``decouple_into``: pose, K (6, n), K+ transposed (6, n)
         self.layout = {"pose": slice(L.B_POSE, L.B_POSE + 6), "K": slice(b["B_K"], b["B_K"] + 6 * n),
                        "K_pinv_T": slice(b["B_KPT"], b["B_KPT"] + 6 * n),
-                       "coils": slice(L.IB_COILS, L.IB_COILS + n), "status": L.IB_STATUS, "clamp": L.IB_CLAMP}
+                       "coils": slice(L.IB_COILS, L.IB_COILS + n), "status": L.IB_STATUS, "clamp": L.IB_CLAMP,
+                       "clamped": L.IB_CLAMPED}
         self.load_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
         self._warm_up()
@@ -162,9 +186,7 @@ class Table:
         if set(self.interpolation) == {"linear"}:
             return self._ideal.coefficients
         if self._nodes is None:
-            import h5py
-            with h5py.File(self.path, "r") as f:
-                self._nodes = f["K"][...].reshape(-1, 6, self.n_coils)
+            self._nodes = read_K(self.path, self.info["K_sha256"]).reshape(-1, 6, self.n_coils)
         return self._nodes
 
     @property
@@ -266,10 +288,26 @@ class Table:
         ``ibuf[table.layout["clamp"]]``; read the coil indices from ``ibuf[table.layout["coils"]]``,
         K (6, n) from ``buf[table.layout["K"]]`` and K+ transposed (6, n: row r is K+'s column
         for wrench row r, zero for uncontrolled rows) from ``buf[table.layout["K_pinv_T"]]``,
-        both row-major.
+        both row-major; ``ibuf[table.layout["clamped"]]`` is 1 when the clamp moved the pose into the
+        table's range. Buffers of another type, size or memory order are refused (InputError).
         """
+        if not (type(buf) is np.ndarray and buf.dtype is _F64 and buf.ndim == 1 and buf.shape[0] >= self._nbuf
+                and type(ibuf) is np.ndarray and ibuf.dtype is _I64 and ibuf.ndim == 1
+                and ibuf.shape[0] >= self._nibuf and buf.flags.c_contiguous and ibuf.flags.c_contiguous
+                and buf.flags.writeable and ibuf.flags.writeable):
+            raise self._bad_buffers(buf, ibuf)
         floats, ints, coeffs = self._arrays
         return _fast.decouple_packed(floats, ints, coeffs, buf, ibuf)
+
+    def _bad_buffers(self, buf, ibuf):
+        def what(a, dtype, n):
+            if not isinstance(a, np.ndarray):
+                return f"a {type(a).__name__}"
+            return (f"{a.dtype} {a.shape}" + ("" if a.flags.c_contiguous else ", not C-contiguous")
+                    + ("" if a.flags.writeable else ", read-only"))
+        return InputError(f"decouple_into(buf, ibuf) got buf = {what(buf, _F64, self._nbuf)} and ibuf = "
+                          f"{what(ibuf, _I64, self._nibuf)}; expected writable C-contiguous 1-D arrays: buf float64 "
+                          f"of >= {self._nbuf} values and ibuf int64 of >= {self._nibuf} (from table.buffers())")
 
     def decouple(self, pose, clamp=False):
         """Coils, K and K+ at ``pose`` (x, y, z m; roll, pitch, yaw rad), paper Steps 1-4.
@@ -292,19 +330,24 @@ class Table:
         if code & 15:
             raise self._error(code & 15, np.array([x, y, z, roll, pitch, yaw]))
         kb = self._kblock
-        coils = self._coil_sets[code >> 4] if self._coil_sets else buf.reshape(-1)[self._coil_slice].astype(np.int64)
+        coils = self._coil_sets[code >> 5] if self._coil_sets else buf.reshape(-1)[self._coil_slice].astype(np.int64)
         return Decoupling(coils, buf[kb], buf[kb + 1].T if self._all_rows else buf[kb + 1][self._prows].T,
-                          self.controlled_rows)
+                          self.controlled_rows, bool(code & 16))
 
     def decouple_many(self, poses, clamp=False):
         """Batched ``decouple`` for offline analysis.
 
-        Returns a dict with ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv`` (P, n, r) and
-        ``status`` (P,) (0 = OK; the other entries of a failed pose are undefined).
+        Returns a dict with ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv`` (P, n, r), ``status``
+        (P,) (0 = OK; the other entries of a failed pose are undefined) and ``clamped`` (P,). A
+        non-finite pose gets its status (ERR_NONFINITE) like any other refusal.
         """
-        P = np.asarray(poses, dtype=float)
+        try:
+            P = np.asarray(poses, dtype=float)
+        except (TypeError, ValueError):
+            raise PoseError(f"poses = {poses!r:.60}; expected an (n, 6) array of numbers: x, y, z (m), roll, pitch, "
+                            "yaw (rad)") from None
         if P.ndim != 2 or P.shape[1] != 6:
-            raise PoseError(f"poses have shape {np.shape(poses)}; expected (n, 6)")
+            raise PoseError(f"poses have shape {np.shape(poses)}; expected (n, 6): x, y, z (m), roll, pitch, yaw (rad)")
         out = self._packed.decouple_many(P, clamp)
         out["K_pinv"] = out["K_pinv"][:, :, self._prows]
         return out

@@ -80,7 +80,11 @@ class YawUnwrapper:
         """Unwrapped yaw (rad) for one measurement ``measured_yaw`` (rad, any range)."""
         y = _angle(measured_yaw, "measured yaw")
         if self._prev is not None:
-            y += self.period * round((self._prev - y) / self.period)
+            turns = (self._prev - y) / self.period
+            if not math.isfinite(turns) or abs(turns) > 2.0 ** 52:
+                raise PoseError(f"measured yaw = {y!r} rad after {self._prev!r} rad is {turns:.3g} periods of "
+                                f"{self.period!r} away; expected a yaw within 2^52 periods of the last one")
+            y += self.period * round(turns)
         self._prev = y
         return y
 
@@ -123,8 +127,18 @@ def unwrap_yaw(yaw, period=TWO_PI, axis=-1):
         return y.copy()
     # N_n = round((yaw_{n-1} - m_n) / p); with yaw_{n-1} = m_{n-1} + p C_{n-1} (C whole),
     # C_n = C_{n-1} + round((m_{n-1} - m_n) / p)
-    turns = np.round(-np.diff(y, axis=axis) / p)
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = -np.diff(y, axis=axis) / p
+    if steps.size and (not np.all(np.isfinite(steps)) or np.abs(steps).max() > 2.0 ** 52):
+        raise PoseError(f"yaw steps of up to {np.nanmax(np.abs(steps)):.3g} periods of {p!r}; expected steps between "
+                        "samples within 2^52 periods (finite, in rad)")
+    turns = np.round(steps)
     shape = list(y.shape)
     shape[axis] = 1
     turns = np.concatenate([np.zeros(shape), np.cumsum(turns, axis=axis)], axis=axis)
-    return y + p * turns
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = y + p * turns
+    if out.size and not np.all(np.isfinite(out)):
+        raise PoseError(f"the unwrapped yaw leaves the range of float64 (samples up to {np.abs(y).max():.3g} rad, "
+                        f"period {p!r}); expected angles in rad of a physical motion")
+    return out

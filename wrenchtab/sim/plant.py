@@ -256,7 +256,8 @@ class Plant:
     def K(self, pose, coils):
         """K_true (6, n) at ``pose`` (6,) for stator coil indices ``coils`` (n,), direct model."""
         self.k_evaluations += 1
-        return self.wm.compute(np.asarray(pose, dtype=float)[None], self.centers[coils][None], serial=True)[0]
+        return self.wm.compute(np.asarray(pose, dtype=float)[None], self.centers[coils][None], serial=True,
+                               strict=False)[0]
 
     def advance(self, y, i0, command, coils, period, substeps):
         """Advance the plant by one control period under a held current command.
@@ -292,7 +293,7 @@ class Plant:
 
             def wrench_at(stage, pose, base=base):
                 self.k_evaluations += 1
-                K = wm.compute(pose[None], xyz, serial=True)[0]
+                K = wm.compute(pose[None], xyz, serial=True, strict=False)[0]
                 return K @ cur[base + (0, 1, 1, 2)[stage]]
             y0 = self.body.rk4_step(y0, h, wrench_at, states[j])
         return states, cur[-1]

@@ -431,7 +431,12 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         rec_i[k] = i_now
         # plant
         S = np.union1d(coils, np.flatnonzero(i_now))
-        states, i_end = plant.advance(y, i_now[S], cmd[S], S, Ts, substeps)
+        try:
+            states, i_end = plant.advance(y, i_now[S], cmd[S], S, Ts, substeps)
+        except PoseError as exc:  # the plant's model cannot serve the mover's pose: it left the model's range
+            lost = {"time_s": float(t[k]), "reason": f"the plant's field model cannot serve the mover's pose: {exc}"}
+            n = k + 1
+            break
         i_now[:] = 0.0
         i_now[S] = np.where(np.abs(i_end) < CURRENT_CUTOFF, 0.0, i_end)
         poses = np.array([body.pose(s) for s in states])

@@ -18,10 +18,13 @@ import time
 
 import numpy as np
 
+from wrenchtab.base.files import Locked, atomic_write, exclusive_lock
+from wrenchtab.base.version import __version__, code_digest
 from wrenchtab.errors import TableError
+from wrenchtab.physics.contact import coil_cuts_magnets
 from wrenchtab.physics.wrench_model import WrenchModel, describe
 
-from .coil_frame import COVER_MARGIN, coil_face_gaps as _face_gaps, continued_coil_wrenches
+from .coil_frame import coil_face_gaps as _face_gaps, coil_frame_wrenches, coil_reach_error
 from .grid_symmetry import mirror_K
 from .spec import find_shipped_spec, load_spec
 from .tablefile import describe_file, write_table
@@ -51,16 +54,14 @@ _MODELS = {}
 def compute_chunk(job, k):
     """K (poses, 6, n_coils) of chunk ``k``; runs in a worker."""
     import numba
-    wm = _MODELS.get(job.key)
-    if wm is None:
-        wm = _MODELS[job.key] = WrenchModel(job.mover, job.stator, job.model)
+    wm = _model_of(job.spec)
     s = k * job.chunk_size
     e = min(job.spec.n_computed, s + job.chunk_size)
     poses = job.spec.computed_poses(s, e)
     if not job.serial:
         numba.set_num_threads(max(1, min(job.threads, numba.config.NUMBA_NUM_THREADS)))
     if job.spec.kind == "coil":
-        return k, continued_coil_wrenches(wm, poses, serial=job.serial)
+        return k, coil_frame_wrenches(wm, poses, serial=job.serial)
     coils = job.spec.local_coil_centers()[None]
     return k, wm.compute(poses, coils, serial=job.serial)
 
@@ -89,13 +90,16 @@ class _Parts:
     def chunk_path(self, k):
         return self.dir / f"chunk_{k:06d}.npy"
 
-    def identity(self, spec, chunk_size):
+    def identity(self, spec, chunk_size, field_map=None):
         return {"spec": spec.canonical(), "description": describe_identity(spec), "chunk_size": chunk_size,
-                "n_poses": spec.n_poses, "n_computed": spec.n_computed, "layout": "computed nodes (yaw period, x-y mirror), flat C order"}
+                "n_poses": spec.n_poses, "n_computed": spec.n_computed,
+                "layout": "computed nodes (yaw period, x-y mirror), flat C order",
+                "wrenchtab_version": __version__, "code": code_digest("base", "physics", "tables"),
+                "field_map": field_map}
 
     def start(self, ident):
         self.dir.mkdir(parents=True, exist_ok=True)
-        self._atomic_write(self.dir / "build.json", json.dumps(ident, sort_keys=True).encode())
+        atomic_write(self.dir / "build.json", json.dumps(ident, sort_keys=True).encode())
 
     def read_identity(self):
         try:
@@ -122,12 +126,10 @@ class _Parts:
         return done
 
     def write(self, k, K):
-        tmp = self.chunk_path(k).with_suffix(".tmp")
-        with open(tmp, "wb") as f:
-            np.save(f, np.ascontiguousarray(K, dtype=np.float64))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.chunk_path(k))
+        import io
+        buf = io.BytesIO()
+        np.save(buf, np.ascontiguousarray(K, dtype=np.float64))
+        atomic_write(self.chunk_path(k), buf.getvalue())
 
     def read(self, k):
         return np.load(self.chunk_path(k))
@@ -135,14 +137,6 @@ class _Parts:
     def remove(self):
         shutil.rmtree(self.dir, ignore_errors=True)
 
-    @staticmethod
-    def _atomic_write(path, data):
-        tmp = Path(str(path) + ".tmp")
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
 
 
 def describe_identity(spec):
@@ -192,6 +186,47 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
         raise TableError("--scheduler only applies to --backend dask")
     if resume and force:
         raise TableError("give at most one of --resume and --force")
+    _check_writable(out)
+    lock = Path(str(out) + ".lock")
+    try:
+        with exclusive_lock(lock, wait=False):
+            res = _build_locked(spec, out, jobs, backend, scheduler, resume, force, chunk_size, threads, progress,
+                                log, t0)
+            lock.unlink(missing_ok=True)  # done: the next build of this output starts unhindered
+            return res
+    except Locked as exc:
+        raise TableError(f"another build of {str(out)!r} is running ({exc.holder}); wait for it to finish, "
+                         "or build into another --out") from None
+
+
+def _model_of(spec):
+    key = spec.digest()
+    wm = _MODELS.get(key)
+    if wm is None:
+        wm = _MODELS[key] = WrenchModel(spec.mover, spec.stator, spec.model)
+    return wm
+
+
+def field_map_identity(wm):
+    """What a table records of the field maps it was built from (None for the direct model)."""
+    if wm.field_map is None:
+        return None
+    m = wm.field_map.meta
+    return {"sha256": m["sha256"], "key": m["key"]}
+
+
+def check_reach(spec, wm, block=1 << 16):
+    """Refuse, before any work, a coil-table spec with nodes the field model does not reach."""
+    if spec.kind != "coil" or wm.min_coil_depth is None:
+        return
+    for s in range(0, spec.n_poses, block):
+        why = coil_reach_error(wm, spec.poses(s, min(spec.n_poses, s + block)))
+        if why:
+            raise TableError(f"spec {spec.name!r}: {why}; narrow the z or tilt axes, or give the model a "
+                             "larger reach ([model.map] max_height_m)")
+
+
+def _build_locked(spec, out, jobs, backend, scheduler, resume, force, chunk_size, threads, progress, log, t0):
     parts = _Parts(out)
     if out.exists():
         if force:
@@ -212,19 +247,23 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
         elif not resume:
             raise TableError(f"an interrupted build of {str(out)!r} is in {str(parts.dir)!r}; use "
                              "--resume to continue it or --force to start over")
-    _check_writable(out)
+    wm = _model_of(spec)
+    check_reach(spec, wm)
+    fmap = field_map_identity(wm)
     ident_old = parts.read_identity() if resume else None
     if ident_old is not None:
-        if chunk_size is not None and chunk_size != ident_old["chunk_size"]:
-            log(f"resuming with the interrupted build's chunk size {ident_old['chunk_size']}")
-        chunk_size = ident_old["chunk_size"]
+        if chunk_size is not None and chunk_size != ident_old.get("chunk_size"):
+            log(f"resuming with the interrupted build's chunk size {ident_old.get('chunk_size')}")
+        chunk_size = ident_old.get("chunk_size")
     chunk_size = int(chunk_size or DEFAULT_CHUNK)
     if chunk_size < 1:
         raise TableError(f"chunk size = {chunk_size}; expected >= 1")
-    ident = parts.identity(spec, chunk_size)
+    ident = parts.identity(spec, chunk_size, fmap)
     if ident_old is not None and ident_old != ident:
-        raise TableError(f"the interrupted build in {str(parts.dir)!r} was made from a different spec or "
-                         "model; use --force to start over")
+        changed = sorted(k for k in set(ident) | set(ident_old) if ident.get(k) != ident_old.get(k))
+        raise TableError(f"the interrupted build in {str(parts.dir)!r} was made from a different "
+                         f"{', '.join(changed)} (other code or inputs); its parts cannot be mixed with this "
+                         "build's: use --force to start over")
     parts.start(ident)
     n = spec.n_computed
     n_chunks = -(-n // chunk_size)
@@ -250,26 +289,21 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
     t_compute = time.perf_counter() - t0
     n_invalid = [0]
 
-    if spec.kind == "coil":  # the coil's face gap; valid = computed by the model (else continued along z)
-        lim = _MODELS.get(job.key)
-        lim = (lim if lim is not None else WrenchModel(spec.mover, spec.stator, spec.model)).min_coil_depth
-        min_clear = -np.inf if lim is None else lim + COVER_MARGIN
+    def node_info(start, stop):
+        nodes = spec.poses(start, stop)
+        if spec.kind == "coil":  # the coil's face gap; valid = the coil does not cut the magnets
+            clear = coil_face_gaps(spec, nodes)
+            ok = ~coil_cuts_magnets(spec.mover, spec.stator.coil, nodes)
+        else:
+            clear = spec.mover.lowest_points(nodes)
+            ok = clear >= 0.0
+        n_invalid[0] += int((~ok).sum())
+        return clear, ok
 
-        def clearance_of(start, stop):
-            c = coil_face_gaps(spec, spec.poses(start, stop))
-            n_invalid[0] += int((c < min_clear).sum())
-            return c
-    else:
-        min_clear = 0.0
-
-        def clearance_of(start, stop):
-            c = spec.mover.lowest_points(spec.poses(start, stop))
-            n_invalid[0] += int((c < 0).sum())
-            return c
-
-    tmp = Path(str(out) + ".tmp")
+    tmp = Path(f"{out}.tmp{os.getpid()}")
     blocks = full_grid_blocks(spec, parts.read, chunk_size)
-    write_table(tmp, spec, describe_identity(spec), blocks, clearance_of, min_clear)
+    write_table(tmp, spec, describe_identity(spec), blocks, node_info,
+                {"field_map": fmap} if fmap is not None else None)
     os.replace(tmp, out)
     parts.remove()
     return {"path": str(out), "computed_poses": n_todo, "n_poses": spec.n_poses, "n_chunks": n_chunks,

@@ -10,16 +10,18 @@ import hashlib
 import json
 import math
 from pathlib import Path
+import re
 import tomllib
 
 import numpy as np
 
-from wrenchtab.errors import PresetError, TableError, WrenchtabError
+from wrenchtab.errors import GeometryError, PresetError, TableError, WrenchtabError
 from wrenchtab.physics.coil import COIL_PERIOD
 from wrenchtab.physics.presets import get_mover, get_stator
 from wrenchtab.physics.stator import Stator
 from wrenchtab.physics.symmetry import quarter_turn_sign
-from wrenchtab.physics.wrench_model import FieldModel
+from wrenchtab.physics.fieldmap import MapSettings
+from wrenchtab.physics.wrench_model import DEFAULT_QUADRATURE, FieldModel
 
 from .tablefile import INTERPOLATIONS
 
@@ -196,14 +198,49 @@ class TableSpec:
         return out
 
 
+SPEC_KEYS = ("name", "kind", "mover", "stator", "array_size", "dtype", "model", "activation", "axes")
+MODEL_KEYS = ("field", "nodes_per_face", "quadrature_order", "map")
+ACTIVATION_KEYS = ("side", "units", "slots")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def _known(d, keys, where):
+    extra = sorted(set(d) - set(keys))
+    if extra:
+        raise TableError(f"{where} has unknown fields {extra}; expected some of {list(keys)}")
+
+
+def spec_model(m, where):
+    """The FieldModel of a spec's ``[model]`` table (fields as ``FieldModel.describe`` writes them;
+    missing fields take the library's defaults, ``field = "auto"`` among them)."""
+    if not isinstance(m, dict):
+        raise TableError(f"{where}: model = {m!r}; expected a table such as [model] with field = "
+                         "\"exact\" | \"map\" | \"nodes\" | \"auto\" (and optionally nodes_per_face, "
+                         "quadrature_order, [model.map])")
+    _known(m, MODEL_KEYS, f"{where}: [model]")
+    try:
+        order = m.get("quadrature_order", DEFAULT_QUADRATURE)
+        if not isinstance(order, (list, tuple)):
+            raise GeometryError(f"quadrature_order = {order!r}; expected three integers (along, radial, height)")
+        return FieldModel(m.get("field", "auto"), m.get("nodes_per_face"), tuple(order),
+                          MapSettings.from_dict(m["map"]) if m.get("map") is not None else None)
+    except (WrenchtabError, TypeError) as exc:
+        raise TableError(f"{where}: model: {exc}") from None
+
+
 def spec_from_dict(d, where="spec", dtype=None):
-    """Validate a spec dict (as read from TOML) into a TableSpec."""
+    """Validate a spec dict (as read from TOML) into a TableSpec. Unknown fields are errors."""
     if not isinstance(d, dict):
         raise TableError(f"{where}: expected a table of fields")
+    _known(d, SPEC_KEYS, where)
     for k in ("name", "mover", "stator", "axes"):
         if k not in d:
             raise TableError(f"{where} has no field {k!r}; expected name, mover, stator, axes "
                              "(see tables/four_disc.toml)")
+    name = d["name"]
+    if not (isinstance(name, str) and _NAME.fullmatch(name)):
+        raise TableError(f"{where}: name = {name!r}; expected letters, digits, '_', '-' or '.' (it names "
+                         "the output file tables/<name>.h5), starting with a letter or digit")
     src = json.loads(json.dumps(d))  # plain JSON types
     try:
         mover = get_mover(d["mover"])
@@ -211,16 +248,11 @@ def spec_from_dict(d, where="spec", dtype=None):
     except PresetError as exc:
         raise TableError(f"{where}: {exc}") from None
     n = d.get("array_size", stator.array_size)
-    if not (isinstance(n, int) and 1 <= n <= min(stator.n_columns, stator.n_rows)):
+    if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= min(stator.n_columns, stator.n_rows)):
         raise TableError(f"{where}: array_size = {n!r}; expected an integer in 1 .. "
                          f"{min(stator.n_columns, stator.n_rows)}")
     stator = Stator(stator.name, stator.n_columns, stator.n_rows, stator.pitch, stator.coil, n)
-    m = d.get("model", {})
-    try:
-        model = FieldModel(m.get("field", "exact"), m.get("nodes_per_face"),
-                           tuple(m.get("quadrature_order", FieldModel().quadrature_order)))
-    except (WrenchtabError, TypeError) as exc:
-        raise TableError(f"{where}: model: {exc}") from None
+    model = spec_model(d.get("model", {}), where)
     dt = dtype or d.get("dtype", "float64")
     if dt not in DTYPES:
         raise TableError(f"{where}: dtype = {dt!r}; expected one of {list(DTYPES)}")
@@ -231,6 +263,9 @@ def spec_from_dict(d, where="spec", dtype=None):
     if kind not in ("array", "coil"):
         raise TableError(f"{where}: kind = {kind!r}; expected 'array' (the paper's table of the active array) "
                          "or 'coil' (one coil's wrench against its pose in the mover frame)")
+    if kind == "array" and "activation" in d:
+        raise TableError(f"{where}: [activation] is a coil table's (kind = \"coil\"); an array table's active "
+                         "coils are the nearest array_size x array_size array")
     names = AXES_6 if (mover.yaw_period is not None or kind == "coil") else AXES_5
     axes_d = d["axes"]
     if not isinstance(axes_d, dict):
@@ -277,6 +312,7 @@ def _coil_spec(d, where, src, mover, stator, model, axes, dt):
     act = d.get("activation", {})
     if not isinstance(act, dict):
         raise TableError(f"{where}: activation must be a table with side, units, slots")
+    _known(act, ACTIVATION_KEYS, f"{where}: [activation]")
     units = act.get("units", "mm")
     if units not in LENGTH_UNITS:
         raise TableError(f"{where}: activation units = {units!r}; expected one of {sorted(LENGTH_UNITS)}")
@@ -285,7 +321,8 @@ def _coil_spec(d, where, src, mover, stator, model, axes, dt):
         slots = act.get("slots", 36)
     except (TypeError, ValueError):
         raise TableError(f"{where}: activation side must be a number") from None
-    if not (math.isfinite(side) and side > 0) or not (isinstance(slots, int) and 1 <= slots <= 64):
+    if not (math.isfinite(side) and side > 0) or not (isinstance(slots, int) and not isinstance(slots, bool)
+                                                        and 1 <= slots <= 64):
         raise TableError(f"{where}: activation side = {side} m, slots = {slots!r}; expected a side > 0 and "
                          "1 to 64 slots")
     src["activation"] = {"side": side, "units": "m", "slots": slots}

@@ -62,3 +62,56 @@ def spline_coefficients(values, cubic_axes, periodic):
         M = spline_matrix(out.shape[a], bool(periodic[a]))
         out = np.moveaxis(np.tensordot(M, out, axes=([1], [a])), 0, a)
     return np.ascontiguousarray(out)
+
+
+def fill_from_valid(values, valid, cubic_axes, periodic):
+    """``values`` (grid..., *trailing) with every node marked invalid replaced, along each cubic axis
+    in turn, by the piecewise-linear continuation of that line's valid nodes (interpolated between
+    them, extended from the nearest two beyond them, circular on a periodic axis): what the cubic
+    axes' spline solve then reads, so that a node where the mover cannot be (whose value is the
+    model's continuation through the magnets) never spreads along a spline beyond its own cell.
+
+    A node stays as it is when no line through it along a cubic axis has a valid node. Returns
+    (values, number of nodes filled)."""
+    out = np.array(values, dtype=np.float64, copy=True)
+    ok = np.array(valid, dtype=bool, copy=True)
+    grid = ok.shape
+    filled = 0
+    for a in cubic_axes:
+        n = grid[a]
+        v = np.moveaxis(out, a, len(grid) - 1)  # (other grid axes..., n, *trailing) view
+        o = np.moveaxis(ok, a, -1)
+        lines = np.argwhere(~o.all(axis=-1) & o.any(axis=-1))
+        for line in map(tuple, lines):
+            good = np.flatnonzero(o[line])
+            bad = np.flatnonzero(~o[line])
+            vals = v[line]  # (n, *trailing), a view into ``out``
+            for i in bad:
+                vals[i] = _continuation(vals, good, i, n, bool(periodic[a]))
+            filled += len(bad)
+            o[line] = True
+    return out, filled
+
+
+def _continuation(vals, good, i, n, periodic):
+    """The value at node i of a line from its valid nodes ``good`` (sorted): linear between the
+    nearest valid nodes on either side, or from the nearest two on one side (one: constant)."""
+    m = n - 1 if periodic else n  # a periodic axis' last node is its first one again
+    if periodic:
+        cand = np.concatenate([good[good < m] - m, good[good < m], good[good < m] + m])
+    else:
+        cand = good
+    lo = cand[cand < i]
+    hi = cand[cand > i]
+    def at(j):
+        return vals[j % m] if periodic else vals[j]
+    if len(lo) and len(hi):
+        j0, j1 = lo[-1], hi[0]
+    elif len(lo) >= 2:
+        j0, j1 = lo[-2], lo[-1]
+    elif len(hi) >= 2:
+        j0, j1 = hi[0], hi[1]
+    else:
+        return at((lo if len(lo) else hi)[0])
+    w = (i - j0) / (j1 - j0)
+    return (1.0 - w) * at(j0) + w * at(j1)

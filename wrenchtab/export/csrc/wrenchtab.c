@@ -209,7 +209,7 @@ static int check_params(const int32_t *ip, const double *fp, const layout *L)
     for (j = 0; j < (int32_t)L->n_flt; j++)
         if (!isfinite(fp[j]))
             return WT_ERR_FORMAT;
-    if (!(fp[F_TOL] >= 0.0) || (nd == 6 && !(fp[F_YAW_PERIOD] > 0.0)))
+    if (!(fp[F_TOL] >= 0.0) || (nd == 6 && !(fp[F_YAW_PERIOD] > 0.0)) || !(fp[F_MOVER_YAW_PERIOD] >= 0.0))
         return WT_ERR_FORMAT;
     return WT_OK;
 }
@@ -334,6 +334,8 @@ void wt_free(wt_table *t)
 
 const char *wt_strerror(int status)
 {
+    if (status == (WT_OK | WT_CLAMPED))
+        return "ok, with the pose clamped into the table";
     switch (status) {
     case WT_OK: return "ok";
     case WT_ERR_NONFINITE: return "the pose has a non-finite value";
@@ -363,7 +365,7 @@ int wt_n_coils(const wt_table *t) { return t ? t->nc : 0; }
 int wt_array_size(const wt_table *t) { return t ? t->ip[I_ARRAY] : 0; }
 int wt_n_controlled(const wt_table *t) { return t ? t->ip[I_NROWS] : 0; }
 int wt_n_axes(const wt_table *t) { return t ? t->ip[I_NDIM] : 0; }
-double wt_yaw_period(const wt_table *t) { return t && t->ip[I_NDIM] == 6 ? t->fp[F_YAW_PERIOD] : 0.0; }
+double wt_yaw_period(const wt_table *t) { return t ? t->fp[F_MOVER_YAW_PERIOD] : 0.0; }
 
 int wt_controlled_row(const wt_table *t, int j)
 {
@@ -566,14 +568,18 @@ static int q1_pose_at(const double *pose, const double *fp, const int32_t *ip, i
 
 /* ---- Step 3: tensor-product interpolation, linear or cubic B-spline per axis -------------------- */
 
-/* taps of axis d at v: weights tw[], coefficient offsets (index * stride) to[]; count or -1 */
-static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int clamp, double *tw, long long *to)
+/* taps of axis d at v: weights tw[], coefficient offsets (index * stride) to[]; count or -1; *moved = 1
+   when clamp moved v into the axis' range */
+static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int clamp, double *tw, long long *to,
+                     int *moved)
 {
     int n = ip[I_SIZE + d], i, j, m;
     double v0 = fp[F_ORIGIN + d], t, tol, top, r, u, um, u2, u3;
     long long stride = ip[I_STRIDE + d];
     if (n == 1) {
         if (fabs(v - v0) <= 1e-12 || clamp) {
+            if (fabs(v - v0) > 1e-12)
+                *moved = 1;
             tw[0] = 1.0;
             to[0] = 0;
             return 1;
@@ -583,14 +589,20 @@ static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int c
     t = (v - v0) / fp[F_STEP + d];
     tol = fp[F_TOL];
     if (t < 0.0) {
-        if (t < -tol && !clamp)
-            return -1;
+        if (t < -tol) {
+            if (!clamp)
+                return -1;
+            *moved = 1;
+        }
         t = 0.0;
     }
     top = n - 1.0;
     if (t > top) {
-        if (t > top + tol && !clamp)
-            return -1;
+        if (t > top + tol) {
+            if (!clamp)
+                return -1;
+            *moved = 1;
+        }
         t = top;
     }
     r = floor(t + 0.5);
@@ -627,11 +639,11 @@ static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int c
 
 /* taps of every axis at the Q1 pose q (axis d at [MAX_TAPS d]); a status naming the first axis out of range */
 static int table_taps(const double *fp, const int32_t *ip, const double *q, int clamp, double *tw, long long *to,
-                      int *nt)
+                      int *nt, int *moved)
 {
     int d, k;
     for (d = 0; d < ip[I_NDIM]; d++) {
-        k = axis_taps(fp, ip, d, q[d], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+        k = axis_taps(fp, ip, d, q[d], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d, moved);
         if (k < 0)
             return WT_ERR_X_RANGE + d;
         nt[d] = k;
@@ -824,7 +836,8 @@ typedef struct {
     long long ao[4][64];
 } angle_cache;
 
-static void coil_angle_corners(const double *fp, const int32_t *ip, const double *r, int k, int clamp, angle_cache *ac)
+static void coil_angle_corners(const double *fp, const int32_t *ip, const double *r, int k, int clamp, angle_cache *ac,
+                               int *moved)
 {
     double ang[3], tw[6 * MAX_TAPS], cw[64];
     long long to[6 * MAX_TAPS], co[64];
@@ -832,7 +845,7 @@ static void coil_angle_corners(const double *fp, const int32_t *ip, const double
     coil_angles(r, k, fp[F_YAW_PERIOD], ang);
     ac->status[k] = WT_OK;
     for (d = 3; d < 6; d++) {
-        kk = axis_taps(fp, ip, d, ang[d - 3], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+        kk = axis_taps(fp, ip, d, ang[d - 3], clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d, moved);
         if (kk < 0) {
             ac->status[k] = WT_ERR_X_RANGE + d;
             break;
@@ -850,7 +863,8 @@ static void coil_angle_corners(const double *fp, const int32_t *ip, const double
     ac->have[k] = 1;
 }
 
-static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *coils, double *K, double *K_pinv)
+static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *coils, double *K, double *K_pinv,
+                         int *moved)
 {
     const int32_t *ip = t->ip;
     const double *fp = t->fp;
@@ -897,9 +911,10 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
             }
             rotate_xy(cx, cy, k, &qx, &qy);
             if (!ac.have[k])
-                coil_angle_corners(fp, ip, r, k, clamp, &ac);
+                coil_angle_corners(fp, ip, r, k, clamp, &ac, moved);
             for (d = 0; d < 3; d++) {
-                kk = axis_taps(fp, ip, d, d == 0 ? qx : (d == 1 ? qy : cz), clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d);
+                kk = axis_taps(fp, ip, d, d == 0 ? qx : (d == 1 ? qy : cz), clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d,
+                               moved);
                 if (kk < 0)
                     return WT_ERR_X_RANGE + d;
                 nt[d] = kk;
@@ -978,17 +993,27 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
 
 /* ---- the whole control cycle -------------------------------------------------------------------- */
 
+static int decouple(const wt_table *t, const double pose[6], int clamp, int *coils, double *K, double *K_pinv,
+                    int *moved);
+
 int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int *coils, double *K,
                    double *K_pinv)
+{
+    int moved = 0, status;
+    if (t == NULL || pose == NULL || coils == NULL || K == NULL || K_pinv == NULL || (flags & ~WT_CLAMP) != 0u)
+        return WT_ERR_ARGUMENT;
+    status = decouple(t, pose, (flags & WT_CLAMP) != 0u, coils, K, K_pinv, &moved);
+    return status == WT_OK && moved ? (WT_OK | WT_CLAMPED) : status;
+}
+
+static int decouple(const wt_table *t, const double pose[6], int clamp, int *coils, double *K, double *K_pinv,
+                    int *moved)
 {
     const int32_t *ip;
     const double *fp;
     double q[6], tw[6 * MAX_TAPS], acc[6 * WT_MAX_COILS], cw[WT_MAX_CORNERS], ca, sa, a, b;
     long long to[6 * MAX_TAPS], co[WT_MAX_CORNERS];
     int nt[6], info[4], status, first = WT_OK, attempt, nc, k, m, j, pbase, first_coil, n, ix, iy;
-    int clamp = (flags & WT_CLAMP) != 0u;
-    if (t == NULL || pose == NULL || coils == NULL || K == NULL || K_pinv == NULL || (flags & ~WT_CLAMP) != 0u)
-        return WT_ERR_ARGUMENT;
     ip = t->ip;
     fp = t->fp;
     for (k = 0; k < 6; k++)
@@ -997,7 +1022,7 @@ int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int 
     if (ip[I_KIND] == 1) {
         if (mover_clearance(pose, fp, ip) < 0.0)
             return WT_ERR_IMPOSSIBLE;
-        return coil_decouple(t, pose, clamp, coils, K, K_pinv);
+        return coil_decouple(t, pose, clamp, coils, K, K_pinv, moved);
     }
     ix = nearest(fp + ip[I_GRIDS], ip[I_NXG], pose[0]);
     iy = nearest(fp + ip[I_GRIDS] + ip[I_NXG], ip[I_NYG], pose[1]);
@@ -1006,7 +1031,7 @@ int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int 
         return status;
     nc = t->nc;
     for (attempt = 0; attempt < 2; attempt++) {
-        status = table_taps(fp, ip, q, clamp, tw, to, nt);
+        status = table_taps(fp, ip, q, clamp, tw, to, nt, moved);
         if (status == WT_OK)
             break;
         if (attempt == 1)

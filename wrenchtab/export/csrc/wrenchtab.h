@@ -19,7 +19,7 @@
 extern "C" {
 #endif
 
-#define WT_FORMAT_VERSION 2
+#define WT_FORMAT_VERSION 3
 #define WT_MAX_COILS 64         /* active coils per decoupling: arrays up to 8 x 8 */
 #define WT_MAX_CORNERS 1024     /* interpolation corners (product of the axes' taps) */
 
@@ -38,6 +38,9 @@ enum {
 
 /* flags for wt_decouple_ex */
 #define WT_CLAMP 1u  /* clamp x, y, z, roll and pitch into the table instead of failing */
+/* or-ed into WT_OK by wt_decouple_ex with WT_CLAMP when the clamp moved the pose into the table:
+   K is then that of the nearest pose the table covers, not of the pose asked for */
+#define WT_CLAMPED 0x100
 
 typedef struct wt_table wt_table;
 
@@ -55,7 +58,8 @@ int wt_load_memory(const void *data, size_t size, wt_table **table);
  * from the largest y, column 0 at the smallest x) in the order of K's columns; K[6 * n] is K
  * row-major 6 x n; K_pinv[n * 6] is K+ row-major n x 6 with zero columns for uncontrolled rows
  * (Tz for a 5-DOF mover). Arrays of WT_MAX_COILS coils fit every table.
- * Returns WT_OK or a status; on error the outputs are unspecified. */
+ * Returns WT_OK or a status; on error the outputs are unspecified. With WT_CLAMP (wt_decouple_ex),
+ * WT_OK | WT_CLAMPED when the pose was clamped into the table. */
 int wt_decouple(const wt_table *t, const double pose[6], int *coils, double *K, double *K_pinv);
 
 /* wt_decouple with flags (WT_CLAMP). */
@@ -74,7 +78,7 @@ int wt_n_axes(const wt_table *t);           /* 5 (no yaw axis) or 6 */
 /* axis a = 0..5 (x, y, z, roll, pitch, yaw): first value, step, number of values (m, rad) */
 int wt_axis(const wt_table *t, int a, double *start, double *step, int *count);
 int wt_axis_order(const wt_table *t, int a); /* interpolation order: 1 linear, 3 cubic; -1 bad a */
-double wt_yaw_period(const wt_table *t);    /* rad; 0 when the table has no yaw axis */
+double wt_yaw_period(const wt_table *t);    /* the mover's yaw period (rad); 0 when it has no yaw axis */
 
 #ifdef __cplusplus
 }

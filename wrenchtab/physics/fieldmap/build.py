@@ -83,9 +83,10 @@ class _Builder:
             del self._far[key]
 
 
-def _pack(levels, zone_grids, arrays, per_u, u0, sc, x_in, sym):
+def _pack(levels, zone_grids, arrays, per_u, u0, sc, x_in, sym, n_up=0, h_up=0.0):
     """A map set tuple (data, ilev, flev, par) from per-level zone grids and their float64 values;
-    a zone given the same array as the other zone of its level shares that grid."""
+    a zone given the same array as the other zone of its level shares that grid. The first ``n_up``
+    levels are the linear upper levels ``h_up`` apart; the ladder starts at ``levels[n_up]``."""
     ilev = np.zeros((len(levels), 2, 2), dtype=np.int64)
     flev = np.zeros((len(levels), 2, 2))
     chunks = []
@@ -102,13 +103,13 @@ def _pack(levels, zone_grids, arrays, per_u, u0, sc, x_in, sym):
             chunks.append(np.ascontiguousarray(a, dtype=np.float32).ravel())
             off += chunks[-1].size
     data = np.concatenate(chunks) if chunks else np.zeros(1, np.float32)
-    par = np.array([u0, per_u, sc, x_in, sym, float(len(levels))])
+    par = np.array([u0, per_u, sc, x_in, sym, float(len(levels)), float(n_up), h_up, levels[n_up]])
     return data, ilev, flev, par
 
 
 def _empty_set():
     return (np.zeros(1, np.float32), np.zeros((1, 2, 2), dtype=np.int64), np.zeros((1, 2, 2)),
-            np.array([0.0, 1.0, 1.0, 0.0, 0.0, 1.0]))
+            np.array([0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0]))
 
 
 def _mid_panels(plan):
@@ -153,8 +154,9 @@ def build_map_set(layout, settings, plan, progress=None):
 
     Order: the bottom field maps; the moments from MOMENT_DEPTH up to the deepest top level
     (Gauss panels on the far grid, coarser below DEEP_DEPTH), stored at the bottom levels; then
-    the top field levels from the deepest up, the moments following them by Simpson's rule over
-    pairs of levels (uniform in u) on the near and the far grid.
+    the top field levels from the deepest up to the highest upper level, the moments following them
+    by Simpson's rule over pairs of levels (uniform in u on the ladder, in s above it) on the near
+    and the far grid.
     """
     s = settings
     sym = layout.symmetry != 0.0
@@ -162,10 +164,13 @@ def build_map_set(layout, settings, plan, progress=None):
     far = Grid.covering(s.extent, _spacing(s.far_spacing, pitch), sym)
     near_m = Grid.covering(plan.x_in, _spacing(s.moment_spacing, pitch), sym)
     deep = Grid.covering(s.extent + 4 * DEEP_SPACING, _spacing(DEEP_SPACING, pitch), sym)
-    levels, u0, per_u = plan.top
+    _, u0, per_u = plan.top
+    n_up, h_up = plan.upper
+    levels = plan.top_levels  # the upper levels (above the ladder), then the ladder
 
     def near_grid(lev):
-        return Grid.covering(plan.x_in, _spacing(min(s.spacing_factor * lev, s.max_spacing), pitch), sym)
+        h = s.upper_spacing if lev < levels[n_up] else min(s.spacing_factor * lev, s.max_spacing)
+        return Grid.covering(plan.x_in, _spacing(h, pitch), sym)
 
     est = _Builder(layout)
     total = sum(est.cost(near_grid(lev)) for lev in levels) + (len(levels) + len(plan.bottom[0])) * est.cost(far)
@@ -224,13 +229,16 @@ def build_map_set(layout, settings, plan, progress=None):
                 a_near = v0 if g0 == near_m else builder.values(near_m, levels[k], nq=3)
                 recent.append((k, a_near, v1))
                 if k == K or (K - k) % 2 == 0:
-                    if k < K:  # Simpson over levels k, k + 1, k + 2 (uniform in u)
+                    if k < K:  # Simpson over levels k, k + 1, k + 2 (uniform in u, or in s above the ladder)
                         ds = levels[k + 2] - levels[k]
                         _build.moment_step(q_near, ds)
                         _build.moment_step(q_far, ds)
                         for (kk, an, af), wsimp in zip(recent[-3:], (1.0, 4.0, 1.0)):
                             sg = levels[kk]
-                            w = wsimp / (3.0 * per_u) * sg * s.depth_scale / (s.depth_scale + sg)
+                            if k >= n_up:  # ds = s sc / (sc + s) du on the ladder
+                                w = wsimp / (3.0 * per_u) * sg * s.depth_scale / (s.depth_scale + sg)
+                            else:
+                                w = wsimp / 3.0 * h_up
                             _build.moment_add(q_near, an, w, sg - levels[k])
                             _build.moment_add(q_far, af, w, sg - levels[k])
                     m1vals.append((_first_order(q_near), _first_order(q_far)))
@@ -238,13 +246,13 @@ def build_map_set(layout, settings, plan, progress=None):
                     recent = recent[-1:]
             if g0 != far and g0 != near_m:
                 builder.forget(g0)
-        top = _pack(levels, tgrids, tvals, per_u, u0, plan.sc, plan.x_in, layout.symmetry)
+        top = _pack(levels, tgrids, tvals, per_u, u0, plan.sc, plan.x_in, layout.symmetry, n_up, h_up)
         if plan.moments:
             mlev = levels[::2]
             m1top = _pack(mlev, [(near_m, far)] * len(mlev), m1vals[::-1], per_u / 2, u0, plan.sc, plan.x_in,
-                          layout.symmetry)
+                          layout.symmetry, n_up // 2, 2 * h_up)
             m23top = _pack(mlev, [(far, far)] * len(mlev), [(v, v) for v in m23vals[::-1]], per_u / 2, u0, plan.sc,
-                           plan.x_in, layout.symmetry)
+                           plan.x_in, layout.symmetry, n_up // 2, 2 * h_up)
     finally:
         if bar is not None:
             bar.close()

@@ -2,37 +2,38 @@
 them, written atomically under a lock, checked on load (a damaged or foreign file is rebuilt)."""
 import datetime
 import hashlib
+import io
 import json
-import os
-from pathlib import Path
 
 import numpy as np
 
+from wrenchtab.base.files import atomic_write, exclusive_lock
+from wrenchtab.base.jit import cache_root
 from wrenchtab.base.progress import progress_bar
+from wrenchtab.base.version import __version__, code_digest
 from wrenchtab.physics.fieldmap.build import build_map_set
 from wrenchtab.physics.fieldmap.lattice import mover_layout
 from wrenchtab.physics.fieldmap.plan import plan_maps
 
 
 FORMAT = "wrenchtab-fieldmap"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 
 def cache_dir():
-    """Where field maps are cached: ``$WRENCHTAB_CACHE``, else ``$XDG_CACHE_HOME/wrenchtab``, else
-    ``~/.cache/wrenchtab``; maps live in its ``fieldmaps/``."""
-    root = os.environ.get("WRENCHTAB_CACHE")
-    if not root:
-        root = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
-                            "wrenchtab")
-    return Path(root) / "fieldmaps"
+    """Where field maps are cached: ``fieldmaps/`` in wrenchtab's cache folder (``$WRENCHTAB_CACHE``, else
+    ``$XDG_CACHE_HOME/wrenchtab``, else ``~/.cache/wrenchtab``)."""
+    return cache_root() / "fieldmaps"
 
 
 def map_identity(mover, settings, coil_height):
-    """The content the cache key is a hash of: the magnets, the settings, the coil height, the format."""
+    """The content the cache key is a hash of: the magnets, the settings, the coil height, the format,
+    and the code that builds maps (the library version and a digest of the physics layer's sources),
+    so that maps built by other code are rebuilt, not reused."""
     maps = {k: v for k, v in settings.describe().items() if k not in _RULE_FIELDS}
     return {"format": FORMAT, "format_version": FORMAT_VERSION,
-            "magnets": [m.describe() for m in mover.magnets], "settings": maps, "coil_height_m": coil_height}
+            "magnets": [m.describe() for m in mover.magnets], "settings": maps, "coil_height_m": coil_height,
+            "wrenchtab_version": __version__, "code": code_digest("base", "physics")}
 
 
 _RULE_FIELDS = ("column_spacing_m", "bottom_column_spacing_m", "tilt_column_spacing_m")  # not in the maps
@@ -56,13 +57,10 @@ def _digest(maps):
 
 
 def _save(path, maps, meta):
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     arrays = {f"{n}_{p}": a for n in _SETS for p, a in zip(_PARTS, maps[n])}
-    with open(tmp, "wb") as f:
-        np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.array(json.dumps(meta)), **arrays)
+    atomic_write(path, buf.getvalue())
 
 
 def _load(path, key):
@@ -85,32 +83,6 @@ def _load(path, key):
     return maps, None
 
 
-class _Lock:
-    """An exclusive lock file next to the cache entry, so that parallel workers build a map once."""
-
-    def __init__(self, path):
-        self.path = path.with_name(path.name + ".lock")
-        self.f = None
-
-    def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.f = open(self.path, "a+")
-        try:
-            import fcntl
-            fcntl.flock(self.f, fcntl.LOCK_EX)
-        except (ImportError, OSError):
-            pass
-        return self
-
-    def __exit__(self, *exc):
-        try:
-            import fcntl
-            fcntl.flock(self.f, fcntl.LOCK_UN)
-        except (ImportError, OSError):
-            pass
-        self.f.close()
-
-
 _LOADED = {}
 
 
@@ -127,7 +99,7 @@ def load_or_build(mover, settings, coil_height, progress="tqdm", log=None):
     if key in _LOADED:
         return _LOADED[key]
     path = cache_path(mover, settings, coil_height)
-    with _Lock(path):
+    with exclusive_lock(path.with_name(path.name + ".lock")):
         maps, why = (None, "not built yet") if not path.exists() else _load(path, key)
         if maps is None:
             if log is not None and path.exists():

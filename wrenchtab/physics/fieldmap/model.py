@@ -4,6 +4,8 @@ import sys
 import numpy as np
 
 from wrenchtab.errors import PoseError
+from wrenchtab.physics.contact import coil_cuts_magnets, coil_frame_nodes
+from wrenchtab.physics.kernels import coil_frame as _geometry
 from wrenchtab.physics.fieldmap.cache import _SETS, load_or_build
 from wrenchtab.physics.fieldmap.column_rules import coil_column_rule
 from wrenchtab.physics.fieldmap.kernels import map_coverage as _cover, map_wrench as _fast
@@ -71,13 +73,9 @@ class MapWrenchModel:
         where += f", coil of K column {c} (top centre ({cc[0]:.6g}, {cc[1]:.6g}, {cc[2]:.6g}) m)"
         lo, hi = self.top_range
         if code == _cover.TOP_SHALLOW:
-            if v <= 0:
-                raise PoseError(f"{where}: the coil top reaches {-v * 1e3:.4g} mm above the magnets' bottom plane; "
-                                "expected every coil below the magnets, with a gap of at least "
-                                f"{lo * 1e3:.4g} mm (the field map's smallest depth)")
-            raise PoseError(f"{where}: coil gap = {v * 1e3:.4g} mm (smallest depth of its top below the magnets' "
-                            f"bottom plane) is below the field map's range [{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm; "
-                            "expected a larger gap, or FieldModel('exact')")
+            raise PoseError(f"{where}: the coil top reaches {-v * 1e3:.4g} mm above the magnets' bottom plane "
+                            f"(extended beside the mover), beyond the field map's reach of {-lo * 1e3:.4g} mm above "
+                            "it; expected a smaller tilt, a map with a larger max_height, or FieldModel('exact')")
         if code == _cover.TOP_DEEP:
             raise PoseError(f"{where}: the coil top reaches {v * 1e3:.4g} mm below the magnets' bottom plane, "
                             f"beyond the field map's range [{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm; expected a smaller "
@@ -91,13 +89,51 @@ class MapWrenchModel:
                         f"map's extent |x|, |y| <= {s.extent:.4g} m; expected a coil nearer the mover, or a map "
                         "with a larger extent")
 
-    def compute(self, poses, coil_xyz, serial=False):
-        """K (P, 6, C) for poses (P, 6) and coil top centres (P or 1, C, 3), system frame."""
+    def check_near_magnets(self, poses, coil_xyz):
+        """Raise PoseError when a coil's top face comes closer to a magnet than the maps' smallest
+        depth (``min_gap``: below it, between the magnets and the maps' first level, they are not
+        accurate), or cuts one."""
+        lo = self.settings.min_gap
+        nodes = coil_frame_nodes(poses, coil_xyz).reshape(-1, 6)
+        near = np.flatnonzero(coil_face_gaps_kernel(nodes, self.coil, self.meta["zb_m"]) < lo)
+        if not len(near):
+            return
+        hit = near[coil_cuts_magnets(self.mover, self.coil, nodes[near], below=lo)]
+        if not len(hit):
+            return
+        i = int(hit[0])
+        cut = bool(coil_cuts_magnets(self.mover, self.coil, nodes[i:i + 1])[0])
+        nc = np.shape(coil_xyz)[1]
+        p, c = divmod(i, nc)
+        q = poses[p]
+        cc = np.asarray(coil_xyz)[p if np.shape(coil_xyz)[0] != 1 else 0, c]
+        where = (f"at pose {p} (x, y, z) = ({q[0]:.6g}, {q[1]:.6g}, {q[2]:.6g}) m, (roll, pitch, yaw) = "
+                 f"({q[3]:.6g}, {q[4]:.6g}, {q[5]:.6g}) rad, coil of K column {c} (top centre ({cc[0]:.6g}, "
+                 f"{cc[1]:.6g}, {cc[2]:.6g}) m)")
+        if cut:
+            raise PoseError(f"{where}: the coil's top face reaches into a magnet: the mover cannot be there")
+        raise PoseError(f"{where}: the coil's top face comes within {lo * 1e3:.4g} mm of a magnet, closer than the "
+                        f"field maps serve ({lo * 1e3:.4g} mm, their smallest depth below the magnets); expected a "
+                        "larger gap, or FieldModel('exact')")
+
+    def compute(self, poses, coil_xyz, serial=False, strict=True):
+        """K (P, 6, C) for poses (P, 6) and coil top centres (P or 1, C, 3), system frame. With
+        ``strict`` a coil closer to the magnets than the maps serve, or cutting one, is an error;
+        without (a table's nodes next to contact) the maps' continuation there is returned."""
         poses = np.ascontiguousarray(poses, dtype=float)
         coil_xyz = np.ascontiguousarray(coil_xyz, dtype=float)
         self.check_coverage(poses, coil_xyz)
+        if strict:
+            self.check_near_magnets(poses, coil_xyz)
         out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
         fn = _fast.map_wrench_batch_serial if serial else _fast.map_wrench_batch
         fn(poses, coil_xyz, self.geo, self.rules, *self.maps, out)
         return out
 
+
+
+def coil_face_gaps_kernel(nodes, coil, zb):
+    """Depth (m) below the magnets' bottom plane z = ``zb`` of each coil-frame node's top face."""
+    out = np.empty(len(nodes))
+    _geometry.coil_face_gaps(np.ascontiguousarray(nodes), coil.straight_half_length, coil.outer_corner_radius, zb, out)
+    return out

@@ -58,18 +58,27 @@ BOTTOM_DEPTH_SCALE = 1.0  # m: the bottom ladder is uniform in ln s
 class MapPlan:
     """The depth ladders and zones of a map set (derived from the settings, the mover and the coil height)."""
 
-    top: tuple      # (levels, u0, per_u) of the field maps at the coil tops (an even number of steps)
+    top: tuple      # (levels, u0, per_u) of the field maps' logarithmic ladder at the coil tops (even steps)
     bottom: tuple   # the same at the coil bottoms
     moments: bool   # moment maps at every second top level and at every bottom level
     x_in: float     # the near zone's half width (m)
     sc: float
+    upper: tuple = (0, 0.0)  # (n_up, h): levels s_0 - n_up h .. s_0 - h above the ladder (n_up even)
+
+    @property
+    def top_levels(self):
+        """Every top level, from the highest (most negative depth) down: the upper levels, then the ladder."""
+        n_up, h = self.upper
+        s0 = self.top[0][0]
+        return [s0 - (n_up - i) * h for i in range(n_up)] + list(self.top[0])
 
     def describe(self):
-        d = {"top_depth_m": [self.top[0][0], self.top[0][-1]], "top_levels": len(self.top[0]),
+        lev = self.top_levels
+        d = {"top_depth_m": [lev[0], lev[-1]], "top_levels": len(lev), "upper_levels": int(self.upper[0]),
              "bottom_depth_m": [self.bottom[0][0], self.bottom[0][-1]], "bottom_levels": len(self.bottom[0]),
              "near_zone_m": float(self.x_in)}
         if self.moments:
-            d["moment_levels"] = [len(self.top[0][::2]), len(self.bottom[0])]
+            d["moment_levels"] = [len(lev[::2]), len(self.bottom[0])]
         return d
 
 
@@ -78,10 +87,11 @@ def plan_maps(layout, settings, coil_height):
     levels, u0, per_u = depth_levels(s.min_gap, s.max_gap, s.levels_per_octave, s.depth_scale)
     if (len(levels) - 1) % 2:  # the moment integration takes the top levels in pairs
         levels.append(_s_of_u(u0 + len(levels) / per_u, s.depth_scale))
+    n_up = int(math.ceil((s.min_gap + s.max_height) / s.height_step - 1e-9)) if s.max_height > 0 else 0
+    n_up += n_up % 2  # in pairs too
+    top_min = levels[0] - n_up * s.height_step
     ez_min = math.cos(s.max_tilt)
-    bottom = depth_levels(s.min_gap + coil_height * ez_min, levels[-1] + coil_height,
+    bottom = depth_levels(top_min + coil_height * ez_min, levels[-1] + coil_height,
                           s.bottom_levels_per_octave, BOTTOM_DEPTH_SCALE)
     x_in = float(min(s.extent, np.abs(layout.footprint).max() + s.near_margin))
-    return MapPlan((levels, u0, per_u), bottom, s.max_tilt > 0, x_in, s.depth_scale)
-
-
+    return MapPlan((levels, u0, per_u), bottom, s.max_tilt > 0, x_in, s.depth_scale, (n_up, float(s.height_step)))

@@ -8,14 +8,13 @@ from wrenchtab.errors import GeometryError
 
 
 DEG = math.pi / 180
-DEFAULT_COLUMN_SPACING = ((0.0, 1.4e-3), (1e-3, 1.5e-3), (2e-3, 2.6e-3), (4e-3, 3.0e-3), (8e-3, 3.5e-3))
+DEFAULT_COLUMN_SPACING = ((0.0, 1.1e-3), (0.6e-3, 1.4e-3), (1e-3, 1.5e-3), (2e-3, 2.6e-3), (4e-3, 3.0e-3),
+                          (8e-3, 3.5e-3))
 
 
 def _positive(v, what, unit, allow_zero=False):
     return number(v, f"map {what}", unit, minimum=0.0, strict=not allow_zero, error=GeometryError,
                   expected="a number")
-
-
 
 
 @dataclass(frozen=True)
@@ -25,8 +24,14 @@ class MapSettings:
     Parameters
     ----------
     min_gap, max_gap : float
-        Depth range (m) of the top maps below the magnets' bottom plane: every coil's top face must
-        lie within it (the gap is the smallest depth of the top face).
+        Depth range (m) below the magnets' bottom plane of the top maps' logarithmic ladder (fine
+        near the plane, where the field varies on the scale of the depth).
+    max_height, height_step, upper_spacing : float
+        The top maps also reach ``max_height`` (m) *above* the magnets' bottom plane, on levels
+        ``height_step`` (m) apart and in-plane grids ``upper_spacing`` (m) apart: beside a tilted
+        mover a coil's top face rises above the plane extended (a coil beyond the mover's lower
+        edge), and a column there is served like any other. Under the magnets these levels lie
+        inside them, which no physically possible pose reaches.
     levels_per_octave : int
         Field-map depth levels per doubling of depth (at small depth; ``depth_scale`` below).
     depth_scale : float
@@ -62,6 +67,9 @@ class MapSettings:
 
     min_gap: float = 0.45e-3
     max_gap: float = 0.030
+    max_height: float = 8e-3
+    height_step: float = 0.5e-3
+    upper_spacing: float = 1.27e-3
     levels_per_octave: int = 3
     depth_scale: float = 0.006
     spacing_factor: float = 1.0
@@ -74,14 +82,16 @@ class MapSettings:
     bottom_levels_per_octave: int = 6
     column_spacing: Tuple[Tuple[float, float], ...] = DEFAULT_COLUMN_SPACING
     bottom_column_spacing: float = 8e-3
-    tilt_column_spacing: Tuple[float, float, float] = (4e-3, 8e-3, 16e-3)
+    tilt_column_spacing: Tuple[float, float, float] = (3e-3, 8e-3, 16e-3)
 
     def __post_init__(self):
         set_ = object.__setattr__
-        for name in ("min_gap", "max_gap", "depth_scale", "spacing_factor", "max_spacing", "extent",
+        for name in ("min_gap", "max_gap", "depth_scale", "spacing_factor", "max_spacing", "extent", "height_step",
+                     "upper_spacing",
                      "far_spacing", "moment_spacing", "bottom_column_spacing"):
             set_(self, name, _positive(getattr(self, name), name, "" if name == "spacing_factor" else "m"))
         set_(self, "near_margin", _positive(self.near_margin, "near_margin", "m", allow_zero=True))
+        set_(self, "max_height", _positive(self.max_height, "max_height", "m", allow_zero=True))
         set_(self, "max_tilt", _positive(self.max_tilt, "max_tilt", "rad", allow_zero=True))
         if self.max_tilt > 10 * DEG:
             raise GeometryError(f"map max_tilt = {self.max_tilt!r} rad; expected at most 10 deg "
@@ -110,7 +120,9 @@ class MapSettings:
         set_(self, "tilt_column_spacing", ts)
 
     def describe(self):
-        return {"min_gap_m": self.min_gap, "max_gap_m": self.max_gap, "levels_per_octave": self.levels_per_octave,
+        return {"min_gap_m": self.min_gap, "max_gap_m": self.max_gap, "max_height_m": self.max_height,
+                "height_step_m": self.height_step, "upper_spacing_m": self.upper_spacing,
+                "levels_per_octave": self.levels_per_octave,
                 "depth_scale_m": self.depth_scale, "spacing_factor": self.spacing_factor,
                 "max_spacing_m": self.max_spacing, "extent_m": self.extent, "near_margin_m": self.near_margin,
                 "far_spacing_m": self.far_spacing, "max_tilt_rad": self.max_tilt,
@@ -124,7 +136,8 @@ class MapSettings:
         """Inverse of ``describe`` (missing keys take their defaults)."""
         if not isinstance(d, dict):
             raise GeometryError(f"map settings = {d!r}; expected a table of the fields `describe` prints")
-        names = {"min_gap_m": "min_gap", "max_gap_m": "max_gap", "levels_per_octave": "levels_per_octave",
+        names = {"min_gap_m": "min_gap", "max_gap_m": "max_gap", "max_height_m": "max_height",
+                 "height_step_m": "height_step", "upper_spacing_m": "upper_spacing", "levels_per_octave": "levels_per_octave",
                  "depth_scale_m": "depth_scale", "spacing_factor": "spacing_factor",
                  "max_spacing_m": "max_spacing", "extent_m": "extent", "near_margin_m": "near_margin",
                  "far_spacing_m": "far_spacing", "max_tilt_rad": "max_tilt", "moment_spacing_m": "moment_spacing",

@@ -20,34 +20,45 @@ import math
 from wrenchtab.base.jit import realtime_kernel
 
 from .layout import (ERR_X_RANGE, F_ORIGIN, F_STEP, F_TOL, I_KOFF, I_NANGLE, I_NCOEF, I_NCOIL, I_NDIM, I_ORDER,
-                     I_PERIODIC, I_SIZE, I_STRIDE, M_ANG, M_HAVE, M_NANG, M_STATUS, MAX_TAPS, OK, ORDER_LINEAR, TAP_N,
+                     I_PERIODIC, I_SIZE, I_STRIDE, M_ANG, M_HAVE, M_NANG, M_STATUS, MAX_AXES, MAX_TAPS, OK, ORDER_LINEAR, TAP_N,
                      TAP_O, TAP_W)
 from .simd import LANES, POSITIONS, cell_sum8
+
+CLAMPED = 16  # added to axis_taps' tap count when it moved the value into the range
 
 
 @realtime_kernel
 def axis_taps(floats, ints, d, v, clamp, tw, to, at):
     """The taps of axis d at value v: weights into tw[at:], coefficient offsets (index * stride,
     in poses, as floats) into to[at:]; returns their count, or -1 when v is out of range (and
-    ``clamp`` is off; with ``clamp`` v is moved into the range)."""
+    ``clamp`` is off; with ``clamp`` v is moved into the range, and the count has ``CLAMPED`` added)."""
     n = ints[I_SIZE + d]
     v0 = floats[F_ORIGIN + d]
     if n == 1:
-        if abs(v - v0) <= 1e-12 or clamp:
+        if abs(v - v0) <= 1e-12:
             tw[at] = 1.0
             to[at] = 0.0
             return 1
+        if clamp:
+            tw[at] = 1.0
+            to[at] = 0.0
+            return 1 + CLAMPED
         return -1
     t = (v - v0) / floats[F_STEP + d]
     tol = floats[F_TOL]
+    moved = 0
     if t < 0.0:
-        if t < -tol and not clamp:
-            return -1
+        if t < -tol:
+            if not clamp:
+                return -1
+            moved = CLAMPED
         t = 0.0
     top = n - 1.0
     if t > top:
-        if t > top + tol and not clamp:
-            return -1
+        if t > top + tol:
+            if not clamp:
+                return -1
+            moved = CLAMPED
         t = top
     r = math.floor(t + 0.5)
     if abs(t - r) <= tol:  # on a node up to the rounding of the Euler round trip: snap to it
@@ -62,7 +73,7 @@ def axis_taps(floats, ints, d, v, clamp, tw, to, at):
         tw[at + 1] = u
         to[at] = i * stride
         to[at + 1] = (i + 1) * stride
-        return 2
+        return 2 + moved
     um = 1.0 - u
     u2 = u * u
     u3 = u2 * u
@@ -77,7 +88,7 @@ def axis_taps(floats, ints, d, v, clamp, tw, to, at):
     else:                   # coefficients c_-1 .. c_n stored from index 0
         for j in range(4):
             to[at + j] = (i + j) * stride
-    return 4
+    return 4 + moved
 
 
 @realtime_kernel
@@ -88,6 +99,9 @@ def taps_of(floats, ints, v, d0, d1, clamp, tw, to, nt):
         k = axis_taps(floats, ints, d, v[d - d0], clamp, tw, to, MAX_TAPS * d)
         if k < 0:
             return ERR_X_RANGE + d
+        if k >= CLAMPED:
+            k -= CLAMPED
+            nt[MAX_AXES] = 1.0
         nt[d] = k
     return OK
 
@@ -100,14 +114,23 @@ def position_taps(floats, ints, x, y, z, clamp, taps):
     n = axis_taps(floats, ints, 0, x, clamp, tw, to, 0)
     if n < 0:
         return ERR_X_RANGE
+    if n >= CLAMPED:
+        n -= CLAMPED
+        nt[MAX_AXES] = 1.0
     nt[0] = n
     n = axis_taps(floats, ints, 1, y, clamp, tw, to, MAX_TAPS)
     if n < 0:
         return ERR_X_RANGE + 1
+    if n >= CLAMPED:
+        n -= CLAMPED
+        nt[MAX_AXES] = 1.0
     nt[1] = n
     n = axis_taps(floats, ints, 2, z, clamp, tw, to, 2 * MAX_TAPS)
     if n < 0:
         return ERR_X_RANGE + 2
+    if n >= CLAMPED:
+        n -= CLAMPED
+        nt[MAX_AXES] = 1.0
     nt[2] = n
     return OK
 
@@ -194,8 +217,9 @@ def accumulate(coeffs, koff, m96, cw, co, n, acc):
 
 @realtime_kernel
 def tap_arrays(taps):
-    """The weights, offsets and counts in a taps scratch block (TAPS_SIZE values)."""
-    return taps[TAP_W:TAP_W + 6 * MAX_TAPS], taps[TAP_O:TAP_O + 6 * MAX_TAPS], taps[TAP_N:TAP_N + 6]
+    """The weights, offsets and counts in a taps scratch block (TAPS_SIZE values); the counts' view
+    ends with the clamp flag (``nt[MAX_AXES]``, slot TAP_CLAMPED)."""
+    return taps[TAP_W:TAP_W + 6 * MAX_TAPS], taps[TAP_O:TAP_O + 6 * MAX_TAPS], taps[TAP_N:TAP_N + 7]
 
 
 @realtime_kernel

@@ -112,6 +112,8 @@ F_STATOR_X0 = FLOATS.add("STATOR_X0", 1, "coil table: x of the stator's column 0
 F_STATOR_Y0 = FLOATS.add("STATOR_Y0", 1, "coil table: y of the stator's row 0 (m, the largest y)")
 F_PITCH = FLOATS.add("PITCH", 1, "coil table: coil pitch (m)")
 F_MARGIN = FLOATS.add("MARGIN", 1, "coil table: largest distance (m) of a coil from its ideal place (candidate search)")
+F_MOVER_YAW_PERIOD = FLOATS.add("MOVER_YAW_PERIOD", 1, "the mover's yaw period (rad), 0 without a yaw axis (a coil table's "
+                                "YAW_PERIOD is the coil's)")
 F_HEADER = FLOATS.size
 
 # one magnet (for the clearance check)
@@ -126,6 +128,7 @@ MAG_STRIDE = MAGNET.size
 IBUF = SlotList("ibuf")
 IB_CLAMP = IBUF.add("CLAMP", 1, "in: 1 clamps x, y, z, roll, pitch into the table")
 IB_STATUS = IBUF.add("STATUS", 1, "out: status code")
+IB_CLAMPED = IBUF.add("CLAMPED", 1, "out: 1 when the clamp moved a value into the table's range")
 IB_COILS = IBUF.add("COILS", 0, "out: stator indices of the n active coils")
 
 # ---- scratch of one call (buf), fixed part ------------------------------------------------------
@@ -138,6 +141,7 @@ TAPS_BLOCK = SlotList("taps")    # the per-axis taps of one interpolation
 TAP_W = TAPS_BLOCK.add("W", MAX_AXES * MAX_TAPS, "weights, axis d from MAX_TAPS d")
 TAP_O = TAPS_BLOCK.add("O", MAX_AXES * MAX_TAPS, "coefficient offsets (index * stride, in poses)")
 TAP_N = TAPS_BLOCK.add("N", MAX_AXES, "number of taps of each axis")
+TAP_CLAMPED = TAPS_BLOCK.add("CLAMPED", 1, "1 once a value of this call was clamped into its axis' range")
 TAPS_SIZE = TAPS_BLOCK.size
 PINV_FIXED = 48   # pseudoinverse scratch: 6 inverse norms, 36 Gram / Cholesky, 6 inverse pivots, + 6 n
 

@@ -14,8 +14,8 @@ from .coil_lookup import decouple_coil_buf
 from .interpolate import KC_LANES, angle_corners, interpolate, interpolate_column, position_taps, table_taps
 from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_X_RANGE, ERR_Y_RANGE, I_B_ACC, I_B_COILS, I_B_CORNERS,
                      I_B_K, I_B_KPT, I_B_MEASURED, I_B_PINV, I_B_SCRATCH, I_B_TAPS, I_CAL, I_COILOFF, I_KIND, I_KOFF,
-                     I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NCORNER, I_NXG, I_PERM, IB_CLAMP, IB_COILS, IB_STATUS, M_ANG,
-                     M_HAVE, M_NANG, M_POS, M_STATUS, OK, S_INFO, S_Q, TAPS_SIZE)
+                     I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NCORNER, I_NXG, I_PERM, IB_CLAMP, IB_CLAMPED, IB_COILS, IB_STATUS, M_ANG,
+                     M_HAVE, M_NANG, M_POS, M_STATUS, OK, S_INFO, S_Q, TAP_CLAMPED, TAPS_SIZE)
 from .pinv import pinv_rows
 from .quadrant import (active_array, array_center, boundary_alternative, boundary_eps, mover_clearance, pose_is_finite,
                        q1_angles, q1_pose, q1_pose_at, xy_reach)
@@ -54,7 +54,9 @@ def _taps_with_alternative(floats, ints, pose, clamp, q, info, taps):
 @realtime_kernel
 def decouple_buf(floats, ints, coeffs, buf, clamp):
     """The whole control-cycle computation on ``buf`` (pose in, K and K+^T out); returns a status.
-    A coil table (I_KIND 1) goes to ``coil_lookup.decouple_coil_buf``."""
+    A coil table (I_KIND 1) goes to ``coil_lookup.decouple_coil_buf``. Whether ``clamp`` moved a
+    value into the table's range is left in the taps block's TAP_CLAMPED slot (``was_clamped``)."""
+    buf[ints[I_B_TAPS] + TAP_CLAMPED] = 0.0
     if ints[I_KIND] == 1:
         return decouple_coil_buf(floats, ints, coeffs, buf, clamp)
     nc = ints[I_NCOIL]
@@ -113,15 +115,23 @@ def decouple_packed(floats, ints, coeffs, buf, ibuf):
         for m in range(ints[I_NCOIL]):
             ibuf[IB_COILS + m] = int(buf[b + m])
     ibuf[IB_STATUS] = status
+    ibuf[IB_CLAMPED] = was_clamped(ints, buf) if status == OK else 0
     return status
+
+
+@realtime_kernel
+def was_clamped(ints, buf):
+    """1 when the last call on ``buf`` moved a value into the table's range (``clamp``), else 0."""
+    return 1 if buf[ints[I_B_TAPS] + TAP_CLAMPED] != 0.0 else 0
 
 
 @realtime_kernel
 def decouple_pose(floats, ints, coeffs, buf3, x, y, z, roll, pitch, yaw, clamp):
     """``decouple_buf`` with the pose and clamp flag as arguments and ``buf`` as its (blocks, 6,
-    n) view: the cheapest call from Python (no pose copy, no index buffer). Returns the status,
-    plus, for an array table, 16 * the active array's number (iy * n_x_centres + ix) when it is OK:
-    its coils are the same for every pose, so the caller looks them up."""
+    n) view: the cheapest call from Python (no pose copy, no index buffer). Returns the status
+    (bits 0-3); when it is OK, 16 when ``clamp`` moved a value into the table's range, plus, for an
+    array table, 32 * the active array's number (iy * n_x_centres + ix): its coils are the same for
+    every pose, so the caller looks them up."""
     buf = buf3.reshape(buf3.size)
     buf[B_POSE] = x
     buf[B_POSE + 1] = y
@@ -130,16 +140,19 @@ def decouple_pose(floats, ints, coeffs, buf3, x, y, z, roll, pitch, yaw, clamp):
     buf[B_POSE + 4] = pitch
     buf[B_POSE + 5] = yaw
     status = decouple_buf(floats, ints, coeffs, buf, clamp)
-    if status != OK or ints[I_KIND] == 1:  # a coil table's coils change with the pose: the caller reads them
+    if status != OK:
         return status
+    flag = 16 * was_clamped(ints, buf)
+    if ints[I_KIND] == 1:  # a coil table's coils change with the pose: the caller reads them
+        return flag
     s = ints[I_B_SCRATCH] + S_INFO
-    return 16 * (int(buf[s + 1]) * ints[I_NXG] + int(buf[s]))
+    return flag + 32 * (int(buf[s + 1]) * ints[I_NXG] + int(buf[s]))
 
 
 @realtime_kernel
-def decouple_batch(poses, clamp, floats, ints, coeffs, buf, ibuf, coils, K_out, Kp_out, status):
+def decouple_batch(poses, clamp, floats, ints, coeffs, buf, ibuf, coils, K_out, Kp_out, status, clamped):
     """``decouple_packed`` for many poses (offline analysis): coils (P, n), K_out (P, 6, n),
-    Kp_out (P, n, 6), status (P,)."""
+    Kp_out (P, n, 6), status (P,), clamped (P,) (1 where ``clamp`` moved a value into the range)."""
     nc = ints[I_NCOIL]
     bk = ints[I_B_K]
     bp = ints[I_B_KPT]
@@ -148,6 +161,7 @@ def decouple_batch(poses, clamp, floats, ints, coeffs, buf, ibuf, coils, K_out, 
         for k in range(6):
             buf[B_POSE + k] = poses[p, k]
         status[p] = decouple_packed(floats, ints, coeffs, buf, ibuf)
+        clamped[p] = ibuf[IB_CLAMPED]
         for m in range(nc):
             coils[p, m] = ibuf[IB_COILS + m]
             for r in range(6):

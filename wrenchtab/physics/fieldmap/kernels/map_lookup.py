@@ -9,10 +9,12 @@ A map set is the tuple ``(data, ilev, flev, par)``:
   number of nodes per side and the offset of the grid in ``data``;
 * ``flev`` float64 (levels, 2, 2): per level and zone the first node's coordinate (m, the same in x
   and y) and the inverse spacing (1/m);
-* ``par`` float64 (6,): u0, levels per unit of u, sc (m), near-zone limit (m), symmetry, levels.
+* ``par`` float64 (9,): u0, levels per unit of u, sc (m), near-zone limit (m), symmetry, levels,
+  upper levels n_up, their spacing h (m), the ladder's first depth s_0 (m).
 
-Depth levels sit at u = ln s + s / sc = u0 + k / (levels per unit u), s the depth below the magnets'
-bottom plane. Symmetry +-1: the set holds the quadrant x, y >= 0 and V(Rz90 x) = sym Rz90 V(x)
+Depth levels sit at u = ln s + s / sc = u0 + (k - n_up) / (levels per unit u), s the depth below the
+magnets' bottom plane (the ladder, k >= n_up), and above it at s = s_0 - (n_up - k) h (k < n_up; s < 0:
+above the bottom plane). Symmetry +-1: the set holds the quadrant x, y >= 0 and V(Rz90 x) = sym Rz90 V(x)
 gives the rest (vectors rotate, z components and scalars only take the sign); 0: the full plane.
 Lookups trust their inputs (the layer above checks every point is covered).
 """
@@ -28,15 +30,29 @@ _F32 = np.float32
 
 @realtime_kernel
 def depth_stencil(s, par):
-    """(k0, w0, w1, w2): the 3 levels k0 .. k0 + 2 around depth ``s`` (m) and their quadratic weights."""
-    u = (math.log(s) + s / par[2] - par[0]) * par[1]
-    k0 = int(math.floor(u + 0.5)) - 1
-    nlev = int(par[5])
-    if k0 < 0:
-        k0 = 0
-    if k0 > nlev - 3:
-        k0 = nlev - 3
-    t = u - k0 - 1.0
+    """(k0, w0, w1, w2): the 3 levels k0 .. k0 + 2 around depth ``s`` (m) and their quadratic weights.
+
+    On the ladder (s >= s_0) quadratic in u; above it (the ``n_up`` upper levels, h apart, up to
+    s_0 itself) quadratic in s. Both give level s_0's value at s_0, so the stencil is continuous."""
+    n_up = int(par[6])
+    if s >= par[8] or n_up == 0:
+        u = (math.log(max(s, 1e-300)) + s / par[2] - par[0]) * par[1]
+        k0 = int(math.floor(u + 0.5)) - 1
+        nlev = int(par[5]) - n_up
+        if k0 < 0:
+            k0 = 0
+        if k0 > nlev - 3:
+            k0 = nlev - 3
+        t = u - k0 - 1.0
+        k0 += n_up
+    else:
+        v = n_up - (par[8] - s) / par[7]
+        k0 = int(math.floor(v + 0.5)) - 1
+        if k0 < 0:
+            k0 = 0
+        if k0 > n_up - 2:
+            k0 = n_up - 2
+        t = v - k0 - 1.0
     return k0, 0.5 * t * (t - 1.0), (1.0 - t) * (1.0 + t), 0.5 * t * (t + 1.0)
 
 

@@ -1,0 +1,62 @@
+"""The field-map model reaches every physically possible pose of the thesis' operating range: a
+pose is refused only when a magnet cuts a coil or a coil comes closer to the magnets than the maps
+serve (0.45 mm, below the range), never because of how the maps are laid out."""
+import math
+
+import numpy as np
+import pytest
+
+import wrenchtab
+from wrenchtab.physics.contact import coil_frame_nodes
+from wrenchtab.tables.coil_frame import active_coils, coil_face_gaps
+
+DEG = math.pi / 180
+
+
+@pytest.fixture(scope="module")
+def halbach():
+    return wrenchtab.WrenchModel("halbach", "magfloor")
+
+
+def thesis_range_poses(n, seed):
+    """Random poses of tables/halbach.toml's range, physically possible: anywhere over the floor, any
+    yaw, roll and pitch within +-1.5 deg, the mover's lowest magnet point 0.5 to 7.5 mm above the coils."""
+    rng = np.random.default_rng(seed)
+    st = wrenchtab.get_stator("magfloor")
+    mover = wrenchtab.get_mover("halbach")
+    x, y = st.column_x(), st.row_y()
+    poses = np.column_stack([rng.uniform(x[0], x[-1], n), rng.uniform(y[-1], y[0], n), np.zeros(n),
+                             rng.uniform(-1.5 * DEG, 1.5 * DEG, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+    poses[:, 2] = rng.uniform(0.0005, 0.0075, n) - mover.lowest_points(poses)
+    return poses
+
+
+def test_every_possible_pose_of_the_range_is_answered(halbach):
+    st = halbach.stator
+    centers = st.coil_centers()
+    answered = beside = coils_above = 0
+    for pose in thesis_range_poses(1000, seed=2026):
+        idx = active_coils(centers, 0.2032, 0, pose)[0]
+        K = halbach.wrench_matrix(pose, idx)  # raises PoseError on a refusal
+        assert K.shape == (6, len(idx)) and np.all(np.isfinite(K))
+        answered += 1
+        gaps = coil_face_gaps(halbach.mover, st.coil, coil_frame_nodes(pose[None], centers[idx][None])[0])
+        above = int((gaps < 0).sum())  # coils whose top face rises above the magnets' bottom plane extended
+        beside += above > 0
+        coils_above += above
+    assert answered == 1000
+    # the poses the maps used to refuse are a good part of the sample
+    assert beside >= 50 and coils_above >= 100, (beside, coils_above)  # measured: 85 poses, 120 coils
+
+
+def test_refusals_name_contact_and_the_maps_smallest_distance(halbach):
+    mover = halbach.mover
+    pose = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3])
+    pose[2] = 0.0003 - mover.lowest_points(pose[None])[0]  # 0.3 mm above the coils: possible, below the range
+    with pytest.raises(wrenchtab.PoseError, match=r"comes within 0\.45 mm of a magnet, closer than the field maps serve"):
+        halbach.wrench_matrix(pose, [400])
+    K = wrenchtab.WrenchModel("halbach", "magfloor", wrenchtab.FieldModel("exact", quadrature_order=(2, 2, 2)))
+    assert np.all(np.isfinite(K.wrench_matrix(pose, [400])))  # the direct model serves it
+    pose[2] -= 0.0005  # 0.2 mm into the coils
+    with pytest.raises(wrenchtab.PoseError, match="below the coil top"):
+        halbach.wrench_matrix(pose, [400])
