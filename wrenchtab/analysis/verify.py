@@ -44,7 +44,11 @@ def workspace(table):
 
 
 def parse_region(text, table):
-    """``"x=-0.1:0.1,z=0.02:0.025"`` -> the workspace box narrowed on those axes (SI)."""
+    """``"x=-0.1:0.1,z=0.02:0.025"`` -> the workspace box narrowed on those axes (SI).
+
+    ``gap=LO:HI`` samples the mover's height by its clearance instead: the distance (m) from the
+    coils' top plane up to the mover's lowest magnet point (the physical gap of a tilted mover),
+    drawn uniformly in [LO, HI] at each sampled tilt; a z range given as well still bounds z."""
     box = workspace(table)
     if not text:
         return box
@@ -56,8 +60,14 @@ def parse_region(text, table):
             raise InputError(f"region {part!r}; expected AXIS=LO:HI with AXIS in {list(REGION_AXES)} "
                             "(SI units: m, rad), e.g. x=-0.1:0.1,z=0.02:0.025") from None
         name = name.strip()
+        if name == "gap":
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+                raise InputError(f"region gap = {lo}:{hi}; expected 0 <= LO < HI (m, coils' top to the mover's "
+                                 "lowest magnet point)")
+            box["gap"] = (lo, hi)
+            continue
         if name not in REGION_AXES:
-            raise InputError(f"region axis {name!r}; expected one of {list(REGION_AXES)}")
+            raise InputError(f"region axis {name!r}; expected one of {list(REGION_AXES) + ['gap']}")
         a, b = box[name]
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise InputError(f"region {name} = {lo}:{hi}; expected LO < HI")
@@ -106,6 +116,10 @@ def sample_poses(table, n, seed=0, box=None, max_tries=200):
     out = []
     for _ in range(max_tries):
         cand = rng.uniform(lo, hi, (max(4 * n, 64), 6))
+        if "gap" in box:  # the height from the clearance of the lowest magnet point
+            cand[:, 2] = 0.0
+            cand[:, 2] = rng.uniform(*box["gap"], len(cand)) - table.mover.lowest_points(cand)
+            cand = cand[(cand[:, 2] >= lo[2]) & (cand[:, 2] <= hi[2])]
         st = table.decouple_many(cand)["status"]
         out.extend(cand[st == 0])
         if len(out) >= n:
@@ -222,7 +236,7 @@ def summarize(table, poses, m, box, seed, limit=CURRENT_LIMIT):
         "mover": table.mover.name,
         "samples": int(len(poses)),  # the poses in the statistics
         "seed": int(seed),
-        "region": {a: list(box[a]) for a in REGION_AXES},
+        "region": {a: list(box[a]) for a in REGION_AXES + (("gap",) if "gap" in box else ())},
         "controlled_rows": list(table.controlled_rows),
         "K_relative_error": {"overall": _stats(m["error"]),
                              "rows": {r: _stats(m["row_error"][:, i]) for i, r in enumerate(ROW_NAMES)}},

@@ -422,7 +422,8 @@ def _fmt_stats(d, scale=1.0, fmt="{:.2e}"):
               help="Random poses over the workspace.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the pose sample.")
 @click.option("--region", default=None, metavar="AXIS=LO:HI,...",
-              help="Narrow the sampled workspace, SI units (m, rad), e.g. x=-0.1:0.1,z=0.02:0.025.")
+              help="Narrow the sampled workspace, SI units (m, rad), e.g. x=-0.1:0.1,z=0.02:0.025; "
+                   "gap=LO:HI draws the height from the clearance of the mover's lowest magnet point.")
 @click.option("--plots", "plots", default=None, type=click.Path(file_okay=False), metavar="DIR",
               help="Write PNG maps over x-y and an error histogram into DIR.")
 @click.option("--at", "at", default=None, metavar="z,roll,pitch,yaw",
@@ -490,10 +491,16 @@ def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_
         we = h["wrench_error"]
         click.echo(f"  hover wrench error: force (N) {_fmt_stats(we['force_N'], fmt='{:.3f}')}, torque (N m) "
                    f"{_fmt_stats(we['torque_Nm'], fmt='{:.4f}')} (weight {h['wrench'][2]:.2f} N)")
-        ni = rep["near_invalid_nodes"]
-        if ni["samples"]:
-            click.echo(f"  next to invalid grid nodes: {ni['samples']} samples, K error "
-                       f"{_fmt_stats(ni['K_relative_error'])}")
+        for key, what in (("near_invalid_nodes", "next to invalid grid nodes"),
+                          ("faces_above_bottom_plane", "a coil face above the magnets' bottom plane"),
+                          ("other_poses", "the other poses")):
+            sub = rep[key]
+            if sub["samples"] and sub["samples"] < rep["samples"]:
+                click.echo(f"  {what}: {sub['samples']} samples, K error {_fmt_stats(sub['K_relative_error'])}")
+        out = rep["outside_the_reference"]
+        if out["samples"]:
+            click.echo(f"  not in the statistics: {out['samples']} sampled poses with a coil within the reference "
+                       "model's smallest served gap of the magnets (sample by clearance: --region gap=LO:HI)")
         for f in rep.get("plots", []):
             click.echo(f"  wrote {f}")
         if failed:
