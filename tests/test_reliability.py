@@ -295,3 +295,11 @@ def test_verify_plots_a_coil_table_at_a_height_it_serves(halbach_coil_table, tmp
     assert r.exit_code == 0, r.output
     rep = json.loads(r.output[r.output.index("{"):])
     assert len(rep["plots"]) == 4 and all(Path(p).stat().st_size > 1000 for p in rep["plots"])
+
+
+def test_currents_name_what_they_expect_and_refuse_overflow(tables):
+    d = tables["four_disc"].decouple([0.01, 0.02, 0.025, 0.0, 0.0, 0.3])
+    with pytest.raises(wrenchtab.InputError, match=r"has 3 values; expected 6 finite values \(Fx, Fy, Fz, Tx, Ty, Tz; N, N m\)"):
+        d.currents([0, 0, 9.71])
+    with pytest.raises(wrenchtab.InputError, match="too large: its currents overflow"):
+        d.currents([1e300, 0, 1e300, 0, 2e307, 1e300])  # found by the long property run

@@ -249,7 +249,7 @@ def test_currents_under_limits_and_unlimited_yaw(tables):
     with pytest.raises(wrenchtab.InputError, match="method = 'best'") as e:
         d.currents(w, limit=9.0, method="best")
     assert not isinstance(e.value, wrenchtab.PoseError)  # PoseError is for poses only
-    with pytest.raises(wrenchtab.InputError, match=r"wrench = \['a', 1\]; expected 6 finite numbers"):
+    with pytest.raises(wrenchtab.InputError, match=r"wrench = \['a', 1\]; expected 6 finite values"):
         d.currents(["a", 1])
     # a measured yaw wrapped into (-pi, pi], unwrapped over two turns, decouples like the truth
     u = wrenchtab.YawUnwrapper()

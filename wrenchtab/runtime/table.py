@@ -83,17 +83,12 @@ class Decoupling:
         """
         if limit is not None:
             return self.allocate(wrench, limit, method).currents
-        try:
-            w = np.asarray(wrench, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise InputError(f"wrench = {wrench!r}; expected {len(self.rows)} finite numbers "
-                             f"({', '.join(self.rows)}) or 6 (N, N m)") from None
-        if w.size == 6 and len(self.rows) != 6:
-            w = w[[ROW_NAMES.index(r) for r in self.rows]]
-        if w.size != len(self.rows) or not np.all(np.isfinite(w)):
-            raise InputError(f"wrench = {np.asarray(wrench).tolist()}; expected {len(self.rows)} finite "
-                             f"values ({', '.join(self.rows)}) or 6")
-        return self.K_pinv @ w
+        w = wrench_on_rows(wrench, self.rows)
+        with np.errstate(over="ignore", invalid="ignore"):
+            i = self.K_pinv @ w
+        if not np.all(np.isfinite(i)):
+            raise InputError(f"wrench = {w.tolist()} (N, N m) is too large: its currents overflow")
+        return i
 
     def allocate(self, wrench, limit, method="optimal"):
         """``wrenchtab.allocate_currents`` for this K: an Allocation with the currents within
@@ -101,6 +96,24 @@ class Decoupling:
         remaining wrench error."""
         from .allocation import allocate_currents
         return allocate_currents(self.K, wrench, self.rows, limit, method)
+
+
+def wrench_on_rows(wrench, rows):
+    """``wrench`` (one value per controlled row, or all six) as the float array on ``rows``."""
+    n = len(rows)
+    what = (f"{n} finite values ({', '.join(rows)}; N, N m)" if n == 6 else
+            f"{n} finite values ({', '.join(rows)}; N, N m), or all six (Fx, Fy, Fz, Tx, Ty, Tz)")
+    try:
+        w = np.asarray(wrench, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"wrench = {wrench!r}; expected {what}") from None
+    if w.size == 6 and n != 6:
+        w = w[[ROW_NAMES.index(r) for r in rows]]
+    if w.size != n:
+        raise InputError(f"wrench = {w.tolist()} has {w.size} value{'s' * (w.size != 1)}; expected {what}")
+    if not np.all(np.isfinite(w)):
+        raise InputError(f"wrench = {w.tolist()} is not finite; expected {what}")
+    return w
 
 
 class Table:
