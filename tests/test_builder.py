@@ -182,7 +182,7 @@ def test_resume_recomputes_a_damaged_chunk(tmp_path):
         return Bar()
 
     with pytest.raises(Stop):
-        build(spec, out, chunk_size=20, progress=progress)
+        build(spec, out, chunk_size=20, progress=progress(0, 0))
     chunks = sorted(parts.glob("chunk_*.npy"))
     assert len(chunks) == 3
     chunks[1].write_bytes(chunks[1].read_bytes()[:100])  # truncated part

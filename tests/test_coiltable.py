@@ -259,13 +259,16 @@ def test_cli_decouple_prints_every_slot_and_verify_maps_the_floor(coil_tables, t
     pose = "0.01,0.02,0.022,0.001,-0.002,0.7"
     r = CliRunner().invoke(main, ["decouple", str(tbl.path), "--pose", pose, "--wrench", "0,0,60,0,0,0"])
     assert r.exit_code == 0, r.output
-    lines = r.output.strip().splitlines()
+    lines = r.output.strip().splitlines()[1:]  # under a line saying what the columns are
     assert len(lines) == 1 + 36 and lines[0].split()[:3] == ["slot", "coil", "Fx"]
     d = tbl.decouple([float(v) for v in pose.split(",")])
+    i = d.currents([0, 0, 60, 0, 0, 0])
     for m, line in enumerate(lines[1:]):
-        f = line.split()
+        f = line.replace("|", " ").split()
         assert int(f[0]) == m and int(f[1]) == d.coils[m]
         np.testing.assert_allclose([float(v) for v in f[2:8]], d.K[:, m], atol=6e-5)
+        np.testing.assert_allclose([float(v) for v in f[8:14]], d.K_pinv[m], atol=6e-5)  # K+ row beside its column
+        assert float(f[14]) == pytest.approx(i[m], abs=6e-5)  # the current lines up with its coil
     assert (d.coils == -1).sum() > 0  # at this yaw fewer than 36 coils are inside the square
     j = json.loads(CliRunner().invoke(main, ["decouple", str(tbl.path), "--pose", pose, "--json"]).output)
     assert len(j["coils"]) == 36 and np.array(j["K"]).shape == (6, 36)

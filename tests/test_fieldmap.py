@@ -228,7 +228,8 @@ def test_wrench_matrix_and_cli_use_the_map_model(halbach):
     pose = [0.01, 0.02, 0.015, 0.0, 0.0, 0.3]
     K = wrenchtab.wrench_matrix("halbach", "magfloor", pose)
     st = wrenchtab.get_stator("magfloor")
-    idx = st.active_coils(pose[0], pose[1])
+    idx = st.active_coils_at(np.array(pose))  # the MagFloor's rule: the thesis' rotating square
+    assert 24 <= len(idx) <= 36
     np.testing.assert_array_equal(K, halbach.compute(np.array(pose)[None], st.coil_centers()[idx][None])[0])
     from click.testing import CliRunner
 

@@ -116,7 +116,7 @@ def test_parts_of_a_build_by_other_code_are_not_mixed_in(tmp_path, monkeypatch):
                 pass
         return Bar()
     with pytest.raises(Stop):
-        build(spec, out, chunk_size=8, progress=progress)
+        build(spec, out, chunk_size=8, progress=progress(0, 0))
     monkeypatch.setattr(B, "code_digest", lambda *pk: "another" * 9)
     with pytest.raises(wrenchtab.TableError, match=r"made from a different code .*use --force"):
         build(spec, out, resume=True)
@@ -279,7 +279,7 @@ def test_a_spec_without_a_model_takes_the_librarys_default_and_reads_model_map()
     (["plan", "--mover", "four_disc", "--max-error", "0.01", "--latency-budget", "-1us"], "latency budget = '-1us'"),
     (["plan", "--mover", "four_disc", "--max-error", "0.01", "--latency-budget", "nanus"], "latency budget = 'nanus'"),
     (["simulate", "--experiment", "paper-four-translation", "--mover", "four_disc", "--exact", "--param", "stroke=nan"],
-     "--param 'stroke=nan'"),
+     "--param stroke = 'nan'; expected a finite number"),
     (["verify", "{four_disc}", "--plots", "{tmp}", "--at", "0.5,0,0,0"], r"--at z = 0\.5 m is outside the table's workspace"),
 ])
 def test_cli_refuses_bad_values_with_a_message(tables, tmp_path, args, match):

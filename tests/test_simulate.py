@@ -273,7 +273,7 @@ def test_bad_input_is_refused_before_the_run(tables, tmp_path):
         simulate("paper-four-yaw", mover="single_disc", decoupling="exact")
     with pytest.raises(wrenchtab.InputError, match="allocation = 'best'"):
         simulate("paper-four-translation", tables["four_disc"], allocation="best")
-    with pytest.raises(wrenchtab.InputError, match="has no parameter \\['speed'\\]"):
+    with pytest.raises(wrenchtab.InputError, match="has no parameter speed; its parameters: stroke \\(m, default 0.075\\)"):
         simulate("paper-four-translation", tables["four_disc"], params={"speed": 1.0})
     with pytest.raises(wrenchtab.InputError, match="noise = 'loud'"):
         simulate("paper-four-translation", tables["four_disc"], noise="loud")

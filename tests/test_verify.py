@@ -72,7 +72,8 @@ def test_cli_verify_json_plots_and_gate(table, tmp_path):
                                   "--max-error", "1e-9"])
     assert r.exit_code == 1 and "FAILED: max K relative error" in r.output
     r = CliRunner().invoke(main, ["verify", table.path, "--samples", "20", "-q"])
-    assert r.exit_code == 0 and "decoupling ||K K+ - I||" in r.output
+    assert r.exit_code == 0 and "decoupling error K K+ - I, 2-norm of each block" in r.output
+    assert "force from torque" in r.output and "N/(N m)" in r.output
 
 
 @pytest.mark.parametrize("args, match", [

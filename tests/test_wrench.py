@@ -98,10 +98,14 @@ def test_quadrant_rotation_permutes_columns_and_rotates_rows(rng):
 
 
 def test_far_away_wrench_vanishes():
-    coils = np.arange(16)
-    near = wrenchtab.wrench_matrix("four_disc", "proto64", [-0.2, 0.2, 0.02, 0, 0, 0], coils)
-    far = wrenchtab.wrench_matrix("four_disc", "proto64", [20.0, 20.0, 0.02, 0, 0, 0], coils)
+    wm = wrenchtab.WrenchModel("four_disc", "proto64")
+    coils = wm.stator.coil_centers()[:16][None]
+    near = wm.compute(np.array([[-0.2, 0.2, 0.02, 0, 0, 0]]), coils)
+    far = wm.compute(np.array([[20.0, 20.0, 0.02, 0, 0, 0]]), coils)
     assert np.abs(far).max() < 1e-9 * np.abs(near).max()
+    # the functional API refuses a mover off the stator instead of a near-zero K (a unit slip, most often)
+    with pytest.raises(wrenchtab.PoseError, match=r"off stator 'proto64'.*positions are in metres"):
+        wrenchtab.wrench_matrix("four_disc", "proto64", [20.0, 20.0, 0.02, 0, 0, 0], np.arange(16))
 
 
 @pytest.mark.parametrize("mover", ["single_disc", "four_disc"])
@@ -147,8 +151,9 @@ def test_halbach_strong_side_faces_the_coils():
         mover_field(pts, *pack_mover(hb), out)
         b[name] = np.linalg.norm(out, axis=1).mean()
     assert b["below"] > 3 * b["above"]
-    K = wrenchtab.wrench_matrix(hb, "magfloor", [0.0, 0.0, 0.035, 0.0, 0.0, 0.3])
-    assert K.shape == (6, 16) and np.all(np.isfinite(K)) and np.abs(K[2]).max() > 0.1
+    K, coils = wrenchtab.wrench_matrix(hb, "magfloor", [0.0, 0.0, 0.035, 0.0, 0.0, 0.3], return_coils=True)
+    assert 24 <= K.shape[1] <= 36 and coils.shape == (K.shape[1],)  # the MagFloor's rotating square
+    assert np.all(np.isfinite(K)) and np.abs(K[2]).max() > 0.1
 
 
 def test_custom_files_round_trip(tmp_path):

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from wrenchtab.base.progress import reporter
 from wrenchtab.errors import InputError, TableError
 from wrenchtab.physics.wrench_model import WrenchModel
 from wrenchtab.runtime.kernels import lookup as _lookup
@@ -116,7 +117,7 @@ class Measurements:
         self.seconds_per_pose = seconds_per_pose
 
 
-def measure(spec, samples=120, seed=0, counts=None, progress=None, region=None):
+def measure(spec, samples=120, seed=0, counts=None, progress=True, region=None):
     """Measure the per-axis interpolation errors of ``spec``'s mover over its axis ranges.
 
     Returns Measurements with, for every axis group, node count and order, the error vectors at
@@ -124,7 +125,8 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None, region=None):
     ``region`` (a coil table's) narrows where the mover poses are drawn: {"z" | "roll" | "pitch":
     (lo, hi)} in m and rad (the mover's height and tilt; default: what the table's axes allow).
     For a coil table a pose's error vector holds one block of 6 per active coil (each at its own
-    coil-frame pose), so its norm is that of K's error, as ``verify`` measures it.
+    coil-frame pose), so its norm is that of K's error, as ``verify`` measures it. ``progress``
+    counts the (axis group, node count, order) options measured (``base.progress.reporter``).
     """
     rng = np.random.default_rng(seed)
     names = [a.name for a in spec.axes]
@@ -156,10 +158,13 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None, region=None):
 
         def gather(E):
             return E
+    counts = counts or {g: (_COIL_COUNTS if spec.kind == "coil" else _DEFAULT_COUNTS)[g] for g in GROUPS}
+    n_opts = sum(len(counts[g]) * 2 for g in GROUPS if g[0] in names)
+    bar = reporter(progress, f"plan {spec.name}", "option", total=n_opts + 1)
     Kp = direct(points)
     K = gather(Kp)
+    bar.update(1)
     options = {}
-    counts = counts or {g: (_COIL_COUNTS if spec.kind == "coil" else _DEFAULT_COUNTS)[g] for g in GROUPS}
     for group in GROUPS:
         if group[0] not in names:
             continue
@@ -176,9 +181,9 @@ def measure(spec, samples=120, seed=0, counts=None, progress=None, region=None):
                     d = names.index(a)
                     err += _axis_errors(direct, points, Kp, d, _axis_nodes(lo, hi, n_nodes), order, a == "yaw")
                 opts.append(Option(group, n_nodes, order, gather(err)))
-                if progress:
-                    progress(group, n_nodes, order)
+                bar.update(1)
         options[group] = opts
+    bar.close()
     secs = (time.perf_counter() - t0) / max(1, n_eval[0])
     return Measurements(spec, poses, K, options, secs)
 
@@ -530,7 +535,7 @@ def corner_limit(spec, budget_us, probe=(64, 128, 256, 512, 1024), seed=0):
 
 
 def plan(spec, median_error=None, max_error=None, memory_bytes=None, latency_us=None, samples=120, seed=0,
-         progress=None):
+         progress=True):
     """Plan a grid for ``spec``'s mover and ranges: returns (Candidate, details dict) or raises
     InputError when no candidate meets the constraints (the message gives the best reachable)."""
     details = {}

@@ -10,9 +10,11 @@ current limit, and the wrench error those currents really produce (K_direct i - 
 and N m: the decoupling error in units an engineer can judge.
 """
 import math
+import os
 
 import numpy as np
 
+from wrenchtab.base.progress import reporter
 from wrenchtab.errors import InputError, PoseError, TableError
 from wrenchtab.physics.mover import ROW_NAMES, STANDARD_GRAVITY as G
 from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
@@ -161,18 +163,20 @@ def _stats(v):
 
 def pose_metrics(table, poses, progress=None, allow_other_map=False):
     """Per-pose metrics: dict of arrays (errors per row and overall, decoupling error,
-    condition number, hover currents)."""
+    condition number, hover currents). ``progress``: see ``wrenchtab.base.progress.reporter``."""
     wm = reference_model(table, allow_other_map)
     rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
     w_hover = hover_wrench(table.mover, table.controlled_rows)
     many = table.decouple_many(poses)
     n = len(poses)
     m = {"row_error": np.zeros((n, 6)), "error": np.zeros(n), "decoupling": np.zeros(n),
+         "decoupling_blocks": np.zeros((n, 4)),
          "cond": np.zeros(n), "hover_max_A": np.zeros(n), "hover_sum_I2": np.zeros(n),
          "hover_force_error_N": np.zeros(n), "hover_torque_error_Nm": np.zeros(n)}
     force_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("F")]
     torque_rows = [i for i, r in enumerate(table.controlled_rows) if r.startswith("T")]
     m["served"] = np.ones(n, dtype=bool)
+    bar = reporter(progress, f"verify {os.path.basename(str(table.path))}", "pose", total=n)
     for k in range(n):
         coils = many["coils"][k]
         Kt, Pt = many["K"][k], many["K_pinv"][k]
@@ -185,12 +189,13 @@ def pose_metrics(table, poses, progress=None, allow_other_map=False):
             for key in m:
                 if key != "served":
                     m[key][k] = np.nan
-            if progress:
-                progress.update(1)
+            bar.update(1)
             continue
         m["row_error"][k] = np.linalg.norm(Kt - Kd, axis=1) / np.linalg.norm(Kd, axis=1)
         m["error"][k] = np.linalg.norm(Kt - Kd) / np.linalg.norm(Kd)
-        m["decoupling"][k] = np.linalg.norm(Kd[rows] @ Pt - np.eye(len(rows)), 2)
+        E = Kd[rows] @ Pt - np.eye(len(rows))
+        m["decoupling"][k] = np.linalg.norm(E, 2)
+        m["decoupling_blocks"][k] = decoupling_blocks(E, force_rows, torque_rows)
         m["cond"][k] = np.linalg.cond(Kd[rows])
         i = Pt @ w_hover
         m["hover_max_A"][k] = np.abs(i).max()
@@ -199,16 +204,32 @@ def pose_metrics(table, poses, progress=None, allow_other_map=False):
         e = Kd[rows] @ i - w_hover
         m["hover_force_error_N"][k] = np.linalg.norm(e[force_rows])
         m["hover_torque_error_Nm"][k] = np.linalg.norm(e[torque_rows])
-        if progress:
-            progress.update(1)
+        bar.update(1)
+    bar.close()
     return m
 
 
-def evaluate(table, samples=1000, seed=0, region=None, progress=None, allow_other_map=False):
+def evaluate(table, samples=1000, seed=0, region=None, progress=True, allow_other_map=False):
     """Sample poses and compute their metrics: (poses, metrics, box)."""
     box = parse_region(region, table) if isinstance(region, (str, type(None))) else region
     poses = sample_poses(table, samples, seed, box)
     return poses, pose_metrics(table, poses, progress, allow_other_map), box
+
+
+DECOUPLING_BLOCKS = (("force_from_force", "N/N"), ("force_from_torque", "N/(N m)"),
+                     ("torque_from_force", "N m/N"), ("torque_from_torque", "N m/(N m)"))
+
+
+def decoupling_blocks(E, force_rows, torque_rows):
+    """2-norms of the blocks of E = K K+ - I: the force a wanted force (N/N) and a wanted torque
+    (N per N m) produce wrongly, the torque a wanted force (N m per N) and a wanted torque produce
+    wrongly. (E's own 2-norm mixes those units.)"""
+    out = np.zeros(4)
+    for k, (a, b) in enumerate(((force_rows, force_rows), (force_rows, torque_rows),
+                                (torque_rows, force_rows), (torque_rows, torque_rows))):
+        if a and b:
+            out[k] = np.linalg.norm(E[np.ix_(a, b)], 2)
+    return out
 
 
 def faces_above_bottom_plane(table, poses):
@@ -241,6 +262,8 @@ def summarize(table, poses, m, box, seed, limit=CURRENT_LIMIT):
         "K_relative_error": {"overall": _stats(m["error"]),
                              "rows": {r: _stats(m["row_error"][:, i]) for i, r in enumerate(ROW_NAMES)}},
         "decoupling_error": _stats(m["decoupling"]),
+        "decoupling_error_blocks": {name: {**_stats(m["decoupling_blocks"][:, k]), "units": u}
+                                    for k, (name, u) in enumerate(DECOUPLING_BLOCKS)},
         "condition_number": _stats(m["cond"]),
         "hover": {"wrench": hover_wrench(table.mover, table.controlled_rows).tolist(),
                   "current_limit_A": limit,
@@ -261,10 +284,76 @@ def summarize(table, poses, m, box, seed, limit=CURRENT_LIMIT):
     }
 
 
-def verify_table(table, samples=1000, seed=0, region=None, progress=None, allow_other_map=False):
+def verify_table(table, samples=1000, seed=0, region=None, progress=True, allow_other_map=False):
     """The verification report of ``table``: ``summarize(evaluate(...))``."""
     poses, m, box = evaluate(table, samples, seed, region, progress, allow_other_map)
     return summarize(table, poses, m, box, seed)
+
+
+def _mid_cell(v, near):
+    """The middle of the grid cell of nodes ``v`` that holds ``near`` (the upper one when ``near``
+    is a node)."""
+    v = np.asarray(v, dtype=float)
+    if len(v) < 2:
+        return float(v[0])
+    i = int(np.clip(np.searchsorted(v, near, side="right") - 1, 0, len(v) - 2))
+    return float(0.5 * (v[i] + v[i + 1]))
+
+
+def _map_centre(table):
+    """(x, y) of the middle of the x-y maps: the stator's middle (a coil table) or its middle
+    active array's centre."""
+    if table.kind == "coil":
+        return 0.0, 0.0
+    xg, yg = table.stator.array_centers()
+    return float(xg[len(xg) // 2]), float(yg[len(yg) // 2])
+
+
+def _mid_cells(v):
+    v = np.asarray(v, dtype=float)
+    return [float(v[0])] if len(v) < 2 else list(0.5 * (v[:-1] + v[1:]))
+
+
+def default_cut(table):
+    """The x-y maps' default cut {z, roll, pitch, yaw}: in the middle of a grid cell on every axis
+    (level-ish, yaw near 0, z at the cell middle nearest the workspace's middle height that the
+    table serves at that tilt), so that the maps show the interpolation error between nodes, not
+    the zero error on them."""
+    ax = table.axes
+    sign = -1.0 if table.kind == "coil" else 1.0  # a coil table's axes are a coil's pose in the mover frame
+    ang = {k: sign * _mid_cell(ax[k], 0.0) if k in ax else 0.0 for k in ("roll", "pitch", "yaw")}
+    ws = workspace(table)
+    mid = 0.5 * (ws["z"][0] + ws["z"][1])
+    zs = sorted((sign * c for c in _mid_cells(ax["z"])), key=lambda z: abs(z - mid))
+    cx, cy = _map_centre(table)
+    level = dict(ang, roll=0.0, pitch=0.0)
+    for a in (ang, level):  # a tilted coil table reaches fewer heights: the nearest cell it serves,
+        for z in zs:        # level only when no height serves the tilt
+            try:
+                table.decouple([cx, cy, z, a["roll"], a["pitch"], a["yaw"]])
+                return {"z": float(z), **a}
+            except PoseError:
+                continue
+    return {"z": float(zs[0]), **ang}
+
+
+def cut_text(table, at):
+    """Where a cut lies, for a plot title: each value, and whether it sits on the table's nodes."""
+    ax = table.axes
+    sign = -1.0 if table.kind == "coil" else 1.0
+    parts = []
+    for name in ("z", "roll", "pitch", "yaw"):
+        v = at[name]
+        shown = f"{v * 1e3:.2f} mm" if name == "z" else f"{math.degrees(v):.2f} deg"
+        if name in ax and len(ax[name]) > 1:
+            nodes = np.asarray(ax[name])
+            q = sign * v
+            if name == "yaw" and table.yaw_period:
+                q = q % table.yaw_period
+            on = bool(np.any(np.abs(nodes - q) <= 1e-9 + 1e-6 * np.abs(nodes).max()))
+            shown += " (on a node)" if on else " (between nodes)"
+        parts.append(f"{name} {shown}")
+    return ", ".join(parts)
 
 
 def xy_maps(table, at, n=41, progress=None):
@@ -274,14 +363,8 @@ def xy_maps(table, at, n=41, progress=None):
     Returns (x (n,), y (n,), dict of (n, n) maps: error, cond, hover_max_A); NaN where the table
     refuses the pose.
     """
-    if table.kind == "coil":  # the middle of the stator, two coil pitches each way
-        cx = cy = 0.0
-        reach = table.stator.pitch
-    else:
-        xg, yg = table.stator.array_centers()
-        reach = float(table.axes["x"][-1])
-        cx = xg[len(xg) // 2]
-        cy = yg[len(yg) // 2]
+    cx, cy = _map_centre(table)  # a coil table: the middle of the stator, two coil pitches each way
+    reach = table.stator.pitch if table.kind == "coil" else float(table.axes["x"][-1])
     x = np.linspace(cx - 2 * reach, cx + 2 * reach, n)
     y = np.linspace(cy - 2 * reach, cy + 2 * reach, n)
     X, Y = np.meshgrid(x, y)
@@ -309,8 +392,7 @@ def write_plots(table, outdir, at, report_errors, n=41, progress=None, limit=CUR
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     x, y, maps = xy_maps(table, at, n, progress)
-    where = (f"z = {at['z'] * 1e3:.1f} mm, roll = {math.degrees(at['roll']):.1f} deg, "
-             f"pitch = {math.degrees(at['pitch']):.1f} deg, yaw = {math.degrees(at['yaw']):.1f} deg")
+    where = "cut: " + cut_text(table, at)
     files = []
     specs = [("error", "K relative error (Frobenius) vs direct model", "relative error", "viridis", True),
              ("cond", "condition number of K (controlled rows, SI)", "condition number", "magma", True),

@@ -8,8 +8,9 @@ import sys
 
 import click
 
-from wrenchtab.base.progress import progress_bar
 from wrenchtab.errors import WrenchtabError
+
+from . import units as U
 
 
 def _floats(text, n, what):
@@ -64,6 +65,20 @@ _positions_opt = click.option(
     "with units and a [coils] table); unlisted coils stay ideal.")
 
 
+_units_opt = click.option("--units", "units", default=None, metavar="LENGTH,ANGLE", help=U.UNITS_HELP)
+
+_activation_opt = click.option(
+    "--activation", default="stator", show_default=True, type=click.Choice(["stator", "array", "square"]),
+    help="Which coils act on the mover: the stator's own rule (proto64: the nearest 4 x 4 array; magfloor: the "
+    "thesis' rotating 406.4 mm square), the nearest array, or the rotating square.")
+
+
+def _with_activation(stator, activation):
+    from wrenchtab.physics.presets import get_stator
+    st = get_stator(stator)
+    return st if activation == "stator" else st.with_activation(activation)
+
+
 _field_opt = click.option(
     "--field", default="auto", show_default=True, type=click.Choice(["auto", "exact", "nodes", "map"]),
     help="Field model: auto = field maps for movers of cuboids (fast, converged at small gaps), the exact "
@@ -91,13 +106,16 @@ def _model_text(mo, mover, stator):
 @main.command()
 @_mover_opt
 @_stator_opt
+@_activation_opt
 @_field_opt
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def describe(mover, stator, field, as_json):
-    """Describe a mover, a stator and the field model (default: the one K is computed with)."""
+def describe(mover, stator, activation, field, as_json):
+    """Describe a mover, a stator (with its activation rule) and the field model (default: the one
+    K is computed with)."""
     from wrenchtab import describe as _describe
     from wrenchtab.physics.wrench_model import FieldModel
-    d = _describe(mover, stator, FieldModel(field))
+    st = _with_activation(stator, activation)
+    d = _describe(mover, st, FieldModel(field))
     if as_json:
         click.echo(json.dumps(d, indent=2))
         return
@@ -106,7 +124,7 @@ def describe(mover, stator, field, as_json):
                f"controlled rows {', '.join(m['controlled_rows'])}, yaw period "
                f"{'none' if m['yaw_period_rad'] is None else '%.4g rad' % m['yaw_period_rad']}")
     click.echo(f"stator {s['name']}: {s['n_columns']} x {s['n_rows']} coils at "
-               f"{s['pitch_m'] * 1e3:g} mm pitch, active array {s['array_size']} x {s['array_size']}")
+               f"{s['pitch_m'] * 1e3:g} mm pitch; {st.activation_text()}")
     c = s["coil"]
     click.echo(f"coil: {c['outer_width_m'] * 1e3:g} / {c['inner_width_m'] * 1e3:g} mm wide, corner radii "
                f"{c['inner_corner_radius_m'] * 1e3:g} / {c['outer_corner_radius_m'] * 1e3:g} mm, "
@@ -118,39 +136,34 @@ def describe(mover, stator, field, as_json):
 @_mover_opt
 @_stator_opt
 @click.option("--pose", required=True, metavar="x,y,z,roll,pitch,yaw",
-              help="Mover pose: x, y, z in m and roll, pitch, yaw in rad.")
+              help="Mover pose: x, y, z (m) and roll, pitch, yaw (rad), or with units: 0,0,20mm,1deg,0,0.")
+@_units_opt
 @click.option("--coils", default=None, metavar="i,j,...",
-              help="Stator coil indices (default: the active array for the pose).")
+              help="Stator coil indices (default: the coils the activation rule picks at the pose).")
+@_activation_opt
 @_positions_opt
 @_field_opt
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def wrench(mover, stator, pose, coils, coil_positions, field, as_json):
+def wrench(mover, stator, pose, units, coils, activation, coil_positions, field, as_json):
     """Wrench matrix K (6 x n) from the physics: force (N/A) and torque (N m/A) per coil."""
     import numpy as np
 
     from wrenchtab.physics.coil_positions import read_coil_positions
-    from wrenchtab.physics.presets import get_stator
     from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
-    p = _floats(pose, 6, "--pose")
+    p = U.pose(pose, U.Units.parse(units))
+    st = _with_activation(stator, activation)
     if coil_positions:
-        stator = get_stator(stator).with_coil_positions(read_coil_positions(coil_positions))
-    wm = WrenchModel(mover, stator, FieldModel(field))
-    idx = (wm.stator.check_coils(np.array(_ints(coils, "--coils"))) if coils
-           else wm.stator.active_coils(p[0], p[1]))
-    K = wm.wrench_matrix(p, idx)
+        st = st.with_coil_positions(read_coil_positions(coil_positions))
+    wm = WrenchModel(mover, st, FieldModel(field))
+    idx = np.array(_ints(coils, "--coils")) if coils else None
+    K, idx = wm.wrench_matrix(p, idx, return_coils=True)
     if as_json:
         click.echo(json.dumps({"pose": p, "coils": idx.tolist(), "model": wm.model.describe(), "K": K.tolist()}))
         return
     rows = ("Fx N/A", "Fy N/A", "Fz N/A", "Tx Nm/A", "Ty Nm/A", "Tz Nm/A")
-    click.echo("coil     " + " ".join(f"{i:>9d}" for i in idx))
-    for name, row in zip(rows, K):
-        click.echo(f"{name:<8} " + " ".join(f"{v:>9.4f}" for v in row))
-
-
-def _build_progress(quiet):
-    def make(total, initial):
-        return None if quiet else progress_bar(total, "build", "pose", initial=initial)
-    return make
+    click.echo(f"{'coil':>5} " + " ".join(f"{n:>9}" for n in rows))
+    for m, c in enumerate(idx):
+        click.echo(f"{c:>5} " + " ".join(f"{v:>9.4f}" for v in K[:, m]))
 
 
 @main.command()
@@ -184,19 +197,10 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
     """
     from wrenchtab.tables.builder import build as _build, resolve_spec
     spec = resolve_spec(mover, spec_path, dtype)
-    if not quiet:
-        what = (f"{spec.n_poses:,} coil-frame nodes of one coil's wrench" if spec.kind == "coil"
-                else f"{spec.n_poses:,} poses x {spec.n_coils} coils")
-        click.echo(f"building {spec.name}: {what}, axes "
-                   + " x ".join(f"{a.name}[{a.size}]" for a in spec.axes)
-                   + (f" ({spec.n_computed:,} computed, the rest copied by symmetry"
-                      + (": yaw period" if spec.yaw_wraps else "")
-                      + (", x-y mirror" if spec.grid_sources.mirror else "") + ")"
-                      if spec.n_computed < spec.n_poses else ""), err=True)
     try:
         res = _build(spec, out, jobs=jobs, backend=backend, scheduler=scheduler, resume=resume,
                      force=force, chunk_size=chunk_size, threads=threads,
-                     progress=_build_progress(quiet), log=(lambda m: None) if quiet else
+                     progress=not quiet, log=(lambda m: None) if quiet else
                      (lambda m: click.echo(m, err=True)))
     except KeyboardInterrupt:
         click.echo("\ninterrupted: finished chunks are kept; run the same command with --resume "
@@ -233,7 +237,8 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
 @click.option("--out", default=None, type=click.Path(dir_okay=False), metavar="FILE",
               help="Write the planned spec (TOML) here; build it with `wrenchtab build --spec FILE`.")
 @click.option("--json", "as_json", is_flag=True, help="Print the plan as JSON (SI units).")
-def plan(mover, spec_path, max_error, median_error, memory, latency_budget, samples, seed, name, out, as_json):
+@click.option("--quiet", "-q", is_flag=True, help="No progress.")
+def plan(mover, spec_path, max_error, median_error, memory, latency_budget, samples, seed, name, out, as_json, quiet):
     """Choose each axis' step and interpolation order (linear or cubic) by measurement.
 
     Measures, with direct evaluations at random valid poses, how each axis' interpolation error
@@ -255,8 +260,9 @@ def plan(mover, spec_path, max_error, median_error, memory, latency_budget, samp
     lat = P.parse_microseconds(latency_budget) if latency_budget is not None else None
     if max_error is None and median_error is None and mem is None:
         raise click.UsageError("give an error target (--max-error / --median-error) or a --memory budget")
-    click.echo(f"measuring the interpolation error of each axis of {spec.mover.name} ({samples} poses) ...", err=True)
-    best, det = P.plan(spec, median_error, max_error, mem, lat, samples=samples, seed=seed)
+    if not quiet:
+        click.echo(f"measuring the interpolation error of each axis of {spec.mover.name} ({samples} poses) ...", err=True)
+    best, det = P.plan(spec, median_error, max_error, mem, lat, samples=samples, seed=seed, progress=not quiet)
     name = name or f"{spec.mover.name}_planned"
     d = P.spec_dict(spec, best, name)
     planned = spec_from_dict(json.loads(json.dumps(d)), "planned spec")
@@ -328,22 +334,27 @@ def info(path, as_json, no_verify):
 @main.command()
 @click.argument("path", type=click.Path(dir_okay=False))
 @click.option("--pose", required=True, metavar="x,y,z,roll,pitch,yaw",
-              help="Mover pose: x, y, z in m and roll, pitch, yaw in rad.")
+              help="Mover pose: x, y, z (m) and roll, pitch, yaw (rad), or with units: 0,0,20mm,1deg,0,0.")
+@_units_opt
 @click.option("--wrench", "wrench_", default=None, metavar="Fx,Fy,...",
               help="Desired wrench (N, N m) on the controlled rows (or all six): also print the currents.")
 @click.option("--clamp", is_flag=True, help="Clamp x, y, z, roll, pitch into the table instead of failing.")
 @_positions_opt
 @click.option("--json", "as_json", is_flag=True, help="Print JSON (SI units).")
-def decouple(path, pose, wrench_, clamp, coil_positions, as_json):
-    """Active coils, K and K+ at a pose from a table file (and the currents for a wrench)."""
+def decouple(path, pose, units, wrench_, clamp, coil_positions, as_json):
+    """Active coils, K and K+ at a pose from a table file (and the currents for a wrench).
+
+    One line per K column: its slot, its stator coil (-1: an empty slot of a coil table), the
+    column of K (N/A, N m/A), the matching row of K+ (A/N, A/(N m)) and, with --wrench, its current.
+    """
     from wrenchtab.runtime.table import load
-    p = _floats(pose, 6, "--pose")
+    p = U.pose(pose, U.Units.parse(units))
     tbl = load(path)
     if coil_positions:
         tbl.set_coil_positions(coil_positions)
     d = tbl.decouple(p, clamp=clamp)
     out = {"pose": p, "coils": d.coils.tolist(), "rows": list(d.rows), "K": d.K.tolist(),
-           "K_pinv": d.K_pinv.tolist()}
+           "K_pinv": d.K_pinv.tolist(), "clamped": bool(d.clamped)}
     if wrench_ is not None:
         w = _floats(wrench_, sorted({len(d.rows), 6}), "--wrench")
         out["wrench"] = w
@@ -352,18 +363,16 @@ def decouple(path, pose, wrench_, clamp, coil_positions, as_json):
         click.echo(json.dumps(out))
         return
     names = ("Fx N/A", "Fy N/A", "Fz N/A", "Tx Nm/A", "Ty Nm/A", "Tz Nm/A")
-    if len(d.coils) > 16:  # one line per slot (coil -1: an empty slot, a zero column)
-        click.echo(f"{'slot':>4} {'coil':>5} " + " ".join(f"{n:>9}" for n in names)
-                   + ("  current A" if "currents_A" in out else ""))
-        for m, c in enumerate(out["coils"]):
-            cur = f"  {out['currents_A'][m]:>9.4f}" if "currents_A" in out else ""
-            click.echo(f"{m:>4} {c:>5} " + " ".join(f"{v:>9.4f}" for v in d.K[:, m]) + cur)
-        return
-    click.echo("coils " + " ".join(str(c) for c in out["coils"]))
-    for name, row in zip(names, d.K):
-        click.echo(f"{name:<8} " + " ".join(f"{v:>9.4f}" for v in row))
-    if "currents_A" in out:
-        click.echo("currents A " + " ".join(f"{v:.4f}" for v in out["currents_A"]))
+    pnames = [f"K+ {r}" for r in d.rows]
+    if d.clamped:
+        click.echo("the pose was clamped into the table (--clamp)")
+    click.echo(f"K columns and K+ rows (K+ in A/N for force rows, A/(N m) for torque rows)")
+    click.echo(f"{'slot':>4} {'coil':>5} " + " ".join(f"{n:>9}" for n in names) + " | "
+               + " ".join(f"{n:>9}" for n in pnames) + ("  current A" if "currents_A" in out else ""))
+    for m, c in enumerate(out["coils"]):
+        cur = f"  {out['currents_A'][m]:>9.4f}" if "currents_A" in out else ""
+        click.echo(f"{m:>4} {c:>5} " + " ".join(f"{v:>9.4f}" for v in d.K[:, m]) + " | "
+                   + " ".join(f"{v:>9.4f}" for v in d.K_pinv[m]) + cur)
 
 
 @main.command()
@@ -422,12 +431,15 @@ def _fmt_stats(d, scale=1.0, fmt="{:.2e}"):
               help="Random poses over the workspace.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the pose sample.")
 @click.option("--region", default=None, metavar="AXIS=LO:HI,...",
-              help="Narrow the sampled workspace, SI units (m, rad), e.g. x=-0.1:0.1,z=0.02:0.025; "
-                   "gap=LO:HI draws the height from the clearance of the mover's lowest magnet point.")
+              help="Narrow the sampled workspace, e.g. x=-0.1:0.1,z=20mm:25mm,roll=-1deg:1deg (bare numbers in "
+                   "--units, SI by default); gap=LO:HI draws the height from the clearance of the mover's lowest "
+                   "magnet point.")
+@_units_opt
 @click.option("--plots", "plots", default=None, type=click.Path(file_okay=False), metavar="DIR",
               help="Write PNG maps over x-y and an error histogram into DIR.")
 @click.option("--at", "at", default=None, metavar="z,roll,pitch,yaw",
-              help="Where the x-y maps are cut: z in m, angles in rad.  [default: mid z, level, yaw 0]")
+              help="Where the x-y maps are cut: z (m) and angles (rad), or with units (20mm,0.5deg,0,5deg).  "
+                   "[default: the middle of a grid cell on every axis, near mid z, level, yaw 0]")
 @click.option("--current-limit", default=9.0, show_default=True, type=float, metavar="A",
               help="Coil current limit (A) the hover currents are counted and contoured against "
                    "(9 A: the seeds' amplifiers; the MagFloor's coils take 10 A).")
@@ -435,7 +447,7 @@ def _fmt_stats(d, scale=1.0, fmt="{:.2e}"):
               help="Exit with status 1 when the maximum K relative error exceeds E (for CI gates).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_json, quiet):
+def verify(path, samples, seed, region, units, plots, at, current_limit, max_error, as_json, quiet):
     """How good a table is, and where: its K against the direct model over the workspace.
 
     Reports the relative error of K per row and overall (median / p95 / max), the decoupling
@@ -449,24 +461,22 @@ def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_
     if not (math.isfinite(current_limit) and current_limit > 0):
         raise click.BadParameter(f"--current-limit = {current_limit}; expected a current > 0 (A)")
     tbl = load(path)
-    box = V.parse_region(region, tbl)
+    u = U.Units.parse(units)
+    box = V.parse_region(U.region(region, u), tbl)
     ws = V.workspace(tbl)
     if at is not None:
-        vals = _floats(at, 4, "--at")
+        vals = U.values(at, ("length", "angle", "angle", "angle"), u, "--at", ("z", "roll", "pitch", "yaw"))
         at_d = dict(zip(("z", "roll", "pitch", "yaw"), vals))
         for k in ("z", "roll", "pitch"):
             lo, hi = ws[k]
             if not lo - 1e-12 <= at_d[k] <= hi + 1e-12:
+                span = (f"[{lo:.6g}, {hi:.6g}] m" if k == "z" else
+                        f"[{lo:.6g}, {hi:.6g}] rad ([{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg)")
                 raise click.BadParameter(f"--at {k} = {at_d[k]:.6g} {'m' if k == 'z' else 'rad'} is outside the "
-                                         f"table's workspace [{lo:.6g}, {hi:.6g}]", param_hint="--at")
+                                         f"table's workspace {span}", param_hint="--at")
     else:
-        at_d = {"z": float(0.5 * (ws["z"][0] + ws["z"][1])), "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
-    bar = None if quiet else progress_bar(samples, "verify", "pose")
-    try:
-        poses, m, box = V.evaluate(tbl, samples, seed, box, bar)
-    finally:
-        if bar:
-            bar.close()
+        at_d = V.default_cut(tbl)
+    poses, m, box = V.evaluate(tbl, samples, seed, box, not quiet)
     rep = V.summarize(tbl, poses, m, box, seed, limit=current_limit)
     if plots:
         rep["plots"] = V.write_plots(tbl, plots, at_d, m["error"], limit=current_limit)
@@ -482,7 +492,9 @@ def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_
         click.echo(f"  K relative error, overall     {_fmt_stats(e['overall'])}")
         for r, st in e["rows"].items():
             click.echo(f"    row {r:<3}                   {_fmt_stats(st)}")
-        click.echo(f"  decoupling ||K K+ - I||       {_fmt_stats(rep['decoupling_error'])}")
+        click.echo("  decoupling error K K+ - I, 2-norm of each block (a wanted force or torque -> the wrong one):")
+        for name, b in rep["decoupling_error_blocks"].items():
+            click.echo(f"    {name.replace('_', ' '):<22}    {_fmt_stats(b)} {b['units']}")
         click.echo(f"  condition number of K         {_fmt_stats(rep['condition_number'], fmt='{:.1f}')}")
         h = rep["hover"]
         click.echo(f"  hover max |i| (A)             {_fmt_stats(h['max_abs_current_A'], fmt='{:.2f}')}"
@@ -509,21 +521,37 @@ def verify(path, samples, seed, region, plots, at, current_limit, max_error, as_
         sys.exit(1)
 
 
-def _params(items):
+def _params(items, units):
+    """--param NAME=VALUE items -> {name: SI value}; every experiment parameter is a length."""
     out = {}
     for item in items:
         key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise click.BadParameter(f"--param {item!r}; expected NAME=VALUE, e.g. z=26.35mm", param_hint="--param")
+        out[key.strip()] = U.quantity(val, "length", units, f"--param {key.strip()}")
+    return out
+
+
+def _fail_coils(items):
+    """--fail-coil IDX@T values -> [(coil, seconds)]."""
+    out = []
+    for text in items:
+        idx, sep, when = str(text).partition("@")
         try:
-            out[key.strip()] = float(val)
+            coil = int(idx)
+            t = float(when.strip().removesuffix("s")) if sep else None
         except ValueError:
-            sep = ""
-        if not sep or not key.strip() or not math.isfinite(out.get(key.strip(), 0.0)):
-            raise click.BadParameter(f"--param {item!r}; expected NAME=VALUE with a number in SI units")
+            coil = t = None
+        if t is None or coil is None:
+            raise click.BadParameter(f"{text!r}; expected IDX@T: a stator coil index and the time in s it fails, "
+                                     "e.g. 16@0.5", param_hint="--fail-coil")
+        out.append((coil, t))
     return out
 
 
 @main.command()
-@_mover_opt
+@click.option("--mover", default=None, metavar="NAME|FILE",
+              help="Mover preset or a TOML/JSON file.  [default: the experiment's; needed with --trajectory]")
 @click.option("--table", "table_path", default=None, type=click.Path(dir_okay=False), metavar="PATH",
               help="The lookup table under test (required unless --exact).")
 @click.option("--experiment", default=None, metavar="NAME",
@@ -532,7 +560,9 @@ def _params(items):
 @click.option("--trajectory", default=None, type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Fly a user trajectory instead: CSV with t_s, x_mm|x_m, y_*, z_* [, roll_deg|roll_rad, pitch_*, yaw_*].")
 @click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
-              help="Experiment parameter in SI units, e.g. z=0.03635 (paper-single-translation), stroke=0.15.")
+              help="Experiment parameter (a length), e.g. z=0.03635 or z=36.35mm (paper-single-translation), "
+                   "stroke=150mm.")
+@_units_opt
 @click.option("--duration", default=None, type=float, metavar="S", help="Simulated time (s).  [default: the trajectory's]")
 @click.option("--exact", is_flag=True, help="Exact decoupling: the direct model at the measured pose instead of the table.")
 @click.option("--allocation", default="pinv", show_default=True, type=click.Choice(["pinv", "recalc", "optimal"]),
@@ -562,6 +592,11 @@ def _params(items):
               "[default: none paper, 70,70,70,0,0,0 thesis]")
 @click.option("--substeps", default=2, show_default=True, type=click.IntRange(min=1),
               help="RK4 steps per 1 ms control period.")
+@click.option("--fail-coil", "fail_coils", multiple=True, metavar="IDX@T",
+              help="Stator coil IDX fails (carries no current) from T seconds on, e.g. 16@0.5; repeat for more.  "
+                   "The controller drops it from the allocation at once (Table.set_disabled_coils).")
+@click.option("--fault-unaware", is_flag=True,
+              help="With --fail-coil: the controller is not told and keeps allocating current to the failed coil.")
 @click.option("--strict-range", is_flag=True,
               help="A measured pose outside the table loses the mover (default: clamp it into the table and count).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON (SI units).")
@@ -570,9 +605,9 @@ def _params(items):
 @click.option("--log", "log_path", default=None, type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write the per-cycle log as CSV.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-def simulate(mover, table_path, experiment, trajectory, params, duration, exact, allocation, current_limit,
+def simulate(mover, table_path, experiment, trajectory, params, units, duration, exact, allocation, current_limit,
              amplifier_limit, amplifier_bandwidth_hz, amplifier_voltage, gains, bandwidth_hz, damping_ratio, delay_ms, noise, seed, damping, substeps,
-             strict_range, as_json, plots, log_path, quiet):
+             fail_coils, fault_unaware, strict_range, as_json, plots, log_path, quiet):
     """Fly an experiment in closed loop: 1 kHz PIDs, the table's decoupling, the exact physics as plant.
 
     Reports per-axis RMS and max tracking error, coil current peak and RMS, saturation and whether
@@ -581,6 +616,14 @@ def simulate(mover, table_path, experiment, trajectory, params, duration, exact,
     from wrenchtab.sim import Amplifier, get_experiment, simulate as _simulate
     if (experiment is None) == (trajectory is None):
         raise click.UsageError("give --experiment NAME or --trajectory FILE.csv (one of them)")
+    if experiment is not None and params and not get_experiment(experiment).params:
+        raise click.BadParameter(f"experiment {experiment!r} takes no parameters; leave out --param",
+                                 param_hint="--param")
+    if trajectory is not None and mover is None:
+        raise click.UsageError("--trajectory needs --mover (the mover that flies it)")
+    if table_path is None and not exact:
+        raise click.UsageError("give --table PATH (a table of the mover, e.g. tables/four_disc.h5), or --exact to "
+                               "decouple with the direct model instead of a table")
     amp = None
     amp_kw = {k: v for k, v in (("bandwidth", amplifier_bandwidth_hz), ("voltage", amplifier_voltage)) if v is not None}
     if amp_kw.get("voltage") == 0:
@@ -592,27 +635,15 @@ def simulate(mover, table_path, experiment, trajectory, params, duration, exact,
     noise_v = noise
     if noise is not None and "," in noise:
         noise_v = _floats(noise, 6, "--noise")
-    bar = None
-    if not quiet:
-        bar = progress_bar(None, "simulate", "cycle")
-
-    def progress(done, total):
-        if bar is not None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
-    try:
-        res = _simulate(experiment, table_path, trajectory=trajectory, mover=mover,
-                        decoupling="exact" if exact else "table", allocation=allocation, current_limit=current_limit,
-                        amplifier=amp,
-                        duration=duration, params=_params(params) or None, gains=None if gains == "design" else gains,
-                        natural_frequency=bandwidth_hz, damping_ratio=damping_ratio,
-                        delay=None if delay_ms is None else delay_ms * 1e-3, noise=noise_v, seed=seed,
-                        damping=None if damping is None else _floats(damping, 6, "--damping"), substeps=substeps,
-                        table_edge="lose" if strict_range else "clamp", progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
+    res = _simulate(experiment, table_path, trajectory=trajectory, mover=mover,
+                    decoupling="exact" if exact else "table", allocation=allocation, current_limit=current_limit,
+                    amplifier=amp,
+                    duration=duration, params=_params(params, U.Units.parse(units)) or None, gains=None if gains == "design" else gains,
+                    natural_frequency=bandwidth_hz, damping_ratio=damping_ratio,
+                    delay=None if delay_ms is None else delay_ms * 1e-3, noise=noise_v, seed=seed,
+                    damping=None if damping is None else _floats(damping, 6, "--damping"), substeps=substeps,
+                    table_edge="lose" if strict_range else "clamp", faults=_fail_coils(fail_coils),
+                    fault_aware=not fault_unaware, progress=not quiet)
     s = res.summary
     if log_path:
         s["log"] = res.write_csv(log_path)
@@ -633,6 +664,9 @@ def simulate(mover, table_path, experiment, trajectory, params, duration, exact,
         click.echo(f"  coil current: peak {c['peak_A']:.2f} A, RMS {c['rms_A']:.2f} A; saturated cycles "
                    f"{sat['cycles']} in {sat['events']} events; clamped to the table {s['table_edge']['clamped_cycles']}; "
                    f"active array changes {s['active_array_changes']}")
+        for f in s["faults"]:
+            click.echo(f"  coil {f['coil']} failed at t = {f['time_s']:g} s; the controller "
+                       + ("dropped it from the allocation" if s["fault_aware"] else "was not told"))
         click.echo(f"  lost at t = {s['lost']['time_s']:.4f} s: {s['lost']['reason']}" if s["lost"] else "  not lost")
         for f in ([s["log"]] if log_path else []) + s.get("plots", []):
             click.echo(f"  wrote {f}")

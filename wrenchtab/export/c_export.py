@@ -1,13 +1,13 @@
 """Export a table for a real-time controller: a little-endian binary image of the runtime's
 packed table and a C99 decoupler that mirrors ``wrenchtab.runtime.kernels.lookup`` step for step.
 
-The binary (``wrenchtab_table.bin``, format version 3, documented in docs/c-export.md):
+The binary (``wrenchtab_table.bin``, format version 4, documented in docs/c-export.md):
 
 ====== ======================= ===========================================================
 offset type                    content
 ====== ======================= ===========================================================
 0      8 bytes                 magic ``WRENCHTB``
-8      uint32                  format version (3)
+8      uint32                  format version (4)
 12     uint32                  bytes per K value: 8 (float64) or 4 (float32)
 16     uint32                  n_int, the number of int32 parameters
 20     uint32                  n_flt, the number of float64 parameters
@@ -46,7 +46,7 @@ from wrenchtab.runtime.table import load
 
 MAGIC = b"WRENCHTB"
 CLAMPED_BIT = 0x100  # WT_CLAMPED, or-ed into WT_OK by the C decoupler when it clamped the pose
-BINARY_VERSION = 3
+BINARY_VERSION = 4
 HEADER_BYTES = 48
 TABLE_FILE = "wrenchtab_table.bin"
 EMBED_FILE = "wrenchtab_table_data.h"
@@ -63,6 +63,7 @@ def table_image_parts(table, dtype):
     packed = table.packed
     ti = packed.ints[:packed.n_header_ints].copy()
     ti[L.I_KOFF] = 0  # the file's K follows the floats
+    ti[L.I_DISABLED] = 0  # disabled coils are the controller's runtime setting (wt_set_coil_disabled)
     if np.abs(ti).max() >= 2 ** 31:
         raise TableError(f"{table.path!r} is too large for the C export (an index exceeds 2^31)")
     ints = ti.astype("<i4")
@@ -211,15 +212,15 @@ def compile_check_tool(export_dir, cc="gcc", flags=("-std=c99", "-O2", "-Wall", 
     return exe
 
 
-def run_check_tool(exe, binary, poses, clamp=False):
-    """Run the C decoupler on ``poses`` (P, 6): dict of ``status`` (P,), ``coils`` (P, n),
-    ``K`` (P, 6, n), ``K_pinv`` (P, n, 6)."""
+def run_check_tool(exe, binary, poses, clamp=False, disabled=()):
+    """Run the C decoupler on ``poses`` (P, 6), with the stator coils ``disabled`` dropped: dict of
+    ``status`` (P,), ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv`` (P, n, 6)."""
     P = np.ascontiguousarray(poses, dtype="<f8")
     d = Path(exe).parent  # the check tool's own folder
     pin, pout = d / "poses.f64", d / "out.bin"
     pin.write_bytes(P.tobytes())
-    subprocess.run([str(exe), "run", str(binary), str(pin), str(pout), "1" if clamp else "0"],
-                   check=True, capture_output=True, text=True)
+    subprocess.run([str(exe), "run", str(binary), str(pin), str(pout), "1" if clamp else "0",
+                    ",".join(str(int(c)) for c in disabled)], check=True, capture_output=True, text=True)
     n = _n_coils_of(binary)
     rec = np.dtype([("status", "<i4"), ("coils", "<i4", n), ("K", "<f8", (6, n)), ("K_pinv", "<f8", (n, 6))])
     r = np.fromfile(pout, dtype=rec)
@@ -279,7 +280,8 @@ def _check_export(table, export_dir, n, seed, cc, dtype, sample_poses, work):
     packed = rounded(table.packed, np.dtype(dtype))
     binary = Path(export_dir) / TABLE_FILE
     P = sample_poses(table, n, seed=seed)
-    c = run_check_tool(exe, binary, P)
+    off = tuple(table.disabled_coils)
+    c = run_check_tool(exe, binary, P, disabled=off)
     py = packed.decouple_many(P)
     rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
     res = {"poses": int(len(P)), "status_mismatch": int((c["status"] != py["status"]).sum()),
@@ -291,7 +293,7 @@ def _check_export(table, export_dir, n, seed, cc, dtype, sample_poses, work):
     res["refused_by_python"] = 0
     res["clamp_mismatch"] = 0
     for clamp in (False, True):
-        cb = run_check_tool(exe, binary, bad, clamp=clamp)
+        cb = run_check_tool(exe, binary, bad, clamp=clamp, disabled=off)
         pb = packed.decouple_many(bad, clamp=clamp)
         st_c = cb["status"] & 0xFF
         res["status_mismatch"] += int((st_c != pb["status"]).sum())

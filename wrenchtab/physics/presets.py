@@ -89,7 +89,7 @@ def _halbach():
 MOVERS = {"single_disc": _single_disc, "four_disc": _four_disc, "halbach": _halbach}
 STATORS = {
     "proto64": lambda: Stator("proto64", 8, 8, 3 * INCH, COIL),
-    "magfloor": lambda: Stator("magfloor", 32, 24, 3 * INCH, COIL),
+    "magfloor": lambda: Stator("magfloor", 32, 24, 3 * INCH, COIL, activation_side=16 * INCH, activation_slots=36),
 }
 
 
@@ -151,9 +151,15 @@ def stator_from_dict(d, where="stator"):
             raise PresetError(
                 f"{w}.outer_corner_radius_m = {cd['outer_corner_radius_m']} m; concentric corners "
                 f"need inner_corner_radius + (outer_width - inner_width) / 2 = {coil.outer_corner_radius} m")
+        act = d.get("activation", {"rule": "array"})
+        if not isinstance(act, dict) or act.get("rule") not in ("array", "square"):
+            raise PresetError(f"{where}.activation = {act!r}; expected {{rule = \"array\"}} or "
+                              "{rule = \"square\", side_m = S, slots = N}")
         st = Stator(str(_field(d, "name", where)), _field(d, "n_columns", where),
                     _field(d, "n_rows", where), _field(d, "pitch_m", where), coil,
-                    d.get("array_size", 4))
+                    d.get("array_size", 4),
+                    activation_side=_field(act, "side_m", f"{where}.activation") if act["rule"] == "square" else None,
+                    activation_slots=act.get("slots", 36))
         if "coil_centers_m" in d:  # measured coil locations (thesis Section 4.4.2) when not ideal
             given = np.asarray(d["coil_centers_m"], dtype=float)
             if given.shape != (st.n_coils, 3):

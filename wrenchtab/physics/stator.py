@@ -5,9 +5,16 @@ the smallest x; ``index = row * n_columns + column``. Coil centres are the centr
 top surfaces, which lie in the system plane z = 0 for an ideal stator. A real stator may carry
 measured coil positions (thesis Section 4.4.2): ``coil_centers()`` then returns them, while the
 choice of the active array and the lookup tables keep the ideal grid.
+
+Each stator has one activation rule, the coils that act on a mover at a pose: the ``array_size``
+x ``array_size`` array nearest the mover (the paper's rule), or the coils whose centres lie in a
+square of side ``activation_side`` that turns with the mover (the thesis' rule on the MagFloor,
+406.4 mm, at most ``activation_slots`` coils). ``wrench_matrix``, ``describe``, the simulator and
+coil tables all use it; ``with_activation("array")`` selects the array rule on any stator.
 """
 from dataclasses import dataclass, replace
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -32,6 +39,10 @@ class Stator:
         Side of the square active array used for decoupling (4 in the paper).
     measured_centers : ndarray (n_coils, 3) or None
         Measured coil top-centre positions (m) in stator index order; None = the ideal grid.
+    activation_side : float or None
+        Side (m) of the rotating activation square; None = the nearest ``array_size`` array.
+    activation_slots : int
+        Most coils the rotating square can hold (the K columns of a coil table).
     """
 
     name: str
@@ -41,6 +52,8 @@ class Stator:
     coil: CoilGeometry
     array_size: int = 4
     measured_centers: object = None
+    activation_side: Optional[float] = None
+    activation_slots: int = 36
 
     def __post_init__(self):
         for k in ("n_columns", "n_rows", "array_size"):
@@ -57,6 +70,14 @@ class Stator:
             raise GeometryError(
                 f"stator pitch = {self.pitch} m is smaller than the coil outer width "
                 f"{self.coil.outer_width} m; coils would overlap")
+        side = self.activation_side
+        if side is not None and not (isinstance(side, (int, float)) and not isinstance(side, bool)
+                                     and math.isfinite(side) and side >= self.pitch):
+            raise GeometryError(f"stator activation_side = {side!r} m; expected a side of at least one pitch "
+                                f"({self.pitch:g} m), or None for the nearest {self.array_size} x {self.array_size} array")
+        if not (isinstance(self.activation_slots, int) and not isinstance(self.activation_slots, bool)
+                and 1 <= self.activation_slots <= 64):
+            raise GeometryError(f"stator activation_slots = {self.activation_slots!r}; expected an integer in 1 .. 64")
         if self.measured_centers is not None:
             c = np.array(self.measured_centers, dtype=float)
             if c.shape != (self.n_coils, 3) or not np.all(np.isfinite(c)):
@@ -134,6 +155,46 @@ class Stator:
         cols = np.arange(c0, c0 + n)[None, :]
         return (rows * self.n_columns + cols).ravel()
 
+    @property
+    def activation(self):
+        """The activation rule as plain data: {"rule": "array", "array_size": n} or
+        {"rule": "square", "side_m": s, "slots": k}."""
+        if self.activation_side is None:
+            return {"rule": "array", "array_size": self.array_size}
+        return {"rule": "square", "side_m": float(self.activation_side), "slots": self.activation_slots}
+
+    def activation_text(self):
+        """The activation rule in words (``wrenchtab describe``)."""
+        if self.activation_side is None:
+            n = self.array_size
+            return f"active array: the nearest {n} x {n} coils ({n * n} columns)"
+        return (f"active coils: those in the {self.activation_side * 1e3:g} mm square that turns with the mover, "
+                f"up to {self.activation_slots}")
+
+    def with_activation(self, rule, side=None, slots=None):
+        """This stator with another activation rule: ``"array"`` (the nearest ``array_size`` array)
+        or ``"square"`` (rotating square of ``side`` m, default 406.4 mm, up to ``slots`` coils)."""
+        if rule == "array":
+            return replace(self, activation_side=None)
+        if rule == "square":
+            return replace(self, activation_side=float(side if side is not None else self.activation_side or 0.4064),
+                           activation_slots=int(slots if slots is not None else self.activation_slots))
+        raise GeometryError(f"activation rule = {rule!r}; expected 'array' or 'square'")
+
+    def active_coils_at(self, pose):
+        """Stator indices of the coils the stator's rule activates for a mover at ``pose`` (6,):
+        the nearest array (row-major from its top-left coil) or, for the rotating square, the
+        coils whose (measured) centres lie in it, in index order."""
+        if self.activation_side is None:
+            return self.active_coils(pose[0], pose[1])
+        from .kernels.coil_frame import active_coil_points
+        from .coil import COIL_PERIOD
+        c = np.ascontiguousarray(self.coil_centers())
+        idx = np.empty(len(c), dtype=np.int64)
+        m = active_coil_points(c, np.ascontiguousarray(pose, dtype=float), 0.5 * float(self.activation_side), 0,
+                               COIL_PERIOD, idx, np.empty((len(c), 3)), np.empty((len(c), 6)))
+        return idx[:m].copy()
+
     def check_coils(self, coils):
         """Validate coil indices; returns an int64 array."""
         try:
@@ -156,6 +217,7 @@ class Stator:
             "n_columns": self.n_columns,
             "n_rows": self.n_rows,
             "array_size": self.array_size,
+            "activation": self.activation,
             "coil_centers_m": self.coil_centers().tolist(),
             "coil": self.coil.describe(),
         }

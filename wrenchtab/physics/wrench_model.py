@@ -155,10 +155,16 @@ def check_batch(poses, coil_xyz):
     return P, C
 
 
-class WrenchModel:
-    """A mover, a stator and a field model, with everything the kernel needs built once."""
+MAX_HEIGHT = 1.0  # m: above it no coil exerts a measurable force on a mover; the check catches unit slips
 
-    def __init__(self, mover, stator, model=None):
+
+class WrenchModel:
+    """A mover, a stator and a field model, with everything the kernel needs built once.
+
+    ``progress`` (True: on standard error; False: silent; or ``progress(done, total)``) reports the
+    one-off build of a mover's field maps (about a minute, then cached on disk)."""
+
+    def __init__(self, mover, stator, model=None, progress=True):
         self.mover = get_mover(mover)
         self.stator = get_stator(stator)
         model = model if model is not None else FieldModel()
@@ -167,7 +173,7 @@ class WrenchModel:
         self.model = model.resolve(self.mover)
         self.field_map = None
         if self.model.field == "map":
-            self.field_map = MapWrenchModel(self.mover, self.stator.coil, self.model.map)
+            self.field_map = MapWrenchModel(self.mover, self.stator.coil, self.model.map, progress=progress)
         self.arrays = pack_mover(self.mover, "exact" if self.model.field == "map" else self.model.field,
                                  self.model.nodes_per_face)
         self.rule = coil_quadrature_rule(self.stator.coil, self.model.quadrature_order)
@@ -208,21 +214,55 @@ class WrenchModel:
                 f"z = {clear[bad[0]]:.4g} m, below the coil top (z = 0); expected a pose where "
                 "every magnet stays above the coils")
 
-    def wrench_matrix(self, pose, coils=None):
+    def check_over_stator(self, poses):
+        """Raise PoseError for a mover centre beyond the stator's coils or absurdly high above them
+        (where K is ~0: most often a unit slip, millimetres typed as metres)."""
+        st = self.stator
+        x, y, h = st.column_x(), st.row_y(), 0.5 * st.pitch
+        xlo, xhi, ylo, yhi = x[0] - h, x[-1] + h, y[-1] - h, y[0] + h
+        off = (poses[:, 0] < xlo) | (poses[:, 0] > xhi) | (poses[:, 1] < ylo) | (poses[:, 1] > yhi)
+        if off.any():
+            p = poses[np.flatnonzero(off)[0]]
+            raise PoseError(f"pose (x, y) = ({p[0]:.6g}, {p[1]:.6g}) m is off stator {st.name!r}: its coils span "
+                            f"x in [{xlo:.6g}, {xhi:.6g}] m and y in [{ylo:.6g}, {yhi:.6g}] m; positions are in "
+                            "metres (20 mm = 0.02)")
+        high = poses[:, 2] > MAX_HEIGHT
+        if high.any():
+            z = poses[np.flatnonzero(high)[0], 2]
+            raise PoseError(f"pose z = {z:.6g} m puts the mover {z:.6g} m above the coils, where they exert no "
+                            f"measurable force (expected z <= {MAX_HEIGHT:g} m); positions are in metres "
+                            "(20 mm = 0.02)")
+
+    def wrench_matrix(self, pose, coils=None, return_coils=False):
+        """K at ``pose`` (6,) or poses (P, 6) for ``coils`` (default: the stator's activation rule
+        at each pose); see ``wrenchtab.wrench_matrix``."""
         poses = check_poses(pose)
+        self.check_over_stator(poses)
         self.check_clearance(poses)
         centers = self.stator.coil_centers()
         if coils is None:
-            idx = np.stack([self.stator.active_coils(p[0], p[1]) for p in poses])
-            xyz = centers[idx]
+            sets = [self.stator.active_coils_at(p) for p in poses]
+            m = max(len(c) for c in sets)
+            idx = np.full((len(poses), m), -1, dtype=np.int64)  # a rotating square holds fewer coils at times
+            for k, c in enumerate(sets):
+                idx[k, :len(c)] = c
+            if (idx < 0).all(axis=1).any():
+                p = poses[int(np.flatnonzero((idx < 0).all(axis=1))[0])]
+                raise PoseError(f"no coil of stator {self.stator.name!r} is active at pose ({p[0]:.6g}, {p[1]:.6g}, "
+                                f"{p[2]:.6g}) m")
+            xyz = centers[np.maximum(idx, 0)]
+            K = self.compute(poses, xyz)
+            K[np.broadcast_to((idx < 0)[:, None, :], K.shape)] = 0.0  # empty slots: zero columns
         else:
             idx = self.stator.check_coils(coils)
-            xyz = centers[idx][None]
-        K = self.compute(poses, xyz)
-        return K[0] if np.ndim(pose) == 1 else K
+            K = self.compute(poses, centers[idx][None])
+            idx = np.broadcast_to(idx, (len(poses), len(idx)))
+        if np.ndim(pose) == 1:
+            K, idx = K[0], idx[0]
+        return (K, np.array(idx)) if return_coils else K
 
 
-def wrench_matrix(mover, stator, pose, coils=None, model=None):
+def wrench_matrix(mover, stator, pose, coils=None, model=None, return_coils=False):
     """Wrench matrix K of the mover at ``pose``: force and torque per ampere of each coil.
 
     Parameters
@@ -233,18 +273,26 @@ def wrench_matrix(mover, stator, pose, coils=None, model=None):
         Preset name (``"proto64"``, ``"magfloor"``), a TOML/JSON file, or a Stator.
     pose : array-like, shape (6,) or (P, 6)
         x, y, z (m) of the mover origin in the system frame; roll, pitch, yaw (rad),
-        R = Rx(roll) Ry(pitch) Rz(yaw).
+        R = Rx(roll) Ry(pitch) Rz(yaw). A mover off the stator's coils, or more than 1 m above
+        them, is a PoseError (positions are metres: 20 mm is 0.02).
     coils : array-like of int, optional
-        Stator coil indices (the columns of K). Default: the active array of each pose
-        (nearest centre, row-major from its top-left coil).
+        Stator coil indices (the columns of K). Default: the coils the stator's activation rule
+        picks at each pose (``Stator.activation``): the nearest 4 x 4 array on ``proto64``
+        (row-major from its top-left coil), the thesis' rotating 406.4 mm square on ``magfloor``
+        (up to 36 coils in index order; for several poses the shorter sets are padded with coil
+        -1 and zero columns).
     model : FieldModel, optional
         Default ``FieldModel()``: field maps for movers of cuboids (``"map"``, built and cached on
         first use), the exact direct model for movers with discs.
+    return_coils : bool
+        Also return the stator index of each column.
 
     Returns
     -------
     K : ndarray, shape (6, n) or (P, 6, n)
         Rows Fx, Fy, Fz (N/A) and Tx, Ty, Tz (N m/A) about the mover origin, system frame.
+    coils : ndarray of int, shape (n,) or (P, n)
+        With ``return_coils``: the coil of each column (-1: an empty column).
 
     Notes
     -----
@@ -255,11 +303,11 @@ def wrench_matrix(mover, stator, pose, coils=None, model=None):
     Examples
     --------
     >>> import wrenchtab
-    >>> K = wrenchtab.wrench_matrix("four_disc", "proto64", [0.01, 0.0, 0.02, 0, 0, 0])
-    >>> K.shape
-    (6, 16)
+    >>> K, coils = wrenchtab.wrench_matrix("four_disc", "proto64", [0.01, 0.0, 0.02, 0, 0, 0], return_coils=True)
+    >>> K.shape, coils[:4].tolist()
+    ((6, 16), [18, 19, 20, 21])
     """
-    return cached_model(mover, stator, model).wrench_matrix(pose, coils)
+    return cached_model(mover, stator, model).wrench_matrix(pose, coils, return_coils)
 
 
 _MODELS = {}

@@ -214,6 +214,16 @@ def with_coil_offsets(packed, offsets):
     return replace(packed, floats=np.concatenate([head, off.ravel()]), ints=ints, coeffs=coeffs, coil_major=True)
 
 
+def with_disabled(packed, mask):
+    """``packed`` with the disabled-coil ``mask`` (stator coils,) bool appended to its floats
+    (``I_DISABLED``), or as it is when no coil is disabled. ``packed`` must carry no mask yet."""
+    if mask is None or not np.any(mask):
+        return packed
+    ints = packed.ints.copy()
+    ints[L.I_DISABLED] = len(packed.floats)
+    return replace(packed, floats=np.concatenate([packed.floats, np.asarray(mask, dtype=np.float64)]), ints=ints)
+
+
 def rounded(packed, dtype):
     """``packed`` with its coefficients stored as ``dtype`` (what a float32 export holds)."""
     return replace(packed, coeffs=packed.coeffs.astype(dtype))

@@ -5,6 +5,7 @@ for the kernel, compiles the kernel at load (or loads it from Numba's cache) and
 codes into exceptions that name the axis, the value and the range.
 """
 from dataclasses import dataclass
+import math
 import os
 from pathlib import Path
 import time
@@ -18,7 +19,7 @@ from wrenchtab.tables.spec import shipped_spec_dirs
 from wrenchtab.tables.tablefile import read_K, read_table
 
 from .kernels import layout as L, lookup as _fast
-from .packed_table import pack, with_coil_offsets, with_stator_positions
+from .packed_table import pack, with_coil_offsets, with_disabled, with_stator_positions
 
 
 DEFAULT_TABLE_ENV = "WRENCHTAB_TABLE"
@@ -50,6 +51,9 @@ class Decoupling:
     clamped : bool
         True when ``clamp=True`` moved the pose into the table's range (the K is that of the
         nearest pose the table covers, not of the pose asked for).
+    disabled : ndarray (n,) bool or None
+        The columns of coils disabled by ``Table.set_disabled_coils`` (zero in K, zero rows in K+);
+        None when no coil of the table is disabled.
     """
 
     coils: np.ndarray
@@ -57,6 +61,16 @@ class Decoupling:
     K_pinv: np.ndarray
     rows: tuple
     clamped: bool = False
+    disabled: object = None
+
+    @property
+    def condition_number(self):
+        """The 2-norm condition number of K on the controlled rows over the coils that carry
+        current (active, not disabled), in SI (N/A and N m/A rows): how much the allocation
+        amplifies a wrench error; it grows as coils are dropped."""
+        use = self.active if self.disabled is None else self.active & ~self.disabled
+        rows = [ROW_NAMES.index(r) for r in self.rows]
+        return float(np.linalg.cond(self.K[np.ix_(rows, np.flatnonzero(use))]))
 
     @property
     def active(self):
@@ -152,6 +166,7 @@ class Table:
         self.kind = data.kind
         self.grid_shape = data.K.shape[:-2]
         self._ideal = pack(data, data.K.dtype)
+        self._disabled_mask = None
         self._use(self._ideal)
         self._nodes = None  # node values of a table with cubic axes, read on demand (``K``)
         lay = self._ideal.layout
@@ -257,15 +272,39 @@ class Table:
         self.stator = st
 
     def _use(self, packed):
-        self._packed = packed
-        self._arrays = packed.arrays  # the hot path's (floats, ints, coeffs)
+        self._base = packed  # the ideal or measured-coil table; the disabled-coil mask goes on top
+        self._packed = with_disabled(packed, self._disabled_mask)
+        self._arrays = self._packed.arrays  # the hot path's (floats, ints, coeffs)
 
     @property
     def measured(self):
         """True when decoupling uses measured coil positions."""
         if self.kind == "coil":
-            return self._packed is not self._ideal
-        return self._packed.coil_major
+            return self._base is not self._ideal
+        return self._base.coil_major
+
+    # ---- failed coils -------------------------------------------------------------------------
+
+    @property
+    def disabled_coils(self):
+        """Stator indices of the coils dropped from the allocation (``set_disabled_coils``)."""
+        return () if self._disabled_mask is None else tuple(int(c) for c in np.flatnonzero(self._disabled_mask))
+
+    def set_disabled_coils(self, coils):
+        """Drop failed coils from the allocation: from now on their columns of K are zero and K+
+        spreads every wrench over the remaining coils (they get zero current). ``coils``: stator
+        indices (an iterable; empty or None enables every coil again). A pose where the remaining
+        coils cannot produce every controlled row is refused as singular (``ERR_SINGULAR``);
+        ``Decoupling.condition_number`` tells how close a pose comes to that. The exported C
+        decoupler has the same switch (``wt_set_coil_disabled``)."""
+        if coils is None or (not isinstance(coils, np.ndarray) and len(list(coils)) == 0):
+            self._disabled_mask = None
+        else:
+            idx = self.stator.check_coils(np.asarray(list(coils) if not isinstance(coils, np.ndarray) else coils))
+            mask = np.zeros(self.stator.n_coils, dtype=bool)
+            mask[idx] = True
+            self._disabled_mask = mask
+        self._use(self._base)
 
     def buffers(self):
         """Fresh (buf, ibuf) for ``decouple_into``: float64 and int64 scratch of the right size
@@ -345,7 +384,8 @@ class Table:
         kb = self._kblock
         coils = self._coil_sets[code >> 5] if self._coil_sets else buf.reshape(-1)[self._coil_slice].astype(np.int64)
         return Decoupling(coils, buf[kb], buf[kb + 1].T if self._all_rows else buf[kb + 1][self._prows].T,
-                          self.controlled_rows, bool(code & 16))
+                          self.controlled_rows, bool(code & 16),
+                          None if self._disabled_mask is None else self._disabled_mask[np.maximum(coils, 0)] & (coils >= 0))
 
     def decouple_many(self, poses, clamp=False):
         """Batched ``decouple`` for offline analysis.
@@ -408,10 +448,9 @@ class Table:
                 f"at pose z = {pose[2]:.6g} m (roll {pose[3]:.4g}, pitch {pose[4]:.4g} rad) coil {idx[worst]}'s top is at "
                 f"z = {c[worst, 2]:.6g} m in the mover frame, outside the table range [{v[0]:.6g}, {v[-1]:.6g}] m")
         if d in (3, 4):
-            v = self.axes[AXIS_NAMES[d]]
-            return OutOfTableError(
-                f"pose roll = {pose[3]:.6g}, pitch = {pose[4]:.6g} rad tilts the coils in the mover frame beyond the "
-                f"table's {AXIS_NAMES[d]} range [{v[0]:.6g}, {v[-1]:.6g}] rad")
+            return self._tilt_error(d, pose) or OutOfTableError(
+                f"pose roll = {_rad(pose[3])}, pitch = {_rad(pose[4])} tilts the coils in the mover frame beyond the "
+                f"table's {AXIS_NAMES[d]} range {_rad_range(self.axes[AXIS_NAMES[d]])}")
         if d in (0, 1):
             v = self.axes[AXIS_NAMES[d]]
             return OutOfTableError(f"an active coil's {AXIS_NAMES[d]} in the mover frame is outside the table range "
@@ -429,8 +468,9 @@ class Table:
             return PoseError(f"at this pose the mover's lowest magnet point would be at z = {low:.4g} m, "
                              "below the coil top (z = 0): the mover cannot be there")
         if status == L.ERR_SINGULAR:
-            return PoseError("K K^T is numerically singular at this pose (a controlled row lies within 1e-6 of "
-                             "the span of the others); the controlled rows cannot be decoupled here")
+            why = (f" with coils {', '.join(map(str, self.disabled_coils))} disabled" if self.disabled_coils else "")
+            return PoseError(f"K K^T is numerically singular at this pose{why} (a controlled row lies within 1e-6 "
+                             "of the span of the others); the controlled rows cannot be decoupled here")
         d = _STATUS_AXIS.get(status)
         if d is None:
             return PoseError(f"decoupling failed with status {status}")
@@ -454,10 +494,33 @@ class Table:
                                    f"{v[-1] + dz.min():.6g}] m (table z range [{v[0]:.6g}, {v[-1]:.6g}] m)")
         if d == 2:
             return OutOfTableError(f"pose z = {pose[2]:.6g} m is outside the table range "
-                                   f"[{v[0]:.6g}, {v[-1]:.6g}] m")
-        return OutOfTableError(
-            f"pose {name} maps to {name} = {q[d]:.6g} rad in the first quadrant (pose roll = "
-            f"{pose[3]:.6g}, pitch = {pose[4]:.6g} rad), outside the table range [{v[0]:.6g}, {v[-1]:.6g}] {unit}")
+                                   f"[{v[0]:.6g}, {v[-1]:.6g}] m ({v[0] * 1e3:.4g} to {v[-1] * 1e3:.4g} mm); "
+                                   "positions are in metres")
+        return self._tilt_error(d, pose) or OutOfTableError(
+            f"pose {name} maps to {name} = {_rad(q[d])} in the first quadrant (pose roll = {_rad(pose[3])}, "
+            f"pitch = {_rad(pose[4])}), outside the table range {_rad_range(v)}")
+
+    def _tilt_error(self, d, pose):
+        """The error for a pose whose own roll or pitch lies beyond every tilt the table holds (None
+        when the pose's angles are within it and only their first-quadrant image is not)."""
+        for k in (3, 4):
+            v = self.axes[AXIS_NAMES[k]]
+            reach = max(abs(v[0]), abs(v[-1]))
+            if abs(pose[k]) > reach * (1 + 1e-12):
+                span = f"+-{reach:.4g} rad (+-{math.degrees(reach):.4g} deg)" if math.isclose(-v[0], v[-1]) \
+                    else _rad_range(v)
+                return OutOfTableError(f"pose {AXIS_NAMES[k]} = {_rad(pose[k])} is outside the table's {span}; "
+                                       "angles are in radians")
+        return None
+
+
+def _rad(v):
+    """An angle for a message: rad and deg."""
+    return f"{v:.6g} rad ({math.degrees(v):.4g} deg)"
+
+
+def _rad_range(v):
+    return f"[{v[0]:.6g}, {v[-1]:.6g}] rad ([{math.degrees(v[0]):.4g}, {math.degrees(v[-1]):.4g}] deg)"
 
 
 def load(path, verify=True):

@@ -92,12 +92,15 @@ class Experiment:
     def trajectory(self, **params):
         allowed = self.params
         bad = set(params) - set(allowed)
+        if bad and not allowed:
+            raise InputError(f"experiment {self.name!r} takes no parameters (got {', '.join(sorted(bad))}); "
+                             "leave out --param")
         if bad:
-            raise InputError(f"experiment {self.name!r} has no parameter {sorted(bad)}; expected some of "
-                             f"{sorted(allowed) or 'none'}")
+            raise InputError(f"experiment {self.name!r} has no parameter {', '.join(sorted(bad))}; its parameters: "
+                             + ", ".join(f"{k} (m, default {v:g})" for k, v in sorted(allowed.items())))
         for k, v in params.items():
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise InputError(f"experiment parameter {k} = {v!r}; expected a finite number (SI)")
+                raise InputError(f"experiment parameter {k} = {v!r}; expected a finite length (m)")
         return self.build(**{**allowed, **params})
 
 

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from wrenchtab.base.checks import number
+from wrenchtab.base.progress import reporter
 from wrenchtab.errors import InputError, OutOfTableError, PoseError, TableError
 from wrenchtab.physics.presets import get_mover, get_stator
 from wrenchtab.runtime.allocation import METHODS, allocate_currents
@@ -159,12 +160,34 @@ def _check_reference(name, ref, t, mover, stator, tbl):
                                   f"{0.5 * stator.pitch:.4g} m, from every array centre)")
 
 
+def _faults(faults, stator, duration):
+    """[(coil, time)] from ``faults``: stator coil indices and times (s) within the run."""
+    if faults is None:
+        return []
+    if isinstance(faults, dict):
+        faults = list(faults.items())
+    out = []
+    for f in faults:
+        try:
+            coil, tf = f
+        except (TypeError, ValueError):
+            raise InputError(f"fault {f!r}; expected (coil, time): a stator coil index and the time (s) it fails") from None
+        if isinstance(coil, bool) or not isinstance(coil, (int, np.integer)) or not 0 <= coil < stator.n_coils:
+            raise InputError(f"fault coil = {coil!r}; expected a coil index of the {stator.name} stator "
+                             f"(0 ... {stator.n_coils - 1})")
+        tf = number(tf, f"fault time of coil {coil}", "s", minimum=0.0)
+        if tf > duration:
+            raise InputError(f"coil {coil} fails at t = {tf:g} s, after the run ends ({duration:g} s)")
+        out.append((int(coil), tf))
+    return out
+
+
 def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator=None, decoupling="table",
              allocation="pinv", current_limit=None, amplifier=None, duration=None, params=None,
              gains=None, natural_frequency=6.0, damping_ratio=0.8, integral_ratio=INTEGRAL_RATIO,
              derivative_time_constant=None, kick_threshold=KICK_THRESHOLD, gravity_feedforward=1.0,
              delay=None, noise=None, seed=0, damping=None, substeps=DEFAULT_SUBSTEPS,
-             table_edge="clamp", limits=None, model=None, progress=None):
+             table_edge="clamp", limits=None, model=None, faults=None, fault_aware=True, progress=True):
     """Fly an experiment (or a user trajectory) in closed loop against the exact physics.
 
     Parameters
@@ -227,8 +250,17 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         in rad).
     model : FieldModel, optional
         The plant's (and exact decoupling's) field model; default exact discs, (6, 4, 6).
-    progress : callable, optional
-        ``progress(done, total)`` in control cycles, called every 20 cycles.
+    faults : iterable of (coil, time), optional
+        Coils that fail mid-flight: from ``time`` (s) on, stator coil ``coil`` carries no current
+        (an open amplifier or winding). Default none.
+    fault_aware : bool
+        True (default): the controller learns of each fault at its time and drops the coil from
+        the allocation (``Table.set_disabled_coils``; the exact decoupling drops its column);
+        False: it keeps allocating current to the dead coil. A ``Table`` passed in gets its own
+        disabled coils back when the run ends.
+    progress : bool or callable
+        True (default): progress on standard error (a bar on a terminal, a line per 10 % in a
+        log); False: silent; a callable: ``progress(done, total)`` in control cycles.
 
     Returns
     -------
@@ -324,6 +356,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         lim.update({k: number(v, f"limit {k}", "m or rad", minimum=0.0, strict=True) for k, v in limits.items()})
     axes_on = controlled_axes(mv)
     rows = tuple(int(r) for r in mv.row_indices)
+    fault_list = _faults(faults, st, duration)
 
     t = np.arange(n_ticks + 1) * Ts
     ref = traj(t)
@@ -361,102 +394,120 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     controller_k = 0
     n = N  # control cycles completed and recorded
     pose = np.empty(6)
-    for k in range(N):
-        body.pose(y, pose)
-        act = pose.copy()
-        act[5] = true_unwrap(pose[5])
-        rec_act[k] = act
-        if k > 0:  # loss by tracking error (checked at the control instants)
-            e = act - ref[k]
-            why = None
-            if max(abs(e[0]), abs(e[1])) > lim["xy"]:
-                a = 0 if abs(e[0]) >= abs(e[1]) else 1
-                why = f"|{AXES[a]} - {AXES[a]}_ref| = {abs(e[a]) * 1e3:.4g} mm > {lim['xy'] * 1e3:g} mm"
-            elif abs(e[2]) > lim["z"]:
-                why = f"|z - z_ref| = {abs(e[2]) * 1e3:.4g} mm > {lim['z'] * 1e3:g} mm"
-            elif max(abs(e[3]), abs(e[4])) > lim["tilt"]:
-                a = 3 if abs(e[3]) >= abs(e[4]) else 4
-                why = (f"|{AXES[a]} - {AXES[a]}_ref| = {math.degrees(abs(e[a])):.4g} deg > "
-                       f"{math.degrees(lim['tilt']):g} deg")
-            elif axes_on[5] and abs(e[5]) > lim["yaw"]:
-                why = f"|yaw - yaw_ref| = {math.degrees(abs(e[5])):.4g} deg > {math.degrees(lim['yaw']):g} deg"
-            if why:
-                lost = {"time_s": float(t[k]), "reason": f"tracking error beyond the shut-off limit: {why}"}
+    bar = reporter(progress, f"simulate {name}", "cycle", total=N)
+    dead = np.zeros(n_coils, dtype=bool)  # coils failed so far
+    fault_tick = {}
+    for coil, tf in fault_list:  # a fault acts from the first control instant at or after its time
+        fault_tick.setdefault(int(math.ceil(tf / Ts - 1e-9)), []).append(coil)
+    disabled_before = tbl.disabled_coils if tbl is not None else ()
+    try:
+        for k in range(N):
+            if k in fault_tick:  # coils fail: no current from now on; the controller is told (or not)
+                dead[fault_tick[k]] = True
+                i_now[dead] = 0.0
+                if fault_aware and tbl is not None:
+                    tbl.set_disabled_coils(sorted(set(disabled_before) | set(np.flatnonzero(dead).tolist())))
+            body.pose(y, pose)
+            act = pose.copy()
+            act[5] = true_unwrap(pose[5])
+            rec_act[k] = act
+            if k > 0:  # loss by tracking error (checked at the control instants)
+                e = act - ref[k]
+                why = None
+                if max(abs(e[0]), abs(e[1])) > lim["xy"]:
+                    a = 0 if abs(e[0]) >= abs(e[1]) else 1
+                    why = f"|{AXES[a]} - {AXES[a]}_ref| = {abs(e[a]) * 1e3:.4g} mm > {lim['xy'] * 1e3:g} mm"
+                elif abs(e[2]) > lim["z"]:
+                    why = f"|z - z_ref| = {abs(e[2]) * 1e3:.4g} mm > {lim['z'] * 1e3:g} mm"
+                elif max(abs(e[3]), abs(e[4])) > lim["tilt"]:
+                    a = 3 if abs(e[3]) >= abs(e[4]) else 4
+                    why = (f"|{AXES[a]} - {AXES[a]}_ref| = {math.degrees(abs(e[a])):.4g} deg > "
+                           f"{math.degrees(lim['tilt']):g} deg")
+                elif axes_on[5] and abs(e[5]) > lim["yaw"]:
+                    why = f"|yaw - yaw_ref| = {math.degrees(abs(e[5])):.4g} deg > {math.degrees(lim['yaw']):g} deg"
+                if why:
+                    lost = {"time_s": float(t[k]), "reason": f"tracking error beyond the shut-off limit: {why}"}
+                    n = k
+                    break
+            # measurement
+            m = hist[max(k * substeps - dsteps, 0)].copy()
+            if noise_name != "none":
+                m += sigma * rng.standard_normal(6)
+            m[5] = meas_unwrap(m[5])
+            rec_meas[k] = m
+            # control and decoupling
+            w = pid(ref[k], m)
+            rec_w[k] = w
+            try:
+                if decoupling == "exact":
+                    if coil_table:  # the table's rule (the rotating square), with the plant's own K
+                        coils = tbl.decouple(m, clamp=True).coils
+                        coils = coils[coils >= 0]
+                    else:
+                        coils = st.active_coils(m[0], m[1])
+                    if fault_aware and dead.any():
+                        coils = coils[~dead[coils]]
+                    K = plant.K(m, coils)
+                    controller_k += 1
+                else:
+                    try:
+                        d = tbl.decouple(m)
+                    except OutOfTableError as exc:
+                        if table_edge == "lose":
+                            raise
+                        d = tbl.decouple(m, clamp=True)
+                        rec_clamped[k] = True
+                        if clamp_first is None:
+                            clamp_first = {"time_s": float(t[k]), "reason": str(exc)}
+                    coils, K = d.coils, d.K
+                    if coil_table:  # a coil table's empty slots (coil -1, zero columns) carry no current
+                        used = coils >= 0
+                        coils, K = coils[used], K[:, used]
+                alloc = allocate_currents(K, w, rows, limit, allocation)
+            except PoseError as exc:
+                lost = {"time_s": float(t[k]), "reason": f"the controller cannot decouple the measured pose: {exc}"}
                 n = k
                 break
-        # measurement
-        m = hist[max(k * substeps - dsteps, 0)].copy()
-        if noise_name != "none":
-            m += sigma * rng.standard_normal(6)
-        m[5] = meas_unwrap(m[5])
-        rec_meas[k] = m
-        # control and decoupling
-        w = pid(ref[k], m)
-        rec_w[k] = w
-        try:
-            if decoupling == "exact":
-                if coil_table:  # the table's rule (the rotating square), with the plant's own K
-                    coils = tbl.decouple(m, clamp=True).coils
-                    coils = coils[coils >= 0]
-                else:
-                    coils = st.active_coils(m[0], m[1])
-                K = plant.K(m, coils)
-                controller_k += 1
-            else:
-                try:
-                    d = tbl.decouple(m)
-                except OutOfTableError as exc:
-                    if table_edge == "lose":
-                        raise
-                    d = tbl.decouple(m, clamp=True)
-                    rec_clamped[k] = True
-                    if clamp_first is None:
-                        clamp_first = {"time_s": float(t[k]), "reason": str(exc)}
-                coils, K = d.coils, d.K
-                if coil_table:  # a coil table's empty slots (coil -1, zero columns) carry no current
-                    used = coils >= 0
-                    coils, K = coils[used], K[:, used]
-            alloc = allocate_currents(K, w, rows, limit, allocation)
-        except PoseError as exc:
-            lost = {"time_s": float(t[k]), "reason": f"the controller cannot decouple the measured pose: {exc}"}
-            n = k
-            break
-        rec_array[k] = coils[0]
-        cmd = np.zeros(n_coils)
-        cmd[coils] = alloc.currents
-        rec_c[k] = np.clip(cmd, -amplifier.current_limit, amplifier.current_limit)
-        rec_status[k] = alloc.status
-        if k == 0:
-            i_now[:] = rec_c[0]
-        rec_i[k] = i_now
-        # plant
-        S = np.union1d(coils, np.flatnonzero(i_now))
-        try:
-            states, i_end = plant.advance(y, i_now[S], cmd[S], S, Ts, substeps)
-        except PoseError as exc:  # the plant's model cannot serve the mover's pose: it left the model's range
-            lost = {"time_s": float(t[k]), "reason": f"the plant's field model cannot serve the mover's pose: {exc}"}
-            n = k + 1
-            break
-        i_now[:] = 0.0
-        i_now[S] = np.where(np.abs(i_end) < CURRENT_CUTOFF, 0.0, i_end)
-        poses = np.array([body.pose(s) for s in states])
-        hist[k * substeps + 1:(k + 1) * substeps + 1] = poses
-        gaps = mv.lowest_points(poses)
-        if np.any(gaps <= 0.0):
-            j = int(np.argmax(gaps <= 0.0))
-            g0 = float(mv.lowest_points(hist[k * substeps][None])[0]) if j == 0 else float(gaps[j - 1])
-            frac = g0 / (g0 - gaps[j]) if g0 > gaps[j] else 1.0
-            t_hit = t[k] + (j + frac) * h
-            lost = {"time_s": float(t_hit), "reason": (
-                f"the mover touched the coils: its lowest magnet point reached the coil top (z = 0) at "
-                f"t = {t_hit:.4g} s (mover origin at z = {poses[j, 2] * 1e3:.4g} mm)")}
-            n = k + 1
-            break
-        y = states[-1]
-        if progress is not None and (k + 1) % 20 == 0:
-            progress(k + 1, N)
-    if progress is not None:
-        progress(n, N)
+            rec_array[k] = coils[0]
+            cmd = np.zeros(n_coils)
+            cmd[coils] = alloc.currents
+            cmd[dead] = 0.0  # a failed coil's amplifier drives nothing, whatever it is told
+            rec_c[k] = np.clip(cmd, -amplifier.current_limit, amplifier.current_limit)
+            rec_status[k] = alloc.status
+            if k == 0:
+                i_now[:] = rec_c[0]
+            rec_i[k] = i_now
+            # plant
+            S = np.union1d(coils, np.flatnonzero(i_now))
+            try:
+                states, i_end = plant.advance(y, i_now[S], cmd[S], S, Ts, substeps)
+            except PoseError as exc:  # the plant's model cannot serve the mover's pose: it left the model's range
+                lost = {"time_s": float(t[k]), "reason": f"the plant's field model cannot serve the mover's pose: {exc}"}
+                n = k + 1
+                break
+            i_now[:] = 0.0
+            i_now[S] = np.where(np.abs(i_end) < CURRENT_CUTOFF, 0.0, i_end)
+            poses = np.array([body.pose(s) for s in states])
+            hist[k * substeps + 1:(k + 1) * substeps + 1] = poses
+            gaps = mv.lowest_points(poses)
+            if np.any(gaps <= 0.0):
+                j = int(np.argmax(gaps <= 0.0))
+                g0 = float(mv.lowest_points(hist[k * substeps][None])[0]) if j == 0 else float(gaps[j - 1])
+                frac = g0 / (g0 - gaps[j]) if g0 > gaps[j] else 1.0
+                t_hit = t[k] + (j + frac) * h
+                lost = {"time_s": float(t_hit), "reason": (
+                    f"the mover touched the coils: its lowest magnet point reached the coil top (z = 0) at "
+                    f"t = {t_hit:.4g} s (mover origin at z = {poses[j, 2] * 1e3:.4g} mm)")}
+                n = k + 1
+                break
+            y = states[-1]
+            if (k + 1) % 20 == 0:
+                bar.update(20)
+    finally:
+        if tbl is not None and fault_list and fault_aware:
+            tbl.set_disabled_coils(disabled_before)
+    bar.update(n - bar.n if bar.n is not None else 0)
+    bar.close()
 
     used = np.flatnonzero(np.any(rec_c[:n] != 0, axis=0) | np.any(rec_i[:n] != 0, axis=0))
     result = SimulationResult(
@@ -490,6 +541,8 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                        "table_edge": table_edge, "derivative_kicks_removed": pid.kicks},
         "loss_limits": lim,
         "lost": lost,
+        "faults": [{"coil": c, "time_s": tf} for c, tf in fault_list],
+        "fault_aware": bool(fault_aware),
         "table_edge_first": clamp_first,
         "active_array_changes": int(np.count_nonzero(np.diff(rec_array[:n]))) if n > 1 else 0,
         "K_true_evaluations": {"plant": plant.k_evaluations - controller_k, "controller": controller_k},

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from wrenchtab.base.files import Locked, atomic_write, exclusive_lock
+from wrenchtab.base.progress import reporter
 from wrenchtab.base.version import __version__, code_digest
 from wrenchtab.errors import TableError
 from wrenchtab.physics.contact import coil_cuts_magnets
@@ -158,7 +159,7 @@ def _check_writable(out):
 
 
 def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=False, force=False,
-          chunk_size=None, threads=None, progress=None, log=None):
+          chunk_size=None, threads=None, progress=True, log=None):
     """Build the table of ``spec`` (a TableSpec) into ``out``; returns a summary dict.
 
     Parameters
@@ -172,8 +173,10 @@ def build(spec, out=None, jobs=1, backend="processes", scheduler=None, resume=Fa
         Numba threads per worker (default: the machine's cores divided by ``jobs``).
     resume, force : bool
         Continue an interrupted build / start over, replacing what exists.
-    progress : callable, optional
-        ``progress(total_poses, done_poses)`` returns an object with ``update(n)`` and ``close()``.
+    progress : bool or callable
+        True (default): progress on standard error (a bar on a terminal, a line per 10 % in a log);
+        False: silent; a callable: ``progress(done_poses, total_poses)`` as chunks finish
+        (``wrenchtab.base.progress.reporter``).
     """
     t0 = time.perf_counter()
     log = log or (lambda msg: None)
@@ -226,6 +229,17 @@ def check_reach(spec, wm, block=1 << 16):
                              "larger reach ([model.map] max_height_m)")
 
 
+def build_text(spec):
+    """One line on what a build of ``spec`` computes (the CLI's first line)."""
+    what = (f"{spec.n_poses:,} coil-frame nodes of one coil's wrench" if spec.kind == "coil"
+            else f"{spec.n_poses:,} poses x {spec.n_coils} coils")
+    sym = ""
+    if spec.n_computed < spec.n_poses:
+        sym = (f" ({spec.n_computed:,} computed, the rest copied by symmetry"
+               + (": yaw period" if spec.yaw_wraps else "") + (", x-y mirror" if spec.grid_sources.mirror else "") + ")")
+    return f"building {spec.name}: {what}, axes " + " x ".join(f"{a.name}[{a.size}]" for a in spec.axes) + sym
+
+
 def _build_locked(spec, out, jobs, backend, scheduler, resume, force, chunk_size, threads, progress, log, t0):
     parts = _Parts(out)
     if out.exists():
@@ -247,6 +261,7 @@ def _build_locked(spec, out, jobs, backend, scheduler, resume, force, chunk_size
         elif not resume:
             raise TableError(f"an interrupted build of {str(out)!r} is in {str(parts.dir)!r}; use "
                              "--resume to continue it or --force to start over")
+    log(build_text(spec))
     wm = _model_of(spec)
     check_reach(spec, wm)
     fmap = field_map_identity(wm)
@@ -277,15 +292,13 @@ def _build_locked(spec, out, jobs, backend, scheduler, resume, force, chunk_size
     threads = threads or max(1, cores // jobs)
     serial = jobs > 1 and backend == "threads"  # numba's parallel layer is not re-entrant
     job = ChunkJob(spec.digest(), spec.mover, spec.stator, spec.model, spec, chunk_size, threads, serial)
-    bar = progress(n, n - n_todo) if progress else None
+    bar = reporter(progress, f"build {spec.name}", "pose", total=n, initial=n - n_todo)
     try:
         for k, K in _run(job, todo, jobs, backend, scheduler):
             parts.write(k, K)
-            if bar:
-                bar.update(rows(k)[0])
+            bar.update(rows(k)[0])
     finally:
-        if bar:
-            bar.close()
+        bar.close()
     t_compute = time.perf_counter() - t0
     n_invalid = [0]
 

@@ -38,8 +38,13 @@ REPOSITORY_TABLES = Path(__file__).resolve().parents[2] / "tables"
 
 
 def shipped_spec_dirs():
-    """Where ``--mover NAME`` looks for ``NAME.toml``: ./tables, then the repository's tables/."""
-    return [Path.cwd() / "tables", REPOSITORY_TABLES]
+    """Where ``--mover NAME`` looks for ``NAME.toml``: ./tables, then the repository's tables/ (once
+    when they are the same folder)."""
+    out = []
+    for d in (Path.cwd() / "tables", REPOSITORY_TABLES):
+        if not any(d.resolve() == o.resolve() for o in out):
+            out.append(d)
+    return out
 
 
 def find_shipped_spec(name):
@@ -47,8 +52,10 @@ def find_shipped_spec(name):
         p = d / f"{name}.toml"
         if p.is_file():
             return p
+    known = sorted({p.stem for d in shipped_spec_dirs() if d.is_dir() for p in d.glob("*.toml")})
     raise TableError(f"no shipped table spec for mover {name!r} (looked for {name}.toml in "
-                     f"{', '.join(str(d) for d in shipped_spec_dirs())}); pass --spec FILE")
+                     f"{', '.join(str(d) for d in shipped_spec_dirs())}); expected one of {', '.join(known)}, "
+                     "or pass --spec FILE")
 
 
 @dataclass(frozen=True, eq=False)
@@ -317,8 +324,9 @@ def _coil_spec(d, where, src, mover, stator, model, axes, dt):
     if units not in LENGTH_UNITS:
         raise TableError(f"{where}: activation units = {units!r}; expected one of {sorted(LENGTH_UNITS)}")
     try:
-        side = float(act.get("side", 406.4 if units == "mm" else 0.4064)) * LENGTH_UNITS[units]
-        slots = act.get("slots", 36)
+        default_side = stator.activation_side if stator.activation_side is not None else 0.4064  # the thesis' square
+        side = float(act["side"]) * LENGTH_UNITS[units] if "side" in act else default_side
+        slots = act.get("slots", stator.activation_slots)
     except (TypeError, ValueError):
         raise TableError(f"{where}: activation side must be a number") from None
     if not (math.isfinite(side) and side > 0) or not (isinstance(slots, int) and not isinstance(slots, bool)

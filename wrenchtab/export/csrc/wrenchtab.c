@@ -19,6 +19,9 @@ struct wt_table {
     const double *k64;   /* K coefficients when stored as float64, else NULL */
     const float *k32;    /* K coefficients when stored as float32, else NULL */
     int nc;
+    int n_stator;        /* stator coils (the disabled mask's length) */
+    int n_disabled;      /* coils disabled by wt_set_coil_disabled */
+    unsigned char *disabled; /* per stator coil: 1 = its column of K is zero */
 };
 
 /* ---- little-endian reading and CRC-32 (IEEE 802.3, as zlib.crc32) ----------------------- */
@@ -117,7 +120,7 @@ static int check_coil_params(const int32_t *ip, const double *fp, const layout *
         return WT_ERR_FORMAT;
     if (ip[I_NCOIL] > WT_MAX_COILS)
         return WT_ERR_UNSUPPORTED;
-    if (L->n_int != (uint32_t)I_HEADER || ip[I_MAGS] != F_HEADER || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
+    if (L->n_int != (uint32_t)I_HEADER || ip[I_MAGS] != F_HEADER || ip[I_KOFF] != 0 || ip[I_CAL] != 0 || ip[I_DISABLED] != 0 ||
         ip[I_STATOR] != F_HEADER + MAG_STRIDE * ip[I_NMAG] ||
         L->n_flt != (uint32_t)(ip[I_STATOR] + 3 * ip[I_NSTATOR]))
         return WT_ERR_FORMAT;
@@ -192,7 +195,7 @@ static int check_params(const int32_t *ip, const double *fp, const layout *L)
     if (nc > WT_MAX_COILS)
         return WT_ERR_UNSUPPORTED;
     if (L->n_int != (uint32_t)(I_HEADER + 5 * nc) || ip[I_PERM] != I_HEADER || ip[I_COILOFF] != I_HEADER + 4 * nc ||
-        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 ||
+        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 || ip[I_DISABLED] != 0 ||
         L->n_flt != (uint32_t)(ip[I_MAGS] + MAG_STRIDE * ip[I_NMAG]))
         return WT_ERR_FORMAT;
     st = check_axes(ip, fp, &ncorner, &nangle, &nodes);
@@ -242,6 +245,12 @@ static int finish_load(wt_table *t, const unsigned char *img, const layout *L)
     if (st != WT_OK)
         return st;
     t->nc = t->ip[I_NCOIL];
+    t->n_stator = t->ip[I_KIND] == 1 ? t->ip[I_NSTATOR]
+                                     : t->ip[I_NCOLUMNS] * (t->ip[I_NYG] + t->ip[I_ARRAY] - 1);
+    t->n_disabled = 0;
+    t->disabled = (unsigned char *)calloc((size_t)(t->n_stator > 0 ? t->n_stator : 1), 1);
+    if (t->disabled == NULL)
+        return WT_ERR_NOMEM;
     return WT_OK;
 }
 
@@ -329,7 +338,40 @@ int wt_load(const char *path, wt_table **table)
 
 void wt_free(wt_table *t)
 {
+    if (t != NULL)
+        free(t->disabled);
     free(t);
+}
+
+int wt_n_stator_coils(const wt_table *t) { return t ? t->n_stator : 0; }
+
+int wt_set_coil_disabled(wt_table *t, int coil, int disabled)
+{
+    if (t == NULL || coil < 0 || coil >= t->n_stator)
+        return WT_ERR_ARGUMENT;
+    if (disabled && !t->disabled[coil])
+        t->n_disabled++;
+    else if (!disabled && t->disabled[coil])
+        t->n_disabled--;
+    t->disabled[coil] = disabled ? 1u : 0u;
+    return WT_OK;
+}
+
+int wt_coil_disabled(const wt_table *t, int coil)
+{
+    return (t != NULL && coil >= 0 && coil < t->n_stator) ? t->disabled[coil] : 0;
+}
+
+/* the columns of disabled coils zeroed (as the Python runtime's pinv.drop_disabled) */
+static void drop_disabled(const wt_table *t, const int *coils, double *K, int nc)
+{
+    int m, r;
+    if (t->n_disabled == 0)
+        return;
+    for (m = 0; m < nc; m++)
+        if (coils[m] >= 0 && t->disabled[coils[m]])
+            for (r = 0; r < 6; r++)
+                K[r * nc + m] = 0.0;
 }
 
 const char *wt_strerror(int status)
@@ -988,6 +1030,7 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
         for (d = 0; d < 6; d++)
             K[d * slots + m] = 0.0;
     }
+    drop_disabled(t, coils, K, slots);
     return pinv_rows(K, slots, ip, K_pinv);
 }
 
@@ -1065,6 +1108,7 @@ static int decouple(const wt_table *t, const double pose[6], int clamp, int *coi
         K[4 * nc + m] = -sa * a + ca * b;
         K[5 * nc + m] = acc[5 * nc + j];
     }
+    drop_disabled(t, coils, K, nc);
     return pinv_rows(K, nc, ip, K_pinv);
 }
 

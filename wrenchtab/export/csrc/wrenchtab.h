@@ -1,8 +1,9 @@
 /* wrenchtab.h - real-time decoupling for a Lorentz-force maglev planar motor from a wrench
  * lookup table exported by `wrenchtab export --target c`.
  *
- * C99, libc and libm only. wt_load allocates the table once; wt_decouple allocates nothing,
- * keeps no state between calls and may run concurrently on one table from several threads.
+ * C99, libc and libm only. wt_load allocates the table (and its disabled-coil mask) once;
+ * wt_decouple allocates nothing, keeps no state between calls and may run concurrently on one
+ * table from several threads (wt_set_coil_disabled changes the table: call it between cycles).
  *
  * Units: pose (x, y, z) in m and (roll, pitch, yaw) in rad, R = Rx(roll) Ry(pitch) Rz(yaw),
  * origin at the centre of the stator's coil array on the coils' top surface, z up.
@@ -19,7 +20,7 @@
 extern "C" {
 #endif
 
-#define WT_FORMAT_VERSION 3
+#define WT_FORMAT_VERSION 4
 #define WT_MAX_COILS 64         /* active coils per decoupling: arrays up to 8 x 8 */
 #define WT_MAX_CORNERS 1024     /* interpolation corners (product of the axes' taps) */
 
@@ -45,7 +46,7 @@ enum {
 typedef struct wt_table wt_table;
 
 /* Load and verify a table file (magic, version, sizes, CRC-32, parameters). On success *table
- * owns one allocation; free it with wt_free. */
+ * owns its memory; free it with wt_free. */
 int wt_load(const char *path, wt_table **table);
 
 /* The same from a table image in memory (e.g. compiled in with `--embed`); the bytes are
@@ -79,6 +80,14 @@ int wt_n_axes(const wt_table *t);           /* 5 (no yaw axis) or 6 */
 int wt_axis(const wt_table *t, int a, double *start, double *step, int *count);
 int wt_axis_order(const wt_table *t, int a); /* interpolation order: 1 linear, 3 cubic; -1 bad a */
 double wt_yaw_period(const wt_table *t);    /* the mover's yaw period (rad); 0 when it has no yaw axis */
+
+/* A failed coil: drop stator coil `coil` (disabled = 1) from every following decoupling, or take
+ * it back (0). Its column of K is then zero and K+ spreads the wrench over the other active coils
+ * (as the Python runtime's Table.set_disabled_coils). A pose where the remaining coils cannot
+ * produce every controlled row returns WT_ERR_SINGULAR. Returns WT_OK or WT_ERR_ARGUMENT. */
+int wt_set_coil_disabled(wt_table *t, int coil, int disabled);
+int wt_coil_disabled(const wt_table *t, int coil);  /* 1 when disabled */
+int wt_n_stator_coils(const wt_table *t);           /* coils of the stator (valid indices 0 .. n - 1) */
 
 #ifdef __cplusplus
 }

@@ -2,9 +2,10 @@
  *
  *   wt_check load TABLE            print the load status code and message
  *   wt_check loadmem TABLE         the same through wt_load_memory
- *   wt_check run TABLE POSES OUT CLAMP
+ *   wt_check run TABLE POSES OUT CLAMP [DISABLED]
  *        POSES: float64 (P, 6); OUT: per pose int32 status, int32 coils[n],
- *        float64 K[6 * n], float64 K_pinv[n * 6] (packed, little-endian), n = wt_n_coils
+ *        float64 K[6 * n], float64 K_pinv[n * 6] (packed, little-endian), n = wt_n_coils;
+ *        DISABLED: comma-separated stator coils to disable first
  *   wt_check bench TABLE POSES OUT REPEAT
  *        OUT: float64 nanoseconds per call, P * REPEAT values (in pose order, repeated)
  */
@@ -92,6 +93,16 @@ int main(int argc, char **argv)
     nc = wt_n_coils(t);
     if (strcmp(argv[1], "run") == 0) {
         unsigned flags = atoi(argv[5]) ? WT_CLAMP : 0u;
+        if (argc >= 7 && argv[6][0] != '\0') {
+            char *p = argv[6];
+            while (*p) {
+                char *end;
+                long c = strtol(p, &end, 10);
+                if (end == p || wt_set_coil_disabled(t, (int)c, 1) != WT_OK)
+                    return 2;
+                p = *end == ',' ? end + 1 : end;
+            }
+        }
         for (i = 0; i < n; i++) {
             int s32;
             memset(coils, 0, sizeof coils);

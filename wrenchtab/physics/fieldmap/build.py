@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 
+from wrenchtab.base.progress import reporter
 from wrenchtab.errors import GeometryError
 from wrenchtab.physics.fieldmap.kernels import map_build as _build
 from wrenchtab.physics.fieldmap.plan import BOTTOM_DEPTH_SCALE, Grid, _spacing
@@ -148,7 +149,7 @@ def _regrid(src, sgrid, dgrid):
     return dst
 
 
-def build_map_set(layout, settings, plan, progress=None):
+def build_map_set(layout, settings, plan, progress=None, desc="field map"):
     """Build the six map sets of a mover: the field maps at the coil tops and bottoms, and first-
     and higher-order moment maps at both (the higher orders on the far grid only).
 
@@ -182,7 +183,7 @@ def build_map_set(layout, settings, plan, progress=None):
         grids |= {deep, near_m}
     if layout.pitch > 0:
         total += sum(est.cost(g) for g in grids)  # the far-end kernels, once per grid
-    bar = progress(total) if progress else None
+    bar = reporter(progress, desc, "eval", total=total, delay=3.0, leave=False)
     builder = _Builder(layout, bar)
     t0 = time.perf_counter()
     try:
@@ -254,8 +255,7 @@ def build_map_set(layout, settings, plan, progress=None):
             m23top = _pack(mlev, [(far, far)] * len(mlev), [(v, v) for v in m23vals[::-1]], per_u / 2, u0, plan.sc,
                            plan.x_in, layout.symmetry, n_up // 2, 2 * h_up)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     return {"top": top, "bottom": bottom, "m1top": m1top, "m23top": m23top, "m1bottom": m1bottom,
             "m23bottom": m23bottom, "seconds": time.perf_counter() - t0}
 

@@ -9,7 +9,6 @@ import numpy as np
 
 from wrenchtab.base.files import atomic_write, exclusive_lock
 from wrenchtab.base.jit import cache_root
-from wrenchtab.base.progress import progress_bar
 from wrenchtab.base.version import __version__, code_digest
 from wrenchtab.physics.fieldmap.build import build_map_set
 from wrenchtab.physics.fieldmap.lattice import mover_layout
@@ -91,7 +90,7 @@ def cache_path(mover, settings, coil_height):
     return cache_dir() / f"{map_key(map_identity(mover, settings, coil_height))[:24]}.npz"
 
 
-def load_or_build(mover, settings, coil_height, progress="tqdm", log=None):
+def load_or_build(mover, settings, coil_height, progress=True, log=None):
     """The map set of ``mover`` for ``settings`` and coils of height ``coil_height`` (m): from this
     process, from the disk cache, or built (and cached). Returns a dict of map-set tuples and ``meta``."""
     identity = map_identity(mover, settings, coil_height)
@@ -106,8 +105,7 @@ def load_or_build(mover, settings, coil_height, progress="tqdm", log=None):
                 log(f"field map cache {path} is {why}; rebuilding it")
             layout = mover_layout(mover)
             plan = plan_maps(layout, settings, coil_height)
-            make = _bar(f"field map of {mover.name}") if progress == "tqdm" else progress
-            built = build_map_set(layout, settings, plan, make)
+            built = build_map_set(layout, settings, plan, progress, f"field map of {mover.name}")
             meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "key": key, "identity": identity,
                     "plan": plan.describe(), "symmetry": layout.symmetry, "lattice_pitch_m": layout.pitch,
                     "zb_m": layout.zb, "footprint_m": layout.footprint.tolist(),
@@ -135,9 +133,3 @@ def forget_loaded():
     _LOADED.clear()
 
 
-
-
-def _bar(desc):
-    def make(total):
-        return progress_bar(total, desc, "eval", delay=3.0, leave=False)
-    return make

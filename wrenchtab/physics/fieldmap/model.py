@@ -26,7 +26,7 @@ def _pack_rules(coil, settings):
 class MapWrenchModel:
     """Field-map wrench of a cuboid mover over a stator's coils (the ``field="map"`` model)."""
 
-    def __init__(self, mover, coil, settings, progress="tqdm", log=None):
+    def __init__(self, mover, coil, settings, progress=True, log=None):
         self.mover = mover
         self.coil = coil
         self.settings = settings

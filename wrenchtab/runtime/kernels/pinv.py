@@ -5,7 +5,7 @@ import math
 
 from wrenchtab.base.jit import realtime_kernel
 
-from .layout import ERR_SINGULAR, I_NROWS, I_ROWS, OK
+from .layout import ERR_SINGULAR, I_DISABLED, I_NROWS, I_ROWS, OK
 
 
 PIVOT_RTOL = 1e-12
@@ -76,6 +76,21 @@ def gram6(K, nc, ints, G):
     G[33] = g53
     G[34] = g54
     G[35] = g55
+
+
+@realtime_kernel
+def drop_disabled(floats, ints, coils, K, nc):
+    """Zero the columns of K (6, n row-major) whose coil (``coils``, stator indices as floats, -1
+    for an empty slot) is disabled in the mask at floats[ints[I_DISABLED]:] (none when 0): K+ then
+    spreads the wrench over the other coils and gives the disabled ones zero current."""
+    o = ints[I_DISABLED]
+    if o == 0:
+        return
+    for m in range(nc):
+        c = int(coils[m])
+        if c >= 0 and floats[o + c] != 0.0:
+            for r in range(6):
+                K[r * nc + m] = 0.0
 
 
 @realtime_kernel
