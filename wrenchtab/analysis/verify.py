@@ -11,6 +11,7 @@ and N m: the decoupling error in units an engineer can judge.
 """
 import math
 import os
+import textwrap
 
 import numpy as np
 
@@ -338,22 +339,26 @@ def default_cut(table):
 
 
 def cut_text(table, at):
-    """Where a cut lies, for a plot title: each value, and whether it sits on the table's nodes."""
+    """Where a cut lies, for a plot title: the values, then which of them sit on the table's
+    nodes (there the map shows no interpolation error along that axis)."""
     ax = table.axes
     sign = -1.0 if table.kind == "coil" else 1.0
-    parts = []
+    parts, on_nodes, gridded = [], [], []
     for name in ("z", "roll", "pitch", "yaw"):
         v = at[name]
-        shown = f"{v * 1e3:.2f} mm" if name == "z" else f"{math.degrees(v):.2f} deg"
+        parts.append(f"{name} {v * 1e3:.2f} mm" if name == "z" else f"{name} {math.degrees(v):.2f} deg")
         if name in ax and len(ax[name]) > 1:
+            gridded.append(name)
             nodes = np.asarray(ax[name])
             q = sign * v
             if name == "yaw" and table.yaw_period:
                 q = q % table.yaw_period
-            on = bool(np.any(np.abs(nodes - q) <= 1e-9 + 1e-6 * np.abs(nodes).max()))
-            shown += " (on a node)" if on else " (between nodes)"
-        parts.append(f"{name} {shown}")
-    return ", ".join(parts)
+            if np.any(np.abs(nodes - q) <= 1e-9 + 1e-6 * np.abs(nodes).max()):
+                on_nodes.append(name)
+    where = ("all between nodes" if not on_nodes else
+             f"on a node: {', '.join(on_nodes)}" + (f"; between nodes: {', '.join(n for n in gridded if n not in on_nodes)}"
+                                                    if len(on_nodes) < len(gridded) else ""))
+    return f"{', '.join(parts)} ({where})"
 
 
 def xy_maps(table, at, n=41, progress=None):
@@ -392,7 +397,7 @@ def write_plots(table, outdir, at, report_errors, n=41, progress=None, limit=CUR
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     x, y, maps = xy_maps(table, at, n, progress)
-    where = "cut: " + cut_text(table, at)
+    where = textwrap.fill("cut: " + cut_text(table, at), 72)
     files = []
     specs = [("error", "K relative error (Frobenius) vs direct model", "relative error", "viridis", True),
              ("cond", "condition number of K (controlled rows, SI)", "condition number", "magma", True),
