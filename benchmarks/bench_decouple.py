@@ -254,6 +254,19 @@ def _tables(quick):
     return out
 
 
+def _per_call_out(tbl, poses):
+    """``Table.decouple(pose, out=d)`` per call (us): the result object reused."""
+    d = tbl.decouple(poses[0])
+    ns = np.empty(len(poses))
+    clock = time.perf_counter_ns
+    dec = tbl.decouple
+    for k, p in enumerate(poses):
+        t = clock()
+        dec(p, out=d)
+        ns[k] = clock() - t
+    return ns / 1e3
+
+
 def _per_call_into(tbl, poses):
     """``Table.decouple_into`` per call (us): the allocation-free path of a control loop."""
     buf, ibuf = tbl.buffers()
@@ -299,6 +312,7 @@ def run(quick=False):
         for name, poses in (("thesis motion" if tbl.kind == "coil" else "trajectory", traj), ("random", rand)):
             _per_call(tbl.decouple, poses[:200])
             fast = _per_call(tbl.decouple, poses)
+            reuse = _per_call_out(tbl, poses)
             into = _per_call_into(tbl, poses)
             med_f = np.median(fast)
             if base is not None:
@@ -306,6 +320,7 @@ def run(quick=False):
                 ratios[(name_t, name)] = med_s / med_f
             c = cdec.per_call(poses) if cdec else np.full(1, np.nan)
             rows.append([name_t, name, f"{med_f:.2f}", f"{np.percentile(fast, 99):.2f}", f"{fast.max():.1f}",
+                         f"{np.median(reuse):.2f} / {np.percentile(reuse, 99):.2f}",
                          f"{np.median(into):.2f} / {np.percentile(into, 99):.2f}",
                          f"{med_s:.0f}" if base is not None else "-",
                          f"{med_s / med_f:.0f}" if base is not None else "-",
@@ -329,7 +344,7 @@ def run(quick=False):
         "section": "decouple",
         "title": "decouple latency per call from Python, `Table.decouple(pose)` -> coils, K, K+ (us)",
         "rows": rows,
-        "header": ["table", "poses", "median", "p99", "max", "decouple_into median / p99",
+        "header": ["table", "poses", "median", "p99", "max", "decouple(out=) median / p99", "decouple_into median / p99",
                    "scipy RGI + pinv median", "faster by", "C median", "C p99"],
         "notes": "\n".join(notes + ["C: the exported decoupler (`wrenchtab export --target c`, gcc -std=c99 -O3, the Makefile's default, no -march), "
                                      "same poses, a nanosecond clock around each `wt_decouple` call"

@@ -330,3 +330,34 @@ def test_check_without_a_compiler_is_a_clear_error(exported, tmp_path, monkeypat
     r = CliRunner().invoke(main, ["export", tbl.path, "--out", str(tmp_path / "c"), "--check", "5"])
     assert r.exit_code == 2 and "the C compiler 'no-such-cc-here' is not on this machine" in r.output
     assert (tmp_path / "c" / TABLE_FILE).exists()
+
+
+def test_coil_table_with_measured_coil_positions_is_bit_identical_in_c(halbach_coil_table, tmp_path):
+    """A coil table looks every coil up at its own pose, so measured positions travel in the
+    exported image: C and Python agree bit for bit, and the positions really change K."""
+    from wrenchtab.export.c_export import check_export
+    tbl = halbach_coil_table
+    st = tbl.stator
+    rng = np.random.default_rng(23)
+    off = np.column_stack([rng.uniform(-1e-3, 1e-3, (st.n_coils, 2)), rng.uniform(-2e-3, 2e-3, st.n_coils)])
+    P = sample_poses(tbl, 300, seed=3)
+    ideal = tbl.decouple_many(P)
+    try:
+        tbl.set_coil_positions(st.coil_centers() + off)
+        assert tbl.measured
+        export_c(tbl.path, tmp_path, table=tbl)
+        exe = compile_check_tool(tmp_path)
+        py = tbl.decouple_many(P)
+        c = run_check_tool(exe, tmp_path / TABLE_FILE, P)
+        rep = check_export(tbl, tmp_path, n=300)
+    finally:
+        tbl.set_coil_positions(None)
+    ok = py["status"] == 0
+    assert ok.sum() >= 200
+    np.testing.assert_array_equal(c["status"], py["status"])
+    np.testing.assert_array_equal(c["coils"][ok], py["coils"][ok])
+    np.testing.assert_array_equal(c["K"][ok], py["K"][ok])
+    np.testing.assert_array_equal(c["K_pinv"][ok], py["K_pinv"][ok])
+    both = ok & (ideal["status"] == 0)
+    assert both.sum() >= 150 and np.abs(py["K"][both] - ideal["K"][both]).max() > 1e-3 * np.abs(ideal["K"]).max()
+    assert rep["ok"] and rep["K_rel_max"] == 0.0 and rep["K_pinv_rel_max"] == 0.0, rep  # export --check: 0.0

@@ -263,3 +263,30 @@ def test_currents_under_limits_and_unlimited_yaw(tables):
     for y, yt in zip(unwrapped[::37], truth[::37]):
         np.testing.assert_allclose(tbl.decouple([0.01, 0.02, 0.025, 0.0, 0.0, y]).K,
                                    tbl.decouple([0.01, 0.02, 0.025, 0.0, 0.0, yt]).K, rtol=0, atol=1e-12)
+
+
+def test_decouple_out_reuses_the_result_and_matches_a_fresh_call(tables, halbach_coil_table):
+    rng = np.random.default_rng(31)
+    n = 0
+    for t, base in ((tables["four_disc"], [0.0381, 0.0, 0.025, 0.0, 0.0, 0.0]),
+                    (tables["single_disc"], [0.0381, 0.0, 0.03, 0.0, 0.0, 0.0]),
+                    (halbach_coil_table, [0.1, 0.05, 0.02, 0.0, 0.0, 0.3])):
+        d = t.decouple(base)
+        K_id, P_id = id(d.K), id(d.K_pinv)
+        for _ in range(20):
+            p = np.array(base) + rng.uniform(-1, 1, 6) * [0.03, 0.03, 0.002, 0.01, 0.01, 1.0]
+            try:
+                fresh = t.decouple(p)
+            except wrenchtab.PoseError:
+                continue
+            got = t.decouple(p, out=d)
+            assert got is d and id(d.K) == K_id and id(d.K_pinv) == P_id
+            np.testing.assert_array_equal(d.K, fresh.K)
+            np.testing.assert_array_equal(d.K_pinv, fresh.K_pinv)
+            np.testing.assert_array_equal(d.coils, fresh.coils)
+            assert d.clamped == fresh.clamped and d.rows == fresh.rows
+            n += 1
+    assert n >= 40
+    with pytest.raises(wrenchtab.InputError, match="a Decoupling this table returned"):
+        tables["four_disc"].decouple([0.0381, 0.0, 0.025, 0.0, 0.0, 0.0], out=tables["single_disc"].decouple(
+            [0.0381, 0.0, 0.03, 0.0, 0.0, 0.0]))

@@ -4,7 +4,7 @@ The layer over ``wrenchtab.runtime.kernels.lookup``: it loads and validates the 
 for the kernel, compiles the kernel at load (or loads it from Numba's cache) and turns status
 codes into exceptions that name the axis, the value and the range.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 import os
 from pathlib import Path
@@ -62,6 +62,8 @@ class Decoupling:
     rows: tuple
     clamped: bool = False
     disabled: object = None
+    _buf: object = field(default=None, repr=False, compare=False)    # the buffer K and K+ view
+    _owner: object = field(default=None, repr=False, compare=False)  # the Table that wrote it
 
     @property
     def condition_number(self):
@@ -361,12 +363,16 @@ class Table:
                           f"{what(ibuf, _I64, self._nibuf)}; expected writable C-contiguous 1-D arrays: buf float64 "
                           f"of >= {self._nbuf} values and ibuf int64 of >= {self._nibuf} (from table.buffers())")
 
-    def decouple(self, pose, clamp=False):
+    def decouple(self, pose, clamp=False, out=None):
         """Coils, K and K+ at ``pose`` (x, y, z m; roll, pitch, yaw rad), paper Steps 1-4.
 
         Raises OutOfTableError (a PoseError) naming the axis, value and range when the pose is
         outside the table, PoseError for a non-finite pose or one where the mover would cut
         into the coils. ``clamp=True`` clamps x, y, z, roll and pitch into the table instead.
+
+        ``out``: a Decoupling this table returned before, to be overwritten and returned (its K
+        and K+ arrays are reused, nothing is allocated for them): the control loop's way to pay
+        little more than the kernel. After a refused pose its contents are undefined.
         """
         try:  # six Python floats: the cheapest way into the kernel from a list or an array
             if type(pose) is np.ndarray and pose.dtype is _F64 and pose.ndim == 1:
@@ -376,16 +382,34 @@ class Table:
         except (ValueError, TypeError):
             raise PoseError(f"pose has shape {np.shape(pose)}; expected 6 numbers: x, y, z (m), "
                             "roll, pitch, yaw (rad)") from None
-        buf = np.empty(self._bshape)
+        if out is None:
+            buf = np.empty(self._bshape)
+        elif type(out) is Decoupling and out._owner is self:
+            buf = out._buf
+        else:
+            raise InputError(f"out = {type(out).__name__}; expected a Decoupling this table returned "
+                             "(table.decouple(pose) once, then decouple(pose, out=d))")
         floats, ints, coeffs = self._arrays
         code = _fast.decouple_pose(floats, ints, coeffs, buf, x, y, z, roll, pitch, yaw, clamp)
         if code & 15:
             raise self._error(code & 15, np.array([x, y, z, roll, pitch, yaw]))
         kb = self._kblock
+        mask = self._disabled_mask
+        if out is not None:
+            if self._coil_sets:
+                out.coils = coils = self._coil_sets[code >> 5]
+            else:
+                coils = out.coils
+                coils[:] = buf.reshape(-1)[self._coil_slice]
+            if not isinstance(self._prows, slice):  # rows that are not a leading block: K+ is a copy
+                out.K_pinv[...] = buf[kb + 1][self._prows].T
+            out.clamped = bool(code & 16)
+            out.disabled = None if mask is None else mask[np.maximum(coils, 0)] & (coils >= 0)
+            return out
         coils = self._coil_sets[code >> 5] if self._coil_sets else buf.reshape(-1)[self._coil_slice].astype(np.int64)
         return Decoupling(coils, buf[kb], buf[kb + 1].T if self._all_rows else buf[kb + 1][self._prows].T,
                           self.controlled_rows, bool(code & 16),
-                          None if self._disabled_mask is None else self._disabled_mask[np.maximum(coils, 0)] & (coils >= 0))
+                          None if mask is None else mask[np.maximum(coils, 0)] & (coils >= 0), buf, self)
 
     def decouple_many(self, poses, clamp=False):
         """Batched ``decouple`` for offline analysis.

@@ -905,6 +905,49 @@ static void coil_angle_corners(const double *fp, const int32_t *ip, const double
     ac->have[k] = 1;
 }
 
+#if defined(__STDC_VERSION__) && __STDC_VERSION__ >= 199901L
+#define WT_RESTRICT restrict
+#else
+#define WT_RESTRICT
+#endif
+
+/* the six lanes of one position corner: the angle corners' weighted sum, in their order (the
+ * Python runtime's), in registers; k points at the position corner's first value */
+static inline void angle_sum64(const double *WT_RESTRICT k, const double *WT_RESTRICT aw,
+                               const long long *WT_RESTRICT ao, int n, double *WT_RESTRICT out)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;
+    int c;
+    for (c = 0; c < n; c++) {
+        const double wc = aw[c], *v = k + ao[c];
+        s0 = s0 + wc * v[0];
+        s1 = s1 + wc * v[1];
+        s2 = s2 + wc * v[2];
+        s3 = s3 + wc * v[3];
+        s4 = s4 + wc * v[4];
+        s5 = s5 + wc * v[5];
+    }
+    out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3; out[4] = s4; out[5] = s5;
+}
+
+static inline void angle_sum32(const float *WT_RESTRICT k, const double *WT_RESTRICT aw,
+                               const long long *WT_RESTRICT ao, int n, double *WT_RESTRICT out)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;
+    int c;
+    for (c = 0; c < n; c++) {
+        const double wc = aw[c];
+        const float *v = k + ao[c];
+        s0 = s0 + wc * (double)v[0];
+        s1 = s1 + wc * (double)v[1];
+        s2 = s2 + wc * (double)v[2];
+        s3 = s3 + wc * (double)v[3];
+        s4 = s4 + wc * (double)v[4];
+        s5 = s5 + wc * (double)v[5];
+    }
+    out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3; out[4] = s4; out[5] = s5;
+}
+
 static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *coils, double *K, double *K_pinv,
                          int *moved)
 {
@@ -914,7 +957,9 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
     double y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], r8[6], s8[6], ca, sa, sign, f0, f1, f2, t0, t1, t2;
     long long to[6 * MAX_TAPS];
     int nt[6], slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST], qsign = ip[I_QSIGN];
-    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, c, lane, m, np8;
+    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, lane, m, np8;
+    const double *k64 = t->k64;
+    const float *k32 = t->k32;
     angle_cache ac;
     for (k = 0; k < 4; k++)
         ac.have[k] = 0;
@@ -980,18 +1025,10 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
                     for (ix = 0; ix < nt[0]; ix++) {
                         double wp = (tw[ix] * wy) * wz;
                         long long base = (to[ix] + oyz) * 6;
-                        for (lane = 0; lane < 6; lane++)
-                            s8[lane] = 0.0;
-                        for (c = 0; c < ac.nang[k]; c++) {
-                            double wc = ac.aw[k][c];
-                            long long at = base + ac.ao[k][c];
-                            if (t->k64 != NULL)
-                                for (lane = 0; lane < 6; lane++)
-                                    s8[lane] = s8[lane] + wc * t->k64[at + lane];
-                            else
-                                for (lane = 0; lane < 6; lane++)
-                                    s8[lane] = s8[lane] + wc * (double)t->k32[at + lane];
-                        }
+                        if (k64 != NULL)
+                            angle_sum64(k64 + base, ac.aw[k], ac.ao[k], ac.nang[k], s8);
+                        else
+                            angle_sum32(k32 + base, ac.aw[k], ac.ao[k], ac.nang[k], s8);
                         for (lane = 0; lane < 6; lane++)
                             r8[lane] = r8[lane] + wp * s8[lane];
                         if (++np8 == 8) {
