@@ -4,12 +4,12 @@ The exported decoupler of ``tables/halbach.h5`` (36 slots, 64 corners per slot, 
 compiled twice from the same source: as shipped, and with a hook that records, for every call,
 the offset of every corner it reads (6 values each). A driver then times, in one process and
 interleaved rounds of one pass each over the poses: the full ``wt_decouple`` call, and a replay of exactly those reads with the
-arithmetic of the corner sums (a weight times each value, added into two independent sets of
-six register accumulators) and nothing else -- no activation, taps,
+arithmetic of the corner sums (a weight times each value, added, as the decoupler does, into
+eight sets of six accumulators, one per position corner of a chunk) and nothing else -- no activation, taps,
 rotations, pseudoinverse or clearance test. The replay is the floor of any decoupler that reads
-this table layout: an implementation can remove the other work but not these reads. It is also
-replayed from a copy of the table on 2 MiB pages (``madvise(MADV_HUGEPAGE)``, Linux), which
-shows how much of the floor is address translation (TLB misses) rather than the caches.
+this table layout: an implementation can remove the other work but not these reads. A third pass
+first prefetches every line a call reads, then replays: how much more overlap of the misses
+could give.
 
 Pose sets: the thesis-like motion of ``bench_decouple`` (500 mm/s ramps, a 75 deg/s yaw turn),
 random poses over the floor, and one pose repeated (everything in the caches).
@@ -33,13 +33,10 @@ REPO = Path(__file__).resolve().parent.parent
 HOOK = r"""
 long long *wt_trace_at = 0; long wt_trace_n = 0, wt_trace_cap = 0; int wt_tracing = 0;
 const char *wt_trace_base = 0;
-static void wt_trace(const void *k, const long long *ao, int n, int size)
+static void wt_trace1(const void *v, int size)
 {
-    int q;
-    if (!wt_tracing)
-        return;
-    for (q = 0; q < n && wt_trace_n < wt_trace_cap; q++)
-        wt_trace_at[wt_trace_n++] = ((const char *)k - wt_trace_base) / size + ao[q];
+    if (wt_tracing && wt_trace_n < wt_trace_cap)
+        wt_trace_at[wt_trace_n++] = ((const char *)v - wt_trace_base) / size;
 }
 const void *wt_data_of(const wt_table *t) { return t->k64 != NULL ? (const void *)t->k64 : (const void *)t->k32; }
 int wt_value_bytes(const wt_table *t) { return t->k64 != NULL ? 8 : 4; }
@@ -51,9 +48,6 @@ DRIVER = r"""
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
-#ifdef __linux__
-#include <sys/mman.h>
-#endif
 #include "wrenchtab.h"
 extern long long *wt_trace_at; extern long wt_trace_n, wt_trace_cap; extern int wt_tracing;
 extern const char *wt_trace_base;
@@ -62,13 +56,10 @@ int wt_value_bytes(const wt_table *t);
 static double now_ns(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return ts.tv_sec * 1e9 + ts.tv_nsec; }
 
 #define REPLAY(T) static double replay_##T(const T *k, const long long *o, long n) { \
-    double a0 = 0, a1 = 0, a2 = 0, a3 = 0, a4 = 0, a5 = 0, b0 = 0, b1 = 0, b2 = 0, b3 = 0, b4 = 0, b5 = 0; \
-    const double w = 0.125; long q; \
-    for (q = 0; q + 1 < n; q += 2) { const T *v = k + o[q], *u = k + o[q + 1]; \
-        a0 += w * v[0]; a1 += w * v[1]; a2 += w * v[2]; a3 += w * v[3]; a4 += w * v[4]; a5 += w * v[5]; \
-        b0 += w * u[0]; b1 += w * u[1]; b2 += w * u[2]; b3 += w * u[3]; b4 += w * u[4]; b5 += w * u[5]; } \
-    if (q < n) { const T *v = k + o[q]; a0 += w * v[0]; a5 += w * v[5]; } \
-    return a0 + a1 + a2 + a3 + a4 + a5 + b0 + b1 + b2 + b3 + b4 + b5; }
+    double a[8][6] = {{0}}, r = 0; long q; int j, l; \
+    for (q = 0; q < n; q++) { const T *v = k + o[q]; double *x = a[q & 7]; \
+        for (l = 0; l < 6; l++) x[l] = x[l] + 0.125 * v[l]; } \
+    for (j = 0; j < 8; j++) for (l = 0; l < 6; l++) r += a[j][l]; return r; }
 REPLAY(float)
 REPLAY(double)
 #define PREFETCH(T) static void prefetch_##T(const T *k, const long long *o, long n) { \
@@ -85,7 +76,7 @@ int main(int argc, char **argv)
     int coils[64], vb, rounds = atoi(argv[4]), r;
     double K[6 * 64], Kp[6 * 64];
     long *start, *count;
-    const char *data, *huge = NULL;
+    const char *data;
     if (wt_load(argv[1], &t) != 0)
         return 3;
     f = fopen(argv[2], "rb");
@@ -104,33 +95,18 @@ int main(int argc, char **argv)
         wt_decouple(t, poses + 6 * i, coils, K, Kp);
         wt_tracing = 0; count[i] = wt_trace_n - start[i]; total += count[i];
     }
-    bytes = 0; /* the copy on 2 MiB pages: up to the last value any call reads */
-    for (i = 0; i < wt_trace_n; i++)
-        if ((wt_trace_at[i] + 6) * vb > bytes)
-            bytes = (wt_trace_at[i] + 6) * vb;
-    (void)argv[5];
-#ifdef __linux__
-    {
-        void *m = NULL;
-        if (posix_memalign(&m, (size_t)1 << 21, (size_t)bytes) == 0) {
-            madvise(m, (size_t)bytes, MADV_HUGEPAGE);
-            memcpy(m, data, (size_t)bytes);
-            huge = (const char *)m;
-        }
-    }
-#endif
-    out = malloc(4 * n * rounds * sizeof(double));
+    out = malloc(3 * n * rounds * sizeof(double));
     for (r = 0; r < rounds; r++) { /* three passes over the poses, each from its own cache history */
         for (i = 0; i < n; i++) {
             double t0 = now_ns();
             wt_decouple(t, poses + 6 * i, coils, K, Kp);
-            out[(r * n + i) * 4] = now_ns() - t0;
+            out[(r * n + i) * 3] = now_ns() - t0;
         }
         for (i = 0; i < n; i++) {
             double t0 = now_ns();
             sink += vb == 4 ? replay_float((const float *)data, wt_trace_at + start[i], count[i])
                             : replay_double((const double *)data, wt_trace_at + start[i], count[i]);
-            out[(r * n + i) * 4 + 1] = now_ns() - t0;
+            out[(r * n + i) * 3 + 1] = now_ns() - t0;
         }
         for (i = 0; i < n; i++) {
             double t0 = now_ns();
@@ -141,18 +117,11 @@ int main(int argc, char **argv)
                 prefetch_double((const double *)data, wt_trace_at + start[i], count[i]);
                 sink += replay_double((const double *)data, wt_trace_at + start[i], count[i]);
             }
-            out[(r * n + i) * 4 + 3] = now_ns() - t0;
-        }
-        for (i = 0; i < n; i++) {
-            double t0 = now_ns();
-            if (huge != NULL)
-                sink += vb == 4 ? replay_float((const float *)huge, wt_trace_at + start[i], count[i])
-                                : replay_double((const double *)huge, wt_trace_at + start[i], count[i]);
-            out[(r * n + i) * 4 + 2] = huge != NULL ? now_ns() - t0 : -1.0;
+            out[(r * n + i) * 3 + 2] = now_ns() - t0;
         }
     }
     f = fopen(argv[3], "wb");
-    fwrite(out, sizeof(double), 4 * n * rounds, f);
+    fwrite(out, sizeof(double), 3 * n * rounds, f);
     fclose(f);
     fprintf(stderr, "reads per call %.1f (sink %g)\n", (double)total / n, sink);
     return 0;
@@ -162,15 +131,10 @@ int main(int argc, char **argv)
 
 def _instrumented(src_dir):
     s = (Path(src_dir) / "wrenchtab.c").read_text()
-    anchor = "/* the six lanes of one position corner"
-    if anchor not in s or s.count("    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;\n    int c;\n") != 2:
-        raise SystemExit("bench_c_floor: the corner-sum functions of wrenchtab.c are not where it expects them")
-    s = s.replace(anchor, HOOK + anchor, 1)
-    parts = s.split("    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;\n    int c;\n")
-    s = (parts[0] + "    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;\n    int c;\n"
-         "    wt_trace(k, ao, n, 8);\n" + parts[1]
-         + "    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;\n    int c;\n"
-         "    wt_trace(k, ao, n, 4);\n" + parts[2])
+    anchor, read = "#define CHUNK_SUM(NAME, T)", "const T *v = v0 + qb[p];"
+    if anchor not in s or s.count(read) != 1:
+        raise SystemExit("bench_c_floor: the chunk sums of wrenchtab.c are not where it expects them")
+    s = s.replace(anchor, HOOK + anchor, 1).replace(read, read + " wt_trace1(v, (int)sizeof(T));", 1)
     (Path(src_dir) / "wrenchtab.c").write_text(s)
 
 
@@ -210,20 +174,19 @@ def run(quick=False):
             r = subprocess.run([str(exe), str(d / "c" / TABLE_FILE), str(pin), str(pout), str(rounds), str(data_bytes)],
                                check=True, capture_output=True, text=True)
             reads = r.stderr.split("reads per call ")[1].split()[0]
-            ns = np.fromfile(pout, dtype="<f8").reshape(rounds, len(P), 4) / 1e3
-            full, rep, huge, pre = ns[..., 0], ns[..., 1], ns[..., 2], ns[..., 3]
+            ns = np.fromfile(pout, dtype="<f8").reshape(rounds, len(P), 3) / 1e3
+            full, rep, pre = ns[..., 0], ns[..., 1], ns[..., 2]
             med = lambda a: np.median(np.median(a, axis=1))  # noqa: E731  median of the rounds' medians
             p99 = lambda a: np.median(np.percentile(a, 99, axis=1))  # noqa: E731
             rows.append([name, reads, f"{med(full):.2f} / {p99(full):.2f}", f"{med(rep):.2f} / {p99(rep):.2f}",
-                         f"{med(huge):.2f} / {p99(huge):.2f}" if huge.min() >= 0 else "-",
                          f"{med(pre):.2f} / {p99(pre):.2f}",
                          f"{med(rep) / med(full):.2f}"])
     notes = (f"{what}: {tbl.n_coils} slots, {tbl.packed.layout.n_corners} corners per slot, "
              f"{tbl.packed.coeffs.dtype} ({tbl.packed.coeffs.nbytes / 2 ** 20:.0f} MiB of coefficients). "
              f"us per call, median / p99 (the median over {rounds} interleaved rounds of each round's median "
              "and p99); 'reads': corners of 6 values read per call. gcc -std=c99 -O3 (no -march), one process, "
-             "each round three passes over the poses (full calls, replay, replay on 2 MiB pages), so each sees the cache history of its own pass.")
+             "each round three passes over the poses (full calls, replay, prefetch + replay), so each sees the cache history of its own pass; the loader asks for 2 MiB pages (madvise), as a controller on Linux would get.")
     return {"title": "C decoupler memory floor: the coil table's reads alone, against the full call",
             "header": ["poses", "reads per call", "wt_decouple (us)", "reads replayed (us)",
-                       "reads replayed, 2 MiB pages (us)", "all prefetched first, then replayed (us)", "replay / full"],
+                       "all prefetched first, then replayed (us)", "replay / full"],
             "rows": rows, "notes": notes}

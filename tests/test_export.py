@@ -361,3 +361,27 @@ def test_coil_table_with_measured_coil_positions_is_bit_identical_in_c(halbach_c
     both = ok & (ideal["status"] == 0)
     assert both.sum() >= 150 and np.abs(py["K"][both] - ideal["K"][both]).max() > 1e-3 * np.abs(ideal["K"]).max()
     assert rep["ok"] and rep["K_rel_max"] == 0.0 and rep["K_pinv_rel_max"] == 0.0, rep  # export --check: 0.0
+
+
+@pytest.mark.parametrize("which", ["four_disc", "coil"])
+def test_single_precision_build_is_float_and_close_to_the_double_build(which, tables, halbach_coil_table, tmp_path):
+    """-DWT_SINGLE: float arithmetic (-Wdouble-promotion -Werror proves no double operation is left),
+    the same statuses and coils as the double build, K within a few float roundings of it; a float64
+    table is refused."""
+    from benchmarks.bench_c_single import compare
+    tbl = tables["four_disc"] if which == "four_disc" else halbach_coil_table
+    err, lat = compare(tbl, tmp_path, n_err=300, n_time=50, rounds=1, seed=4)
+    assert err["both_ok"] >= 250 and err["status_mismatch"] == 0 and err["coil_mismatch"] == 0
+    # (the tiny test tables' coarse grids amplify float rounding of the pose into K: up to ~1e-4 at a
+    # few poses; the shipped tables measure in python -m benchmarks c-single)
+    assert err["K"].max() <= 2e-4 and np.median(err["K"]) <= 2e-6, (err["K"].max(), np.median(err["K"]))
+    assert np.median(err["K_pinv"]) <= 1e-4
+    assert err["K"].max() > 0  # it really computed in float
+    assert set(lat) == {("motion", "double"), ("motion", "single"), ("random", "double"), ("random", "single")}
+    # a float64 table needs the double build
+    d = tmp_path / "f64"
+    export_c(tbl.path, d, dtype="float64", table=tbl)
+    from benchmarks.bench_c_single import _compile
+    exe = _compile(d, True, tmp_path)
+    code, msg = _load(exe, d / TABLE_FILE)
+    assert code == 27, (code, msg)

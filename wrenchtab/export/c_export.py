@@ -40,13 +40,14 @@ import numpy as np
 from wrenchtab.errors import TableError
 from wrenchtab.physics.mover import ROW_NAMES
 from wrenchtab.runtime.kernels import layout as L
+from wrenchtab.runtime.kernels.interpolate import KC_LANES
 from wrenchtab.runtime.packed_table import rounded
 from wrenchtab.runtime.table import load
 
 
 MAGIC = b"WRENCHTB"
 CLAMPED_BIT = 0x100  # WT_CLAMPED, or-ed into WT_OK by the C decoupler when it clamped the pose
-BINARY_VERSION = 4
+BINARY_VERSION = 5
 HEADER_BYTES = 48
 TABLE_FILE = "wrenchtab_table.bin"
 EMBED_FILE = "wrenchtab_table_data.h"
@@ -68,14 +69,19 @@ def table_image_parts(table, dtype):
         raise TableError(f"{table.path!r} is too large for the C export (an index exceeds 2^31)")
     ints = ti.astype("<i4")
     floats = np.ascontiguousarray(packed.floats[:packed.n_header_floats], dtype="<f8")
-    K = np.ascontiguousarray(packed.coefficients.reshape(-1), dtype=np.dtype(dtype).newbyteorder("<"))
-    # (a coil table's coefficients go out as 6 values per node: its runtime's two padding lanes stay behind)
+    if table.kind == "coil":  # the runtime's rows: (nodes, COIL_LANES), six values and two zeros per node
+        lanes = packed.coeffs[packed.koff:packed.koff + packed.coefficients.shape[0] * KC_LANES]
+        K = np.ascontiguousarray(lanes, dtype=np.dtype(dtype).newbyteorder("<"))
+    else:
+        K = np.ascontiguousarray(packed.coefficients.reshape(-1), dtype=np.dtype(dtype).newbyteorder("<"))
     flt_off = (HEADER_BYTES + 4 * len(ints) + 7) // 8 * 8
-    size = flt_off + 8 * len(floats) + K.nbytes + 4
+    data_off = (flt_off + 8 * len(floats) + 63) // 64 * 64  # K from a 64-byte boundary
+    size = data_off + K.nbytes + 4
     header = MAGIC + struct.pack("<IIIIQQII", BINARY_VERSION, K.itemsize, len(ints), len(floats),
                                  K.size, size, HEADER_BYTES, 0)
     pad = b"\0" * (flt_off - HEADER_BYTES - 4 * len(ints))
-    return [header, ints.tobytes() + pad, floats.tobytes(), memoryview(K).cast("B")]
+    pad_k = b"\0" * (data_off - flt_off - 8 * len(floats))
+    return [header, ints.tobytes() + pad, floats.tobytes() + pad_k, memoryview(K).cast("B")]
 
 
 def c_headers():

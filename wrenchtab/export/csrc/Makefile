@@ -14,7 +14,13 @@ embedded: example.c wrenchtab.c wrenchtab.h wt_status.h wt_layout.h wrenchtab_ta
 	$(CC) $(CFLAGS) -DWT_EMBED -o example_embedded example.c wrenchtab.c $(LDLIBS)
 	./example_embedded
 
-clean:
-	rm -f example example_embedded
+# the single-precision build: float arithmetic for a single-precision FPU (needs a float32 table:
+# `wrenchtab export --dtype float32`)
+single: example.c wrenchtab.c wrenchtab.h wt_status.h wt_layout.h
+	$(CC) $(CFLAGS) -DWT_SINGLE -o example_single example.c wrenchtab.c $(LDLIBS)
+	./example_single wrenchtab_table.bin
 
-.PHONY: run clean embedded
+clean:
+	rm -f example example_embedded example_single
+
+.PHONY: run clean embedded single

@@ -15,9 +15,10 @@ int main(int argc, char **argv)
 {
     wt_table *t = NULL;
     int coils[WT_MAX_COILS], status, i, j, n;
-    double K[6 * WT_MAX_COILS], K_pinv[WT_MAX_COILS * 6], z0, dz, current;
+    wt_real K[6 * WT_MAX_COILS], K_pinv[WT_MAX_COILS * 6];
+    double z0, dz, current;
     static const char *rows[6] = {"Fx N/A", "Fy N/A", "Fz N/A", "Tx Nm/A", "Ty Nm/A", "Tz Nm/A"};
-    double pose[6] = {0.010, 0.005, 0.0, 0.02, -0.01, 0.3}; /* m, m, m, rad, rad, rad */
+    wt_real pose[6] = {0.010, 0.005, 0.0, 0.02, -0.01, 0.3}; /* m, m, m, rad, rad, rad */
     int zcount;
 
 #ifdef WT_EMBED
@@ -32,11 +33,11 @@ int main(int argc, char **argv)
         return 1;
     }
     wt_axis(t, 2, &z0, &dz, &zcount);
-    pose[2] = z0 + 0.5 * dz * (zcount - 1); /* mid height of the table */
+    pose[2] = (wt_real)(z0 + 0.5 * dz * (zcount - 1)); /* mid height of the table */
     n = wt_n_coils(t);
     printf("table: %d active coils, %d controlled rows, %d axes\n", n, wt_n_controlled(t), wt_n_axes(t));
     printf("pose: x %.4f m, y %.4f m, z %.4f m, roll %.3f, pitch %.3f, yaw %.3f rad\n",
-           pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]);
+           (double)pose[0], (double)pose[1], (double)pose[2], (double)pose[3], (double)pose[4], (double)pose[5]);
 
     status = wt_decouple(t, pose, coils, K, K_pinv);
     if (status != WT_OK) {
@@ -51,7 +52,7 @@ int main(int argc, char **argv)
     for (i = 0; i < 6; i++) {
         printf("  %-8s", rows[i]);
         for (j = 0; j < n; j++)
-            printf(" %8.4f", K[i * n + j]);
+            printf(" %8.4f", (double)K[i * n + j]);
         printf("\n");
     }
     /* currents = K+ w for w = (0, 0, 1 N, 0, 0, 0): the Fz column of K+ */

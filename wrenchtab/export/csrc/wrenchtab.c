@@ -2,6 +2,9 @@
  * (wrenchtab/runtime/kernels/lookup.py and the kernels it calls) operation for operation; the offsets
  * of the binary's parameters come from wt_layout.h, generated from wrenchtab/runtime/kernels/layout.py
  * by the exporter. */
+#if defined(__linux__) && !defined(WT_NO_HUGE_PAGES) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* madvise and posix_memalign: the table on 2 MiB pages (alloc_table) */
+#endif
 #include "wrenchtab.h"
 #include "wt_layout.h"
 
@@ -10,12 +13,47 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__linux__) && !defined(WT_NO_HUGE_PAGES)
+#include <sys/mman.h>
+#define WT_HUGE_PAGES 1
+#endif
 
 #define HEADER_BYTES 48u
 
+/* the arithmetic's precision: double, or float in the single-precision build (-DWT_SINGLE) */
+#ifdef WT_SINGLE
+#define WT_C(x) x##f
+#define wt_sqrt sqrtf
+#define wt_fabs fabsf
+#define wt_atan2 atan2f
+#define wt_asin asinf
+#define wt_fmod fmodf
+#define wt_floor floorf
+#define wt_ceil ceilf
+#define wt_sin sinf
+#define wt_cos cosf
+#define WT_ON_NODE WT_C(1e-6)    /* |v - v0| of a single-node axis (m or rad) */
+#define WT_TOL_MIN WT_C(1e-4)    /* least grid tolerance (cells): float rounding of (v - v0) / step */
+#define WT_PIVOT WT_C(1e-6)      /* least Cholesky pivot of the unit-diagonal Gram matrix */
+#else
+#define WT_C(x) x
+#define wt_sqrt sqrt
+#define wt_fabs fabs
+#define wt_atan2 atan2
+#define wt_asin asin
+#define wt_fmod fmod
+#define wt_floor floor
+#define wt_ceil ceil
+#define wt_sin sin
+#define wt_cos cos
+#define WT_ON_NODE 1e-12
+#define WT_PIVOT PIVOT_RTOL
+#endif
+
 struct wt_table {
     const int32_t *ip;
-    const double *fp;
+    const wt_real *fp;   /* the float parameters (in the single-precision build a float copy, fp_own) */
+    wt_real *fp_own;
     const double *k64;   /* K coefficients when stored as float64, else NULL */
     const float *k32;    /* K coefficients when stored as float32, else NULL */
     int nc;
@@ -96,7 +134,7 @@ static int parse_header(const unsigned char *h, layout *L)
         return WT_ERR_FORMAT;
     L->int_off = HEADER_BYTES;
     L->flt_off = (L->int_off + 4u * (size_t)L->n_int + 7u) & ~(size_t)7u;
-    L->data_off = L->flt_off + 8u * (size_t)L->n_flt;
+    L->data_off = (L->flt_off + 8u * (size_t)L->n_flt + 63u) & ~(size_t)63u; /* K from a 64-byte boundary */
     if (L->n_values > (uint64_t)((SIZE_MAX - L->data_off - 4u) / L->value_bytes))
         return WT_ERR_FORMAT;
     L->crc_off = L->data_off + (size_t)L->n_values * L->value_bytes;
@@ -129,7 +167,7 @@ static int check_coil_params(const int32_t *ip, const double *fp, const layout *
         return st;
     if (nangle > 64 || !ip[I_PERIODIC + 5])
         return nangle > 64 ? WT_ERR_UNSUPPORTED : WT_ERR_FORMAT;
-    if (nodes * 6u != L->n_values)
+    if (nodes * (uint64_t)COIL_LANES != L->n_values) /* six values and two zeros per node */
         return WT_ERR_FORMAT;
     for (j = 0; j < ip[I_NROWS]; j++)
         if (ip[I_ROWS + j] < 0 || ip[I_ROWS + j] > 5)
@@ -220,37 +258,74 @@ static int check_params(const int32_t *ip, const double *fp, const layout *L)
 /* one allocation: the struct, then the file image at a 16-byte aligned offset */
 static int alloc_table(size_t bytes, wt_table **out, unsigned char **image)
 {
-    size_t head = (sizeof(wt_table) + 15u) & ~(size_t)15u;
+    /* the struct, then the image from a 64-byte boundary (so is K: the file aligns it to 64 bytes) */
+    size_t total, head = sizeof(wt_table) + 63u;
     unsigned char *mem;
     if (bytes > SIZE_MAX - head)
         return WT_ERR_NOMEM;
-    mem = (unsigned char *)malloc(head + bytes);
+    total = head + bytes;
+    mem = NULL;
+#ifdef WT_HUGE_PAGES
+    /* a large table on 2 MiB pages (a hint the kernel may ignore): a lookup's corners lie far apart,
+       and on 4 KiB pages most of them miss the TLB (-DWT_NO_HUGE_PAGES: plain malloc) */
+    if (total >= ((size_t)4 << 20)) {
+        void *m = NULL;
+        if (posix_memalign(&m, (size_t)2 << 20, total) == 0) {
+            (void)madvise(m, total, MADV_HUGEPAGE);
+            mem = (unsigned char *)m;
+        }
+    }
+#endif
+    if (mem == NULL)
+        mem = (unsigned char *)malloc(total);
     if (mem == NULL)
         return WT_ERR_NOMEM;
     *out = (wt_table *)(void *)mem;
-    *image = mem + head;
+    {
+        uintptr_t a = (uintptr_t)(mem + sizeof(wt_table));
+        *image = mem + (((a + 63u) & ~(uintptr_t)63u) - (uintptr_t)mem);
+    }
     return WT_OK;
 }
 
 static int finish_load(wt_table *t, const unsigned char *img, const layout *L)
 {
+    const double *fpd;
     int st;
+#ifdef WT_SINGLE
+    uint32_t j;
+#endif
     if (rd32(img + L->crc_off) != crc32_bytes(img, L->crc_off))
         return WT_ERR_CHECKSUM;
+    fpd = (const double *)(const void *)(img + L->flt_off);
     t->ip = (const int32_t *)(const void *)(img + L->int_off);
-    t->fp = (const double *)(const void *)(img + L->flt_off);
     t->k64 = L->value_bytes == 8u ? (const double *)(const void *)(img + L->data_off) : NULL;
     t->k32 = L->value_bytes == 4u ? (const float *)(const void *)(img + L->data_off) : NULL;
-    st = check_params(t->ip, t->fp, L);
+    st = check_params(t->ip, fpd, L);
     if (st != WT_OK)
         return st;
+#ifdef WT_SINGLE
+    if (t->k32 == NULL)
+        return WT_ERR_UNSUPPORTED; /* the single-precision build reads float32 tables (export --dtype float32) */
+    t->fp_own = (wt_real *)malloc((size_t)L->n_flt * sizeof(wt_real));
+    if (t->fp_own == NULL)
+        return WT_ERR_NOMEM;
+    for (j = 0; j < L->n_flt; j++)
+        t->fp_own[j] = (wt_real)fpd[j];
+    t->fp = t->fp_own;
+#else
+    t->fp_own = NULL;
+    t->fp = fpd;
+#endif
     t->nc = t->ip[I_NCOIL];
     t->n_stator = t->ip[I_KIND] == 1 ? t->ip[I_NSTATOR]
                                      : t->ip[I_NCOLUMNS] * (t->ip[I_NYG] + t->ip[I_ARRAY] - 1);
     t->n_disabled = 0;
     t->disabled = (unsigned char *)calloc((size_t)(t->n_stator > 0 ? t->n_stator : 1), 1);
-    if (t->disabled == NULL)
+    if (t->disabled == NULL) {
+        free(t->fp_own);
         return WT_ERR_NOMEM;
+    }
     return WT_OK;
 }
 
@@ -338,8 +413,10 @@ int wt_load(const char *path, wt_table **table)
 
 void wt_free(wt_table *t)
 {
-    if (t != NULL)
+    if (t != NULL) {
         free(t->disabled);
+        free(t->fp_own);
+    }
     free(t);
 }
 
@@ -363,7 +440,7 @@ int wt_coil_disabled(const wt_table *t, int coil)
 }
 
 /* the columns of disabled coils zeroed (as the Python runtime's pinv.drop_disabled) */
-static void drop_disabled(const wt_table *t, const int *coils, double *K, int nc)
+static void drop_disabled(const wt_table *t, const int *coils, wt_real *K, int nc)
 {
     int m, r;
     if (t->n_disabled == 0)
@@ -371,7 +448,7 @@ static void drop_disabled(const wt_table *t, const int *coils, double *K, int nc
     for (m = 0; m < nc; m++)
         if (coils[m] >= 0 && t->disabled[coils[m]])
             for (r = 0; r < 6; r++)
-                K[r * nc + m] = 0.0;
+                K[r * nc + m] = WT_C(0.0);
 }
 
 const char *wt_strerror(int status)
@@ -407,7 +484,7 @@ int wt_n_coils(const wt_table *t) { return t ? t->nc : 0; }
 int wt_array_size(const wt_table *t) { return t ? t->ip[I_ARRAY] : 0; }
 int wt_n_controlled(const wt_table *t) { return t ? t->ip[I_NROWS] : 0; }
 int wt_n_axes(const wt_table *t) { return t ? t->ip[I_NDIM] : 0; }
-double wt_yaw_period(const wt_table *t) { return t ? t->fp[F_MOVER_YAW_PERIOD] : 0.0; }
+double wt_yaw_period(const wt_table *t) { return t ? (double)t->fp[F_MOVER_YAW_PERIOD] : 0.0; }
 
 int wt_controlled_row(const wt_table *t, int j)
 {
@@ -435,9 +512,9 @@ int wt_axis_order(const wt_table *t, int a)
 
 /* ---- the orientation convention, R = Rx(roll) Ry(pitch) Rz(yaw), row-major --------------------- */
 
-static void rotation_entries(double roll, double pitch, double yaw, double r[9])
+static void rotation_entries(wt_real roll, wt_real pitch, wt_real yaw, wt_real r[9])
 {
-    double cr = cos(roll), sr = sin(roll), cp = cos(pitch), sp = sin(pitch), cy = cos(yaw), sy = sin(yaw);
+    wt_real cr = wt_cos(roll), sr = wt_sin(roll), cp = wt_cos(pitch), sp = wt_sin(pitch), cy = wt_cos(yaw), sy = wt_sin(yaw);
     r[0] = cp * cy;
     r[1] = -cp * sy;
     r[2] = sp;
@@ -451,12 +528,12 @@ static void rotation_entries(double roll, double pitch, double yaw, double r[9])
 
 /* ---- Steps 1-2: active array and the exact first-quadrant pose ------------------------------ */
 
-static int nearest(const double *grid, int n, double v)
+static int nearest(const wt_real *grid, int n, wt_real v)
 {
     int best = 0, i;
-    double dist = fabs(grid[0] - v), d;
+    wt_real dist = wt_fabs(grid[0] - v), d;
     for (i = 1; i < n; i++) {
-        d = fabs(grid[i] - v);
+        d = wt_fabs(grid[i] - v);
         if (d < dist) {
             dist = d;
             best = i;
@@ -465,10 +542,10 @@ static int nearest(const double *grid, int n, double v)
     return best;
 }
 
-static double mover_clearance(const double *pose, const double *fp, const int32_t *ip)
+static wt_real mover_clearance(const wt_real *pose, const wt_real *fp, const int32_t *ip)
 {
-    double r[9], low = INFINITY, cz, a0, a1, a2, depth, h;
-    const double *o;
+    wt_real r[9], low = INFINITY, cz, a0, a1, a2, depth, h;
+    const wt_real *o;
     int m;
     rotation_entries(pose[3], pose[4], pose[5], r);
     for (m = 0; m < ip[I_NMAG]; m++) {
@@ -477,11 +554,11 @@ static double mover_clearance(const double *pose, const double *fp, const int32_
         a0 = r[6] * o[MAG_AXES] + r[7] * o[MAG_AXES + 3] + r[8] * o[MAG_AXES + 6];
         a1 = r[6] * o[MAG_AXES + 1] + r[7] * o[MAG_AXES + 4] + r[8] * o[MAG_AXES + 7];
         a2 = r[6] * o[MAG_AXES + 2] + r[7] * o[MAG_AXES + 5] + r[8] * o[MAG_AXES + 8];
-        if (o[MAG_IS_DISC] > 0.5) {
-            h = 1.0 - a2 * a2;
-            depth = o[MAG_HALF + 2] * fabs(a2) + o[MAG_HALF] * sqrt(h > 0.0 ? h : 0.0);
+        if (o[MAG_IS_DISC] > WT_C(0.5)) {
+            h = WT_C(1.0) - a2 * a2;
+            depth = o[MAG_HALF + 2] * wt_fabs(a2) + o[MAG_HALF] * wt_sqrt(h > WT_C(0.0) ? h : WT_C(0.0));
         } else {
-            depth = o[MAG_HALF] * fabs(a0) + o[MAG_HALF + 1] * fabs(a1) + o[MAG_HALF + 2] * fabs(a2);
+            depth = o[MAG_HALF] * wt_fabs(a0) + o[MAG_HALF + 1] * wt_fabs(a1) + o[MAG_HALF + 2] * wt_fabs(a2);
         }
         h = pose[2] + cz - depth;
         if (h < low)
@@ -491,15 +568,15 @@ static double mover_clearance(const double *pose, const double *fp, const int32_
 }
 
 /* on a quadrant boundary two rotations map the pose into Q1: the other one than k, or -1 */
-static int boundary_alternative(double dx, double dy, int k, double eps)
+static int boundary_alternative(wt_real dx, wt_real dy, int k, wt_real eps)
 {
     int p0, p1;
-    if (fabs(dx) <= eps) {
-        p0 = dy >= 0.0 ? 0 : 3;
-        p1 = dy >= 0.0 ? 1 : 2;
-    } else if (fabs(dy) <= eps) {
-        p0 = dx >= 0.0 ? 0 : 1;
-        p1 = dx >= 0.0 ? 3 : 2;
+    if (wt_fabs(dx) <= eps) {
+        p0 = dy >= WT_C(0.0) ? 0 : 3;
+        p1 = dy >= WT_C(0.0) ? 1 : 2;
+    } else if (wt_fabs(dy) <= eps) {
+        p0 = dx >= WT_C(0.0) ? 0 : 1;
+        p1 = dx >= WT_C(0.0) ? 3 : 2;
     } else {
         return -1;
     }
@@ -510,17 +587,17 @@ static int boundary_alternative(double dx, double dy, int k, double eps)
     return -1;
 }
 
-static int quadrant(double dx, double dy)
+static int quadrant(wt_real dx, wt_real dy)
 {
-    if (dx >= 0.0 && dy >= 0.0)
+    if (dx >= WT_C(0.0) && dy >= WT_C(0.0))
         return 0;
-    if (dx < 0.0 && dy >= 0.0)
+    if (dx < WT_C(0.0) && dy >= WT_C(0.0))
         return 1;
-    return dx < 0.0 ? 2 : 3;
+    return dx < WT_C(0.0) ? 2 : 3;
 }
 
 /* S (dx, dy) for S = Rz(-k 90 deg) */
-static void rotate_xy(double dx, double dy, int k, double *x, double *y)
+static void rotate_xy(wt_real dx, wt_real dy, int k, wt_real *x, wt_real *y)
 {
     switch (k) {
     case 0: *x = dx; *y = dy; break;
@@ -531,30 +608,30 @@ static void rotate_xy(double dx, double dy, int k, double *x, double *y)
 }
 
 /* (c, s) of S^T = [[c, s], [-s, c]] for S = Rz(-k 90 deg) */
-static void back_rotation(int k, double *c, double *s)
+static void back_rotation(int k, wt_real *c, wt_real *s)
 {
     switch (k) {
-    case 0: *c = 1.0; *s = 0.0; break;
-    case 1: *c = 0.0; *s = -1.0; break;
-    case 2: *c = -1.0; *s = 0.0; break;
-    default: *c = 0.0; *s = 1.0; break;
+    case 0: *c = WT_C(1.0); *s = WT_C(0.0); break;
+    case 1: *c = WT_C(0.0); *s = -WT_C(1.0); break;
+    case 2: *c = -WT_C(1.0); *s = WT_C(0.0); break;
+    default: *c = WT_C(0.0); *s = WT_C(1.0); break;
     }
 }
 
-static double boundary_eps(const double *fp)
+static wt_real boundary_eps(const wt_real *fp)
 {
     return fp[F_TOL] * (fp[F_STEP] > fp[F_STEP + 1] ? fp[F_STEP] : fp[F_STEP + 1]);
 }
 
-static double xy_reach(const double *fp, const int32_t *ip)
+static wt_real xy_reach(const wt_real *fp, const int32_t *ip)
 {
-    return fp[F_ORIGIN] + (ip[I_SIZE] - 1) * fp[F_STEP] * (1.0 + fp[F_TOL]);
+    return fp[F_ORIGIN] + (ip[I_SIZE] - 1) * fp[F_STEP] * (WT_C(1.0) + fp[F_TOL]);
 }
 
 /* roll, pitch, yaw of S R, S = Rz(-k 90 deg): x-y-z Euler angles re-extracted, yaw modulo the period */
-static void q1_angles(const double *pose, const double *fp, int k, double *out)
+static void q1_angles(const wt_real *pose, const wt_real *fp, int k, wt_real *out)
 {
-    double r[9], s00, s01, s02, s12, yaw, period, s;
+    wt_real r[9], s00, s01, s02, s12, yaw, period, s;
     rotation_entries(pose[3], pose[4], pose[5], r);
     switch (k) {
     case 0: s00 = r[0]; s01 = r[1]; s02 = r[2]; s12 = r[5]; break;
@@ -562,34 +639,34 @@ static void q1_angles(const double *pose, const double *fp, int k, double *out)
     case 2: s00 = -r[0]; s01 = -r[1]; s02 = -r[2]; s12 = -r[5]; break;
     default: s00 = -r[3]; s01 = -r[4]; s02 = -r[5]; s12 = r[2]; break;
     }
-    out[0] = atan2(-s12, r[8]);
-    s = s02 < -1.0 ? -1.0 : (s02 > 1.0 ? 1.0 : s02);
-    out[1] = asin(s);
-    yaw = atan2(-s01, s00);
+    out[0] = wt_atan2(-s12, r[8]);
+    s = s02 < -WT_C(1.0) ? -WT_C(1.0) : (s02 > WT_C(1.0) ? WT_C(1.0) : s02);
+    out[1] = wt_asin(s);
+    yaw = wt_atan2(-s01, s00);
     period = fp[F_YAW_PERIOD];
-    if (period > 0.0) {
-        yaw = fmod(yaw, period); /* Python's floored modulo */
-        if (yaw != 0.0 && yaw < 0.0)
+    if (period > WT_C(0.0)) {
+        yaw = wt_fmod(yaw, period); /* Python's floored modulo */
+        if (yaw != WT_C(0.0) && yaw < WT_C(0.0))
             yaw += period;
         if (yaw >= period)
             yaw -= period;
     } else {
-        yaw = 0.0;
+        yaw = WT_C(0.0);
     }
     out[2] = yaw;
 }
 
 /* q = Q1 pose relative to the array (ix, iy); info = (ix, iy, k, alternative k) */
-static int q1_pose_at(const double *pose, const double *fp, const int32_t *ip, int ix, int iy, int k_want,
-                      int clamp, double *q, int *info)
+static int q1_pose_at(const wt_real *pose, const wt_real *fp, const int32_t *ip, int ix, int iy, int k_want,
+                      int clamp, wt_real *q, int *info)
 {
-    double dx = pose[0] - fp[ip[I_GRIDS] + ix], dy = pose[1] - fp[ip[I_GRIDS] + ip[I_NXG] + iy], reach;
+    wt_real dx = pose[0] - fp[ip[I_GRIDS] + ix], dy = pose[1] - fp[ip[I_GRIDS] + ip[I_NXG] + iy], reach;
     int k, alt;
     if (!clamp) {
         reach = xy_reach(fp, ip);
-        if (fabs(dx) > reach)
+        if (wt_fabs(dx) > reach)
             return WT_ERR_X_RANGE;
-        if (fabs(dy) > reach)
+        if (wt_fabs(dy) > reach)
             return WT_ERR_Y_RANGE;
     }
     k = quadrant(dx, dy);
@@ -612,17 +689,17 @@ static int q1_pose_at(const double *pose, const double *fp, const int32_t *ip, i
 
 /* taps of axis d at v: weights tw[], coefficient offsets (index * stride) to[]; count or -1; *moved = 1
    when clamp moved v into the axis' range */
-static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int clamp, double *tw, long long *to,
+static int axis_taps(const wt_real *fp, const int32_t *ip, int d, wt_real v, int clamp, wt_real *tw, long long *to,
                      int *moved)
 {
     int n = ip[I_SIZE + d], i, j, m;
-    double v0 = fp[F_ORIGIN + d], t, tol, top, r, u, um, u2, u3;
+    wt_real v0 = fp[F_ORIGIN + d], t, tol, top, r, u, um, u2, u3;
     long long stride = ip[I_STRIDE + d];
     if (n == 1) {
-        if (fabs(v - v0) <= 1e-12 || clamp) {
-            if (fabs(v - v0) > 1e-12)
+        if (wt_fabs(v - v0) <= WT_ON_NODE || clamp) {
+            if (wt_fabs(v - v0) > WT_ON_NODE)
                 *moved = 1;
-            tw[0] = 1.0;
+            tw[0] = WT_C(1.0);
             to[0] = 0;
             return 1;
         }
@@ -630,15 +707,19 @@ static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int c
     }
     t = (v - v0) / fp[F_STEP + d];
     tol = fp[F_TOL];
-    if (t < 0.0) {
+#ifdef WT_SINGLE
+    if (tol < WT_TOL_MIN)
+        tol = WT_TOL_MIN;
+#endif
+    if (t < WT_C(0.0)) {
         if (t < -tol) {
             if (!clamp)
                 return -1;
             *moved = 1;
         }
-        t = 0.0;
+        t = WT_C(0.0);
     }
-    top = n - 1.0;
+    top = n - WT_C(1.0);
     if (t > top) {
         if (t > top + tol) {
             if (!clamp)
@@ -647,27 +728,27 @@ static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int c
         }
         t = top;
     }
-    r = floor(t + 0.5);
-    if (fabs(t - r) <= tol) /* on a node up to the rounding of the Euler round trip */
+    r = wt_floor(t + WT_C(0.5));
+    if (wt_fabs(t - r) <= tol) /* on a node up to the rounding of the Euler round trip */
         t = r;
-    i = (int)floor(t);
+    i = (int)wt_floor(t);
     if (i > n - 2)
         i = n - 2;
     u = t - i;
     if (ip[I_ORDER + d] == ORDER_LINEAR) {
-        tw[0] = 1.0 - u;
+        tw[0] = WT_C(1.0) - u;
         tw[1] = u;
         to[0] = (long long)i * stride;
         to[1] = (long long)(i + 1) * stride;
         return 2;
     }
-    um = 1.0 - u;
+    um = WT_C(1.0) - u;
     u2 = u * u;
     u3 = u2 * u;
-    tw[0] = um * um * um / 6.0;
-    tw[1] = (3.0 * u3 - 6.0 * u2 + 4.0) / 6.0;
-    tw[2] = (-3.0 * u3 + 3.0 * u2 + 3.0 * u + 1.0) / 6.0;
-    tw[3] = u3 / 6.0;
+    tw[0] = um * um * um / WT_C(6.0);
+    tw[1] = (WT_C(3.0) * u3 - WT_C(6.0) * u2 + WT_C(4.0)) / WT_C(6.0);
+    tw[2] = (-WT_C(3.0) * u3 + WT_C(3.0) * u2 + WT_C(3.0) * u + WT_C(1.0)) / WT_C(6.0);
+    tw[3] = u3 / WT_C(6.0);
     if (ip[I_PERIODIC + d]) {
         m = ip[I_NCOEF + d];
         for (j = 0; j < 4; j++)
@@ -680,7 +761,7 @@ static int axis_taps(const double *fp, const int32_t *ip, int d, double v, int c
 }
 
 /* taps of every axis at the Q1 pose q (axis d at [MAX_TAPS d]); a status naming the first axis out of range */
-static int table_taps(const double *fp, const int32_t *ip, const double *q, int clamp, double *tw, long long *to,
+static int table_taps(const wt_real *fp, const int32_t *ip, const wt_real *q, int clamp, wt_real *tw, long long *to,
                       int *nt, int *moved)
 {
     int d, k;
@@ -695,12 +776,12 @@ static int table_taps(const double *fp, const int32_t *ip, const double *q, int 
 
 /* the corners of the cell over axes d0 .. d1-1: the tensor product of their taps, the first axis
  * running fastest */
-static int corners(const double *tw, const long long *to, const int *nt, int d0, int d1, double *cw, long long *co)
+static int corners(const wt_real *tw, const long long *to, const int *nt, int d0, int d1, wt_real *cw, long long *co)
 {
     int m = 1, d, c, j;
-    double w;
+    wt_real w;
     long long o;
-    cw[0] = 1.0;
+    cw[0] = WT_C(1.0);
     co[0] = 0;
     for (d = d0; d < d1; d++) {
         for (c = 0; c < m; c++) {
@@ -718,26 +799,27 @@ static int corners(const double *tw, const long long *to, const int *nt, int d0,
 
 /* acc = sum of the weighted corners' 6 n coefficients, in the Python runtime's order: zero
  * weights dropped, then eight corners per pass */
-static void accumulate(const wt_table *t, int n, double *cw, long long *co, double *acc)
+static void accumulate(const wt_table *t, int n, wt_real *cw, long long *co, wt_real *acc)
 {
     int m96 = 6 * t->nc, m = 0, c, j;
     for (c = 0; c < n; c++) {
-        if (cw[c] != 0.0) {
+        if (cw[c] != WT_C(0.0)) {
             cw[m] = cw[c];
             co[m] = co[c] * m96;
             m++;
         }
     }
     for (j = 0; j < m96; j++)
-        acc[j] = 0.0;
+        acc[j] = WT_C(0.0);
     c = 0;
+#ifndef WT_SINGLE /* the single-precision build reads float32 tables only */
     if (t->k64 != NULL) {
         const double *k = t->k64;
         for (; c + 8 <= m; c += 8) {
             const double *s0 = k + co[c], *s1 = k + co[c + 1], *s2 = k + co[c + 2], *s3 = k + co[c + 3];
             const double *s4 = k + co[c + 4], *s5 = k + co[c + 5], *s6 = k + co[c + 6], *s7 = k + co[c + 7];
-            double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
-            double w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
+            wt_real w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
+            wt_real w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
             for (j = 0; j < m96; j++)
                 acc[j] += ((w0 * s0[j] + w1 * s1[j]) + (w2 * s2[j] + w3 * s3[j]))
                           + ((w4 * s4[j] + w5 * s5[j]) + (w6 * s6[j] + w7 * s7[j]));
@@ -745,47 +827,49 @@ static void accumulate(const wt_table *t, int n, double *cw, long long *co, doub
         for (; c < m; c++) {
             const double *s0 = k + co[c];
             for (j = 0; j < m96; j++)
-                acc[j] += cw[c] * s0[j];
+                acc[j] += cw[c] * (wt_real)s0[j];
         }
-    } else {
+    } else
+#endif
+    {
         const float *k = t->k32;
         for (; c + 8 <= m; c += 8) {
             const float *s0 = k + co[c], *s1 = k + co[c + 1], *s2 = k + co[c + 2], *s3 = k + co[c + 3];
             const float *s4 = k + co[c + 4], *s5 = k + co[c + 5], *s6 = k + co[c + 6], *s7 = k + co[c + 7];
-            double w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
-            double w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
+            wt_real w0 = cw[c], w1 = cw[c + 1], w2 = cw[c + 2], w3 = cw[c + 3];
+            wt_real w4 = cw[c + 4], w5 = cw[c + 5], w6 = cw[c + 6], w7 = cw[c + 7];
             for (j = 0; j < m96; j++)
-                acc[j] += ((w0 * (double)s0[j] + w1 * (double)s1[j]) + (w2 * (double)s2[j] + w3 * (double)s3[j]))
-                          + ((w4 * (double)s4[j] + w5 * (double)s5[j]) + (w6 * (double)s6[j] + w7 * (double)s7[j]));
+                acc[j] += ((w0 * (wt_real)s0[j] + w1 * (wt_real)s1[j]) + (w2 * (wt_real)s2[j] + w3 * (wt_real)s3[j]))
+                          + ((w4 * (wt_real)s4[j] + w5 * (wt_real)s5[j]) + (w6 * (wt_real)s6[j] + w7 * (wt_real)s7[j]));
         }
         for (; c < m; c++) {
             const float *s0 = k + co[c];
             for (j = 0; j < m96; j++)
-                acc[j] += cw[c] * (double)s0[j];
+                acc[j] += cw[c] * (wt_real)s0[j];
         }
     }
 }
 
 /* ---- Step 4: K+ = A^T (A A^T)^-1 on the controlled rows A, row-equilibrated Cholesky --------- */
 
-static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
+static int pinv_rows(const wt_real *K, int nc, const int32_t *ip, wt_real *Kp)
 {
     int r = ip[I_NROWS], a, b, c, u;
-    double inv[6], d_inv[6], G[36], Y[6 * WT_MAX_COILS], s, l, sa;
+    wt_real inv[6], d_inv[6], G[36], Y[6 * WT_MAX_COILS], s, l, sa;
     for (a = 0; a < r; a++) {
-        const double *ka = K + ip[I_ROWS + a] * nc;
+        const wt_real *ka = K + ip[I_ROWS + a] * nc;
         for (b = 0; b <= a; b++) {
-            const double *kb = K + ip[I_ROWS + b] * nc;
-            s = 0.0;
+            const wt_real *kb = K + ip[I_ROWS + b] * nc;
+            s = WT_C(0.0);
             for (c = 0; c < nc; c++)
                 s += ka[c] * kb[c];
             G[a * 6 + b] = s;
         }
     }
     for (a = 0; a < r; a++) {
-        if (!(G[a * 7] > 0.0))
+        if (!(G[a * 7] > WT_C(0.0)))
             return WT_ERR_SINGULAR;
-        inv[a] = 1.0 / sqrt(G[a * 7]);
+        inv[a] = WT_C(1.0) / wt_sqrt(G[a * 7]);
     }
     for (a = 0; a < r; a++) {
         for (b = 0; b <= a; b++)
@@ -798,10 +882,10 @@ static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
         s = G[a * 6 + a];
         for (u = 0; u < a; u++)
             s -= G[a * 6 + u] * G[a * 6 + u];
-        if (!(s > PIVOT_RTOL))
+        if (!(s > WT_PIVOT))
             return WT_ERR_SINGULAR;
-        G[a * 6 + a] = sqrt(s);
-        d_inv[a] = 1.0 / G[a * 6 + a];
+        G[a * 6 + a] = wt_sqrt(s);
+        d_inv[a] = WT_C(1.0) / G[a * 6 + a];
         for (b = a + 1; b < r; b++) {
             s = G[b * 6 + a];
             for (u = 0; u < a; u++)
@@ -828,7 +912,7 @@ static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
             Y[a * nc + c] *= d_inv[a];
     }
     for (c = 0; c < 6 * nc; c++)
-        Kp[c] = 0.0;
+        Kp[c] = WT_C(0.0);
     for (a = 0; a < r; a++)
         for (c = 0; c < nc; c++)
             Kp[c * 6 + ip[I_ROWS + a]] = Y[a * nc + c] * inv[a];
@@ -839,20 +923,20 @@ static int pinv_rows(const double *K, int nc, const int32_t *ip, double *Kp)
 
 /* roll, pitch, yaw of S R^T, S = Rz(-k 90 deg): a coil's orientation in the mover frame, turned
  * into the first quadrant; yaw modulo the coil's period */
-static void coil_angles(const double *r, int k, double period, double *out)
+static void coil_angles(const wt_real *r, int k, wt_real period, wt_real *out)
 {
-    double q00, q01, q02, q12, s, yaw;
+    wt_real q00, q01, q02, q12, s, yaw;
     switch (k) {
     case 0: q00 = r[0]; q01 = r[3]; q02 = r[6]; q12 = r[7]; break;
     case 1: q00 = r[1]; q01 = r[4]; q02 = r[7]; q12 = -r[6]; break;
     case 2: q00 = -r[0]; q01 = -r[3]; q02 = -r[6]; q12 = -r[7]; break;
     default: q00 = -r[1]; q01 = -r[4]; q02 = -r[7]; q12 = r[6]; break;
     }
-    out[0] = atan2(-q12, r[8]);
-    s = q02 < -1.0 ? -1.0 : (q02 > 1.0 ? 1.0 : q02);
-    out[1] = asin(s);
-    yaw = fmod(atan2(-q01, q00), period); /* Python's floored modulo */
-    if (yaw != 0.0 && yaw < 0.0)
+    out[0] = wt_atan2(-q12, r[8]);
+    s = q02 < -WT_C(1.0) ? -WT_C(1.0) : (q02 > WT_C(1.0) ? WT_C(1.0) : q02);
+    out[1] = wt_asin(s);
+    yaw = wt_fmod(wt_atan2(-q01, q00), period); /* Python's floored modulo */
+    if (yaw != WT_C(0.0) && yaw < WT_C(0.0))
         yaw += period;
     if (yaw >= period)
         yaw -= period;
@@ -860,28 +944,28 @@ static void coil_angles(const double *r, int k, double period, double *out)
 }
 
 /* indices i in [0, n) with first + i step within [p + lo, p + hi] */
-static void candidate_range(double p, double lo, double hi, double first, double step, int n, int *i0, int *i1)
+static void candidate_range(wt_real p, wt_real lo, wt_real hi, wt_real first, wt_real step, int n, int *i0, int *i1)
 {
-    double a = (p + lo - first) / step, b = (p + hi - first) / step, t;
+    wt_real a = (p + lo - first) / step, b = (p + hi - first) / step, t;
     if (a > b) {
         t = a;
         a = b;
         b = t;
     }
-    *i0 = (int)ceil(a) > 0 ? (int)ceil(a) : 0;
-    *i1 = (int)floor(b) < n - 1 ? (int)floor(b) : n - 1;
+    *i0 = (int)wt_ceil(a) > 0 ? (int)wt_ceil(a) : 0;
+    *i1 = (int)wt_floor(b) < n - 1 ? (int)wt_floor(b) : n - 1;
 }
 
 typedef struct {
     int have[4], status[4], nang[4];
-    double aw[4][64];
+    wt_real aw[4][64];
     long long ao[4][64];
 } angle_cache;
 
-static void coil_angle_corners(const double *fp, const int32_t *ip, const double *r, int k, int clamp, angle_cache *ac,
+static void coil_angle_corners(const wt_real *fp, const int32_t *ip, const wt_real *r, int k, int clamp, angle_cache *ac,
                                int *moved)
 {
-    double ang[3], tw[6 * MAX_TAPS], cw[64];
+    wt_real ang[3], tw[6 * MAX_TAPS], cw[64];
     long long to[6 * MAX_TAPS], co[64];
     int nt[6], d, kk, c, m;
     coil_angles(r, k, fp[F_YAW_PERIOD], ang);
@@ -898,7 +982,7 @@ static void coil_angle_corners(const double *fp, const int32_t *ip, const double
         m = corners(tw, to, nt, 3, 6, cw, co);
         for (c = 0; c < m; c++) {
             ac->aw[k][c] = cw[c];
-            ac->ao[k][c] = co[c] * 6;
+            ac->ao[k][c] = co[c] * COIL_LANES;
         }
         ac->nang[k] = m;
     }
@@ -911,69 +995,71 @@ static void coil_angle_corners(const double *fp, const int32_t *ip, const double
 #define WT_RESTRICT
 #endif
 
-/* the six lanes of one position corner: the angle corners' weighted sum, in their order (the
- * Python runtime's), in registers; k points at the position corner's first value */
-static inline void angle_sum64(const double *WT_RESTRICT k, const double *WT_RESTRICT aw,
-                               const long long *WT_RESTRICT ao, int n, double *WT_RESTRICT out)
-{
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;
-    int c;
-    for (c = 0; c < n; c++) {
-        const double wc = aw[c], *v = k + ao[c];
-        s0 = s0 + wc * v[0];
-        s1 = s1 + wc * v[1];
-        s2 = s2 + wc * v[2];
-        s3 = s3 + wc * v[3];
-        s4 = s4 + wc * v[4];
-        s5 = s5 + wc * v[5];
+/* One chunk of up to eight position corners (weights qw, offsets qb) of a column: per position
+ * p and lane l, s_pl = the sum over the angle corners c, in order, of aw_c * k[qb_p + ao_c + l];
+ * then r_l = the sum over p, in order, of qw_p * s_pl, from zero -- the Python runtime's order
+ * (simd.cell_sum8). The angle corners are the outer loop: the eight positions' reads of one
+ * angle corner are independent, so many table reads are in flight at once. */
+#define CHUNK_SUM(NAME, T)                                                                          \
+    static void NAME(const T *WT_RESTRICT k, const wt_real *WT_RESTRICT qw,                         \
+                     const long long *WT_RESTRICT qb, int np, const wt_real *WT_RESTRICT aw,        \
+                     const long long *WT_RESTRICT ao, int n, wt_real *WT_RESTRICT r)                \
+    {                                                                                               \
+        wt_real s[8][6];                                                                            \
+        int c, p, l;                                                                                \
+        for (p = 0; p < np; p++)                                                                    \
+            for (l = 0; l < 6; l++)                                                                 \
+                s[p][l] = WT_C(0.0);                                                                \
+        for (c = 0; c < n; c++) {                                                                   \
+            const wt_real wc = aw[c];                                                               \
+            const T *v0 = k + ao[c];                                                                \
+            for (p = 0; p < np; p++) {                                                              \
+                const T *v = v0 + qb[p];                                                            \
+                for (l = 0; l < 6; l++)                                                             \
+                    s[p][l] = s[p][l] + wc * (wt_real)v[l];                                         \
+            }                                                                                       \
+        }                                                                                           \
+        for (l = 0; l < 6; l++)                                                                     \
+            r[l] = WT_C(0.0);                                                                       \
+        for (p = 0; p < np; p++)                                                                    \
+            for (l = 0; l < 6; l++)                                                                 \
+                r[l] = r[l] + qw[p] * s[p][l];                                                      \
     }
-    out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3; out[4] = s4; out[5] = s5;
-}
 
-static inline void angle_sum32(const float *WT_RESTRICT k, const double *WT_RESTRICT aw,
-                               const long long *WT_RESTRICT ao, int n, double *WT_RESTRICT out)
-{
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0;
-    int c;
-    for (c = 0; c < n; c++) {
-        const double wc = aw[c];
-        const float *v = k + ao[c];
-        s0 = s0 + wc * (double)v[0];
-        s1 = s1 + wc * (double)v[1];
-        s2 = s2 + wc * (double)v[2];
-        s3 = s3 + wc * (double)v[3];
-        s4 = s4 + wc * (double)v[4];
-        s5 = s5 + wc * (double)v[5];
-    }
-    out[0] = s0; out[1] = s1; out[2] = s2; out[3] = s3; out[4] = s4; out[5] = s5;
-}
+#ifndef WT_SINGLE
+CHUNK_SUM(chunk_sum64, double)
+#endif
+CHUNK_SUM(chunk_sum32, float)
 
-static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *coils, double *K, double *K_pinv,
+static int coil_decouple(const wt_table *t, const wt_real *pose, int clamp, int *coils, wt_real *K, wt_real *K_pinv,
                          int *moved)
 {
     const int32_t *ip = t->ip;
-    const double *fp = t->fp;
-    double r[9], tw[6 * MAX_TAPS], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
-    double y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], r8[6], s8[6], ca, sa, sign, f0, f1, f2, t0, t1, t2;
-    long long to[6 * MAX_TAPS];
+    const wt_real *fp = t->fp;
+    wt_real r[9], tw[6 * MAX_TAPS], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
+    wt_real y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], r8[6], qw[8], ca, sa, sign, f0, f1, f2;
+    wt_real t0, t1, t2;
+    long long to[6 * MAX_TAPS], qb[8];
     int nt[6], slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST], qsign = ip[I_QSIGN];
-    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, lane, m, np8;
+    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, lane, m, np8, left;
+#ifndef WT_SINGLE
     const double *k64 = t->k64;
+#endif
     const float *k32 = t->k32;
     angle_cache ac;
     for (k = 0; k < 4; k++)
         ac.have[k] = 0;
     rotation_entries(pose[3], pose[4], pose[5], r);
-    if (pose[0] < x0 - 0.5 * pitch || pose[0] > x0 + (ncol - 0.5) * pitch)
+    if (pose[0] < x0 - WT_C(0.5) * pitch || pose[0] > x0 + (ncol - WT_C(0.5)) * pitch)
         return WT_ERR_OFF_STATOR;
-    if (pose[1] > y0 + 0.5 * pitch || pose[1] < y0 - (nrow - 0.5) * pitch)
+    if (pose[1] > y0 + WT_C(0.5) * pitch || pose[1] < y0 - (nrow - WT_C(0.5)) * pitch)
         return WT_ERR_OFF_STATOR;
-    reach = half * sqrt(2.0) + fp[F_MARGIN] + 0.05 * pitch;
+    reach = half * wt_sqrt(WT_C(2.0)) + fp[F_MARGIN] + WT_C(0.05) * pitch;
     candidate_range(pose[0], -reach, reach, x0, pitch, ncol, &c0, &c1);
     candidate_range(pose[1], -reach, reach, y0, -pitch, nrow, &r0, &r1);
     for (row = r0; row <= r1; row++) {
         for (col = c0; col <= c1; col++) {
-            const double *o;
+            const wt_real *o;
             j = row * ncol + col;
             o = fp + ip[I_STATOR] + 3 * j;
             dx = o[0] - pose[0];
@@ -981,18 +1067,18 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
             dz = o[2] - pose[2];
             cx = r[0] * dx + r[3] * dy + r[6] * dz;
             cy = r[1] * dx + r[4] * dy + r[7] * dz;
-            if (fabs(cx) > half || fabs(cy) > half)
+            if (wt_fabs(cx) > half || wt_fabs(cy) > half)
                 continue;
             if (slot == slots)
                 return WT_ERR_SLOTS;
             cz = r[2] * dx + r[5] * dy + r[8] * dz;
             if (qsign != 0) {
-                if (cx >= 0.0 && cy >= 0.0)
+                if (cx >= WT_C(0.0) && cy >= WT_C(0.0))
                     k = 0;
-                else if (cx < 0.0 && cy >= 0.0)
+                else if (cx < WT_C(0.0) && cy >= WT_C(0.0))
                     k = 1;
                 else
-                    k = cx < 0.0 ? 2 : 3;
+                    k = cx < WT_C(0.0) ? 2 : 3;
             } else {
                 k = 0;
             }
@@ -1008,44 +1094,38 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
             }
             if (ac.status[k] != WT_OK)
                 return ac.status[k];
-            for (lane = 0; lane < 6; lane++) {
-                w[lane] = 0.0;
-                r8[lane] = 0.0;
-            }
-            /* position corners (x fastest), each summing the angle corners in order; eight position
-               corners make a chunk whose weighted sum starts from zero and is then added to the
-               column, as the Python runtime does */
+            for (lane = 0; lane < 6; lane++)
+                w[lane] = WT_C(0.0);
+            /* position corners (x fastest) in chunks of eight: each chunk's weighted sum starts from
+               zero and is then added to the column, as the Python runtime does */
             np8 = 0;
+            left = nt[0] * nt[1] * nt[2];
             for (iz = 0; iz < nt[2]; iz++) {
-                double wz = tw[2 * MAX_TAPS + iz];
+                wt_real wz = tw[2 * MAX_TAPS + iz];
                 long long oz = to[2 * MAX_TAPS + iz];
                 for (iy = 0; iy < nt[1]; iy++) {
-                    double wy = tw[MAX_TAPS + iy];
+                    wt_real wy = tw[MAX_TAPS + iy];
                     long long oyz = to[MAX_TAPS + iy] + oz;
                     for (ix = 0; ix < nt[0]; ix++) {
-                        double wp = (tw[ix] * wy) * wz;
-                        long long base = (to[ix] + oyz) * 6;
-                        if (k64 != NULL)
-                            angle_sum64(k64 + base, ac.aw[k], ac.ao[k], ac.nang[k], s8);
-                        else
-                            angle_sum32(k32 + base, ac.aw[k], ac.ao[k], ac.nang[k], s8);
-                        for (lane = 0; lane < 6; lane++)
-                            r8[lane] = r8[lane] + wp * s8[lane];
-                        if (++np8 == 8) {
-                            for (lane = 0; lane < 6; lane++) {
+                        qw[np8] = (tw[ix] * wy) * wz;
+                        qb[np8] = (to[ix] + oyz) * COIL_LANES;
+                        left--;
+                        if (++np8 == 8 || left == 0) {
+#ifndef WT_SINGLE
+                            if (k64 != NULL)
+                                chunk_sum64(k64, qw, qb, np8, ac.aw[k], ac.ao[k], ac.nang[k], r8);
+                            else
+#endif
+                                chunk_sum32(k32, qw, qb, np8, ac.aw[k], ac.ao[k], ac.nang[k], r8);
+                            for (lane = 0; lane < 6; lane++)
                                 w[lane] += r8[lane];
-                                r8[lane] = 0.0;
-                            }
                             np8 = 0;
                         }
                     }
                 }
             }
-            if (np8 > 0)
-                for (lane = 0; lane < 6; lane++)
-                    w[lane] += r8[lane];
             back_rotation(k, &ca, &sa);
-            sign = (qsign >= 0 || k % 2 == 0) ? 1.0 : -1.0;
+            sign = (qsign >= 0 || k % 2 == 0) ? WT_C(1.0) : -WT_C(1.0);
             f0 = sign * (ca * w[0] + sa * w[1]);
             f1 = sign * (-sa * w[0] + ca * w[1]);
             f2 = sign * w[2];
@@ -1065,7 +1145,7 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
     for (m = slot; m < slots; m++) {
         coils[m] = -1;
         for (d = 0; d < 6; d++)
-            K[d * slots + m] = 0.0;
+            K[d * slots + m] = WT_C(0.0);
     }
     drop_disabled(t, coils, K, slots);
     return pinv_rows(K, slots, ip, K_pinv);
@@ -1073,11 +1153,11 @@ static int coil_decouple(const wt_table *t, const double *pose, int clamp, int *
 
 /* ---- the whole control cycle -------------------------------------------------------------------- */
 
-static int decouple(const wt_table *t, const double pose[6], int clamp, int *coils, double *K, double *K_pinv,
+static int decouple(const wt_table *t, const wt_real pose[6], int clamp, int *coils, wt_real *K, wt_real *K_pinv,
                     int *moved);
 
-int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int *coils, double *K,
-                   double *K_pinv)
+int wt_decouple_ex(const wt_table *t, const wt_real pose[6], unsigned flags, int *coils, wt_real *K,
+                   wt_real *K_pinv)
 {
     int moved = 0, status;
     if (t == NULL || pose == NULL || coils == NULL || K == NULL || K_pinv == NULL || (flags & ~WT_CLAMP) != 0u)
@@ -1086,12 +1166,12 @@ int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int 
     return status == WT_OK && moved ? (WT_OK | WT_CLAMPED) : status;
 }
 
-static int decouple(const wt_table *t, const double pose[6], int clamp, int *coils, double *K, double *K_pinv,
+static int decouple(const wt_table *t, const wt_real pose[6], int clamp, int *coils, wt_real *K, wt_real *K_pinv,
                     int *moved)
 {
     const int32_t *ip;
-    const double *fp;
-    double q[6], tw[6 * MAX_TAPS], acc[6 * WT_MAX_COILS], cw[WT_MAX_CORNERS], ca, sa, a, b;
+    const wt_real *fp;
+    wt_real q[6], tw[6 * MAX_TAPS], acc[6 * WT_MAX_COILS], cw[WT_MAX_CORNERS], ca, sa, a, b;
     long long to[6 * MAX_TAPS], co[WT_MAX_CORNERS];
     int nt[6], info[4], status, first = WT_OK, attempt, nc, k, m, j, pbase, first_coil, n, ix, iy;
     ip = t->ip;
@@ -1100,7 +1180,7 @@ static int decouple(const wt_table *t, const double pose[6], int clamp, int *coi
         if (!isfinite(pose[k]))
             return WT_ERR_NONFINITE;
     if (ip[I_KIND] == 1) {
-        if (mover_clearance(pose, fp, ip) < 0.0)
+        if (mover_clearance(pose, fp, ip) < WT_C(0.0))
             return WT_ERR_IMPOSSIBLE;
         return coil_decouple(t, pose, clamp, coils, K, K_pinv, moved);
     }
@@ -1122,7 +1202,7 @@ static int decouple(const wt_table *t, const double pose[6], int clamp, int *coi
         first = status;
         q1_pose_at(pose, fp, ip, info[0], info[1], info[3], clamp, q, info);
     }
-    if (mover_clearance(pose, fp, ip) < 0.0)
+    if (mover_clearance(pose, fp, ip) < WT_C(0.0))
         return WT_ERR_IMPOSSIBLE;
     n = corners(tw, to, nt, 0, ip[I_NDIM], cw, co);
     accumulate(t, n, cw, co, acc);
@@ -1149,7 +1229,7 @@ static int decouple(const wt_table *t, const double pose[6], int clamp, int *coi
     return pinv_rows(K, nc, ip, K_pinv);
 }
 
-int wt_decouple(const wt_table *t, const double pose[6], int *coils, double *K, double *K_pinv)
+int wt_decouple(const wt_table *t, const wt_real pose[6], int *coils, wt_real *K, wt_real *K_pinv)
 {
     return wt_decouple_ex(t, pose, 0u, coils, K, K_pinv);
 }

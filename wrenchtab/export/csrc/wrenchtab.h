@@ -20,7 +20,16 @@
 extern "C" {
 #endif
 
-#define WT_FORMAT_VERSION 4
+/* The precision of the arithmetic and of the arrays wt_decouple fills: double, or float when
+ * compiled with -DWT_SINGLE (the single-precision build, for a single-precision FPU; it reads
+ * float32 tables only: `wrenchtab export --dtype float32`). Compile the caller with the same flag. */
+#ifdef WT_SINGLE
+typedef float wt_real;
+#else
+typedef double wt_real;
+#endif
+
+#define WT_FORMAT_VERSION 5
 #define WT_MAX_COILS 64         /* active coils per decoupling: arrays up to 8 x 8 */
 #define WT_MAX_CORNERS 1024     /* interpolation corners (product of the axes' taps) */
 
@@ -60,12 +69,13 @@ int wt_load_memory(const void *data, size_t size, wt_table **table);
  * row-major 6 x n; K_pinv[n * 6] is K+ row-major n x 6 with zero columns for uncontrolled rows
  * (Tz for a 5-DOF mover). Arrays of WT_MAX_COILS coils fit every table.
  * Returns WT_OK or a status; on error the outputs are unspecified. With WT_CLAMP (wt_decouple_ex),
- * WT_OK | WT_CLAMPED when the pose was clamped into the table. */
-int wt_decouple(const wt_table *t, const double pose[6], int *coils, double *K, double *K_pinv);
+ * WT_OK | WT_CLAMPED when the pose was clamped into the table. A table of float64 values loaded by
+ * the single-precision build is WT_ERR_UNSUPPORTED. */
+int wt_decouple(const wt_table *t, const wt_real pose[6], int *coils, wt_real *K, wt_real *K_pinv);
 
 /* wt_decouple with flags (WT_CLAMP). */
-int wt_decouple_ex(const wt_table *t, const double pose[6], unsigned flags, int *coils, double *K,
-                   double *K_pinv);
+int wt_decouple_ex(const wt_table *t, const wt_real pose[6], unsigned flags, int *coils, wt_real *K,
+                   wt_real *K_pinv);
 
 const char *wt_strerror(int status);
 void wt_free(wt_table *t);

@@ -4,7 +4,8 @@
  *   wt_check loadmem TABLE         the same through wt_load_memory
  *   wt_check run TABLE POSES OUT CLAMP [DISABLED]
  *        POSES: float64 (P, 6); OUT: per pose int32 status, int32 coils[n],
- *        float64 K[6 * n], float64 K_pinv[n * 6] (packed, little-endian), n = wt_n_coils;
+ *        float64 K[6 * n], float64 K_pinv[n * 6] (packed, little-endian), n = wt_n_coils (also
+ *        from the single-precision build, -DWT_SINGLE: its float results widened);
  *        DISABLED: comma-separated stator coils to disable first
  *   wt_check bench TABLE POSES OUT REPEAT
  *        OUT: float64 nanoseconds per call, P * REPEAT values (in pose order, repeated)
@@ -48,9 +49,12 @@ int main(int argc, char **argv)
 {
     wt_table *t = NULL;
     int st, nc, coils[WT_MAX_COILS];
-    double K[6 * WT_MAX_COILS], Kp[6 * WT_MAX_COILS];
+    wt_real K[6 * WT_MAX_COILS], Kp[6 * WT_MAX_COILS], pose[6];
+    double Kd[6 * WT_MAX_COILS], Kpd[6 * WT_MAX_COILS];
     long n, i, r, repeat;
+    int j;
     double *poses;
+    wt_real *rposes;
     FILE *out;
     if (argc >= 3 && strcmp(argv[1], "loadmem") == 0) {
         FILE *f = fopen(argv[2], "rb");
@@ -91,6 +95,11 @@ int main(int argc, char **argv)
     if (poses == NULL || out == NULL)
         return 2;
     nc = wt_n_coils(t);
+    rposes = (wt_real *)malloc((size_t)(n > 0 ? n : 1) * 6 * sizeof(wt_real));
+    if (rposes == NULL)
+        return 2;
+    for (i = 0; i < 6 * n; i++) /* the decoupler's precision (float in the single-precision build) */
+        rposes[i] = (wt_real)poses[i];
     if (strcmp(argv[1], "run") == 0) {
         unsigned flags = atoi(argv[5]) ? WT_CLAMP : 0u;
         if (argc >= 7 && argv[6][0] != '\0') {
@@ -108,11 +117,15 @@ int main(int argc, char **argv)
             memset(coils, 0, sizeof coils);
             memset(K, 0, sizeof K);
             memset(Kp, 0, sizeof Kp);
-            s32 = wt_decouple_ex(t, poses + 6 * i, flags, coils, K, Kp);
+            s32 = wt_decouple_ex(t, rposes + 6 * i, flags, coils, K, Kp);
+            for (j = 0; j < 6 * nc; j++) { /* float64 out, whatever the build's precision */
+                Kd[j] = (double)K[j];
+                Kpd[j] = (double)Kp[j];
+            }
             fwrite(&s32, sizeof s32, 1, out);
             fwrite(coils, sizeof coils[0], (size_t)nc, out);
-            fwrite(K, sizeof K[0], (size_t)(6 * nc), out);
-            fwrite(Kp, sizeof Kp[0], (size_t)(6 * nc), out);
+            fwrite(Kd, sizeof Kd[0], (size_t)(6 * nc), out);
+            fwrite(Kpd, sizeof Kpd[0], (size_t)(6 * nc), out);
         }
     } else if (strcmp(argv[1], "bench") == 0) {
         double *ns, t0;
@@ -121,11 +134,13 @@ int main(int argc, char **argv)
         if (ns == NULL)
             return 2;
         for (i = 0; i < n && i < 1000; i++) /* warm the caches and the branch predictors */
-            wt_decouple(t, poses + 6 * i, coils, K, Kp);
+            wt_decouple(t, rposes + 6 * i, coils, K, Kp);
         for (r = 0; r < repeat; r++) {
             for (i = 0; i < n; i++) {
+                for (j = 0; j < 6; j++) /* outside the clock, as a controller's pose arrives */
+                    pose[j] = rposes[6 * i + j];
                 t0 = now_ns();
-                wt_decouple(t, poses + 6 * i, coils, K, Kp);
+                wt_decouple(t, pose, coils, K, Kp);
                 ns[r * n + i] = now_ns() - t0;
             }
         }
@@ -133,6 +148,7 @@ int main(int argc, char **argv)
         free(ns);
     }
     fclose(out);
+    free(rposes);
     free(poses);
     wt_free(t);
     return 0;

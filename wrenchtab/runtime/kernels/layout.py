@@ -242,9 +242,11 @@ def c_defines():
         for name, off, count, doc in block.entries:
             lines.append(f"#define {prefix}{name} {off}  /* {doc}{'' if count == 1 else f' [{count}]'} */")
         lines.append(f"#define {prefix}{'HEADER' if prefix != 'MAG_' else 'STRIDE'} {block.size}")
+    from .interpolate import KC_LANES
     from .pinv import PIVOT_RTOL
     for name, value in (("MAX_AXES", MAX_AXES), ("MAX_TAPS", MAX_TAPS), ("ORDER_LINEAR", ORDER_LINEAR),
-                        ("ORDER_CUBIC", ORDER_CUBIC), ("PIVOT_RTOL", repr(float(PIVOT_RTOL)))):
+                        ("ORDER_CUBIC", ORDER_CUBIC), ("PIVOT_RTOL", repr(float(PIVOT_RTOL))),
+                        ("COIL_LANES", KC_LANES)):
         lines.append(f"#define {name} {value}")
     return lines
 
