@@ -193,6 +193,9 @@ def random_poses(tbl, n, rng):
     return np.array(out)
 
 
+ROUNDS = 3  # interleaved rounds of every path; the figures are the median over the rounds
+
+
 def _per_call(fn, poses, repeat=1):
     ns = np.empty(len(poses) * repeat)
     clock = time.perf_counter_ns
@@ -311,20 +314,24 @@ def run(quick=False):
                 raise AssertionError(f"{name_t}: the runtime and the scipy baseline differ by {diff:.2e} (K, K+ max rel.)")
         for name, poses in (("thesis motion" if tbl.kind == "coil" else "trajectory", traj), ("random", rand)):
             _per_call(tbl.decouple, poses[:200])
-            fast = _per_call(tbl.decouple, poses)
-            reuse = _per_call_out(tbl, poses)
-            into = _per_call_into(tbl, poses)
-            med_f = np.median(fast)
+            runs = {"fast": [], "reuse": [], "into": [], "c": []}
+            for _ in range(ROUNDS):  # interleaved: a drifting host load hits every path alike
+                runs["fast"].append(_per_call(tbl.decouple, poses))
+                runs["reuse"].append(_per_call_out(tbl, poses))
+                runs["into"].append(_per_call_into(tbl, poses))
+                runs["c"].append(cdec.per_call(poses) if cdec else np.full(1, np.nan))
+            med = {k: float(np.median([np.median(a) for a in v])) for k, v in runs.items()}
+            p99 = {k: float(np.median([np.percentile(a, 99) for a in v])) for k, v in runs.items()}
+            med_f = med["fast"]
             if base is not None:
                 med_s = np.median(_per_call(base.decouple, poses[:: (10 if not quick else 5)]))
                 ratios[(name_t, name)] = med_s / med_f
-            c = cdec.per_call(poses) if cdec else np.full(1, np.nan)
-            rows.append([name_t, name, f"{med_f:.2f}", f"{np.percentile(fast, 99):.2f}", f"{fast.max():.1f}",
-                         f"{np.median(reuse):.2f} / {np.percentile(reuse, 99):.2f}",
-                         f"{np.median(into):.2f} / {np.percentile(into, 99):.2f}",
+            rows.append([name_t, name, f"{med_f:.2f}", f"{p99['fast']:.2f}", f"{max(a.max() for a in runs['fast']):.1f}",
+                         f"{med['reuse']:.2f} / {p99['reuse']:.2f}",
+                         f"{med['into']:.2f} / {p99['into']:.2f}",
                          f"{med_s:.0f}" if base is not None else "-",
                          f"{med_s / med_f:.0f}" if base is not None else "-",
-                         f"{np.median(c):.2f}", f"{np.percentile(c, 99):.2f}"])
+                         f"{med['c']:.2f}", f"{p99['c']:.2f}"])
         if tbl.kind == "coil":
             notes.append(f"{name_t}: thesis motion = 500 mm/s point-to-point ramps (5 m/s^2) in x and y, a "
                          f"continuous 75 deg/s yaw turn, breathing height, gentle tilt; random = anywhere over "
@@ -347,7 +354,8 @@ def run(quick=False):
         "header": ["table", "poses", "median", "p99", "max", "decouple(out=) median / p99", "decouple_into median / p99",
                    "scipy RGI + pinv median", "faster by", "C median", "C p99"],
         "notes": "\n".join(notes + ["C: the exported decoupler (`wrenchtab export --target c`, gcc -std=c99 -O3, the Makefile's default, no -march), "
-                                     "same poses, a nanosecond clock around each `wt_decouple` call"
+                                     "same poses, a nanosecond clock around each `wt_decouple` call; every figure is the median over "
+                                     f"{ROUNDS} interleaved rounds (Python, out=, into, C, Python, ...) of each round's median or p99"
                                      + ("" if have_cc else " - not measured: no gcc on this machine")]),
         "ratio": ratios,
     }
