@@ -674,5 +674,72 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
         sys.exit(1)
 
 
+@main.command()
+@click.option("--mover", required=True, metavar="NAME|FILE", help="Mover preset or a TOML/JSON file.")
+@click.option("--stator", default=None, metavar="NAME|FILE",
+              help="Stator preset or file.  [default: the table's, else proto64]")
+@click.option("--table", "table_path", default=None, type=click.Path(exists=True, dir_okay=False), metavar="PATH",
+              help="The controller's table: its active coils and its K+ (default: the model's own K+).")
+@click.option("--pose", required=True, metavar="x,y,z,roll,pitch,yaw",
+              help="Operating point: x, y, z (m), roll, pitch, yaw (rad), or with units (0,0,19.2mm,0,0,10deg).")
+@_units_opt
+@click.option("--delay-ms", default=0.0, show_default=True, type=float, metavar="MS",
+              help="Measurement delay, as a Pade approximant per axis.")
+@click.option("--pade-order", default=2, show_default=True, type=click.IntRange(1, 2), help="Order of the Pade delay.")
+@click.option("--amplifier-bandwidth-hz", default=756.0, show_default=True, type=float, metavar="HZ",
+              help="Small-signal bandwidth of the amplifiers' lag.")
+@click.option("--damping", default=None, metavar="cx,cy,cz,croll,cpitch,cyaw",
+              help="Linear damping (N s/m x3, N m s/rad x3).  [default: none]")
+@_field_opt
+@click.option("--stiffness-field", default="exact", show_default=True, type=click.Choice(["exact", "map", "nodes"]),
+              help="Field model of the stiffness: exact (the direct model; about a minute for the Halbach mover) "
+                   "or map (field maps: seconds, their height derivative within ~2e-3).")
+@click.option("--json", "as_json", is_flag=True, help="Print the model as JSON (SI).")
+@click.option("--mat", "mat_path", default=None, type=click.Path(dir_okay=False), metavar="FILE.mat",
+              help="Write A, B, C, D, the stiffness, K, K+ and the decoupling gain to a MATLAB file.")
+def linearize(mover, stator, table_path, pose, units, delay_ms, pade_order, amplifier_bandwidth_hz, damping, field,
+              stiffness_field, as_json, mat_path):
+    """The linear plant at a pose: magnetic stiffness dW/dpose at the hover currents and A, B, C, D
+    (pose, rates, coil currents, the delay) with coil current commands as inputs.
+
+    The stiffness is the wrench's derivative at constant currents, from the physics model. A
+    controller that decouples at every measured pose moves the hover currents with the pose; that
+    gain G = d(K+ w_hover)/dpose is reported too (K G = -S when the decoupling is exact).
+    """
+    import numpy as np
+
+    from wrenchtab.physics.wrench_model import FieldModel
+    from wrenchtab.sim import Amplifier
+    from wrenchtab.sim.linear import AXES, linearize as _linearize
+    p = U.pose(pose, U.Units.parse(units))
+    lin = _linearize(mover, p, stator=stator, table=table_path, model=FieldModel(field),
+                     amplifier=Amplifier(10.0, bandwidth=amplifier_bandwidth_hz), delay=delay_ms * 1e-3,
+                     damping=None if damping is None else _floats(damping, 6, "--damping"), pade_order=pade_order,
+                     stiffness_model=FieldModel(stiffness_field))
+    d = lin.to_dict()
+    if mat_path:
+        from scipy.io import savemat
+        savemat(mat_path, {k: np.asarray(d[k]) for k in ("A", "B", "C", "D", "stiffness", "K", "K_pinv",
+                                                         "decoupling_gain", "mass_matrix", "pose", "coils",
+                                                         "hover_currents_A")})
+    if as_json:
+        click.echo(json.dumps(d))
+        return
+    S = lin.stiffness
+    click.echo(f"{lin.coils.size} active coils; hover currents |i| max {np.abs(lin.currents).max():.3f} A; "
+               f"{lin.A.shape[0]} states (pose 6, rates 6, currents {lin.coils.size}, delay {lin.A.shape[0] - 12 - lin.coils.size})")
+    click.echo("magnetic stiffness dW/dpose at constant currents (N/m, N/rad; N m/m, N m/rad):")
+    click.echo("        " + " ".join(f"{a:>10}" for a in AXES))
+    for r, name in enumerate(("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")):
+        click.echo(f"  {name:<5} " + " ".join(f"{v:>10.4g}" for v in S[r]))
+    ev = np.linalg.eigvals(lin.continuous_without_delay()[0])
+    unstable = np.sort(ev.real[ev.real > 1e-9])[::-1]
+    click.echo("open-loop unstable poles (1/s): " + (", ".join(f"{v:.3g}" for v in unstable) if unstable.size else "none"))
+    resid = np.abs(lin.K @ lin.decoupling_gain + S).max() / max(np.abs(S).max(), 1e-300)
+    click.echo(f"decoupling at the measured pose cancels the stiffness to {resid:.2e} (max |K G + S| / max |S|)")
+    if mat_path:
+        click.echo(f"wrote {mat_path}")
+
+
 if __name__ == "__main__":
     main()
