@@ -237,6 +237,11 @@ def test_experiment_trajectories_are_what_they_say():
     step = get_experiment("thesis-step-x").trajectory()
     x = step(np.array([0.1999, 0.2, 0.9]))[:, 0]
     np.testing.assert_allclose(x, [0.0, 0.008, 0.008])
+    for name, axis, size in (("thesis-step-z", 2, 0.001), ("thesis-step-yaw", 5, DEG)):  # thesis 6.3, Figs. 6.9, 6.11
+        tr = get_experiment(name).trajectory()
+        v = tr(np.array([0.1999, 0.2, 0.9]))
+        np.testing.assert_allclose(v[:, axis] - v[0, axis], [0.0, size, size], atol=1e-15)
+        assert tr.duration == pytest.approx(1.0) and v[0, 2] == pytest.approx(0.0192)
     yaw = get_experiment("thesis-yaw").trajectory()
     t = np.arange(0, yaw.duration + 1e-9, 1e-4)
     w = np.gradient(yaw(t)[:, 5], t)

@@ -37,6 +37,10 @@ second): without a Halbach table they stop before the run with a message saying 
 
 ``thesis-step-x``
     8 mm step in x at (0, 0, 19.2 mm) (Section 6.3, Fig. 6.7). 1.0 s.
+``thesis-step-z``
+    1 mm step up in z at (0, 0, 19.2 mm) (Section 6.3, Fig. 6.9). 1.0 s.
+``thesis-step-yaw``
+    1 deg step in yaw at (0, 0, 19.2 mm) (Section 6.3, Fig. 6.11). 1.0 s.
 ``thesis-ramp-x``
     x from -200 to +200 mm at 500 mm/s with 2500 mm/s^2 (Section 6.4, Fig. 6.16), y = 0,
     z = 19.2 mm. 1.7 s.
@@ -137,6 +141,16 @@ def _thesis_step(z):
             .build("Halbach: 8 mm x step"))
 
 
+def _thesis_step_z(z):
+    return (TrajectoryBuilder([0.0, 0.0, z, 0, 0, 0]).hold(START_HOLD).step(0.8, z=0.001)
+            .build("Halbach: 1 mm z step"))
+
+
+def _thesis_step_yaw(z):
+    return (TrajectoryBuilder([0.0, 0.0, z, 0, 0, 0]).hold(START_HOLD).step(0.8, yaw=1.0 * DEG)
+            .build("Halbach: 1 deg yaw step"))
+
+
 def _thesis_ramp(z):
     return (TrajectoryBuilder([-0.2, 0.0, z, 0, 0, 0]).hold(START_HOLD).move(0.5, 2.5, x=0.2).hold(0.5)
             .build("Halbach: x ramp -200 -> +200 mm at 500 mm/s, 2500 mm/s^2"))
@@ -163,6 +177,8 @@ EXPERIMENTS = {e.name: e for e in (
                build=lambda: _tilts(0.0, 0.0, 0.030, "four disc"), **_PAPER),
     Experiment("paper-four-yaw", "four_disc", source="paper 5.3.3", build=_four_yaw, **_PAPER),
     Experiment("thesis-step-x", source="thesis 6.3", build=_thesis_step, params={"z": HALBACH_Z}, **_THESIS),
+    Experiment("thesis-step-z", source="thesis 6.3", build=_thesis_step_z, params={"z": HALBACH_Z}, **_THESIS),
+    Experiment("thesis-step-yaw", source="thesis 6.3", build=_thesis_step_yaw, params={"z": HALBACH_Z}, **_THESIS),
     Experiment("thesis-ramp-x", source="thesis 6.4", build=_thesis_ramp, params={"z": HALBACH_Z}, **_THESIS),
     Experiment("thesis-yaw", source="thesis 6.4", build=_thesis_yaw, params={"z": HALBACH_Z}, **_THESIS),
 )}
