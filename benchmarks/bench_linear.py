@@ -6,7 +6,8 @@ field maps, the 756 Hz amplifier lag, 70 N s/m damping on x, y, z, the 7 ms dela
 ``closed_loop_step`` closes it under the thesis' gains (Table 4.1, MagFloor) with the 4 ms
 derivative filter at 1 kHz. The simulator flies the same steps (no noise: the figures of one run)
 with the same settings; its response is the step run minus a run without the step. Thesis figures:
-Section 6.3 (MagFloor, cameras), as quoted in issue 26: x 8 mm, z 1 mm, yaw 1 deg.
+Section 6.3 (MagFloor, cameras): x 8 mm, z 1 mm, yaw 1 deg. A second table changes one plant or
+controller quantity at a time in the linear model (seconds per row): which one moves which figure.
 """
 import math
 from pathlib import Path
@@ -18,7 +19,7 @@ from wrenchtab.runtime.table import load
 from wrenchtab.sim import Amplifier, TrajectoryBuilder, simulate
 from wrenchtab.sim.controller import derivative_time_constant_for, resolve_gains
 from wrenchtab.sim.experiments import HALBACH_Z, THESIS_DAMPING, THESIS_DELAY
-from wrenchtab.sim.linear import closed_loop_step, linearize, step_figures
+from wrenchtab.sim.linear import AXES, closed_loop_step, linearize, step_figures
 
 from .tables import get_table
 
@@ -35,6 +36,37 @@ def _log(msg):
 def _fmt(f):
     return " / ".join("-" if v is None or (isinstance(v, float) and math.isnan(v)) else
                       (f"{v:.3f}" if i < 2 else f"{v:.1f}") for i, v in enumerate(f))
+
+
+def _table_md(rows, header):
+    from .common import table
+    return table(rows, header)
+
+
+def _sensitivity(lin, g, T_d, steps, after):
+    """Rows: a change of one plant or controller quantity, then the step figures of each axis."""
+    D = np.asarray(lin.damping, dtype=float)
+    cases = [("as above", lin, T_d),
+             (f"delay {lin.delay * 1e3:g} -> {lin.delay * 1e3 + 1:g} ms", lin.replace(delay=lin.delay + 1e-3), T_d),
+             (f"amplifier lag {1 / (2 * math.pi * lin.tau):.0f} -> 432 Hz (thesis, 3 A)",
+              lin.replace(tau=1 / (2 * math.pi * 432.0)), T_d),
+             ("damping x, y, z halved", lin.replace(damping=D * np.array([0.5] * 3 + [1.0] * 3)), T_d),
+             ("rotational damping +1 N m s/rad", lin.replace(damping=D + np.array([0.0] * 3 + [1.0] * 3)), T_d),
+             ("mass and inertia +5 %", lin.replace(mass_matrix=lin.mass_matrix * 1.05), T_d),
+             (f"derivative filter {T_d * 1e3:g} -> {T_d * 1e3 + 2:g} ms", lin, T_d + 2e-3),
+             ("no re-decoupling (K+ of the start pose held)", lin.replace(decoupling_gain=0 * lin.decoupling_gain), T_d),
+             ("magnetic stiffness x 1.1", lin.replace(stiffness=1.1 * lin.stiffness), T_d)]
+    rows = []
+    for label, L, td in cases:
+        row = [label]
+        for name, (axis, size) in steps.items():
+            a = AXES.index(axis)
+            ref = np.zeros(6)
+            ref[a] = size
+            t, y = closed_loop_step(L, g, ref, duration=after, derivative_time_constant=td)
+            row.append(_fmt(step_figures(t, y[:, a], size)))
+        rows.append(row)
+    return rows
 
 
 def run(quick=False):
@@ -63,7 +95,7 @@ def run(quick=False):
     k0 = int(round(HOLD * 1000))
     rows = []
     for name, (axis, size) in steps.items():
-        a = ("x", "y", "z", "roll", "pitch", "yaw").index(axis)
+        a = AXES.index(axis)
         ref = np.zeros(6)
         ref[a] = size
         t, y = closed_loop_step(lin, g, ref, duration=after, derivative_time_constant=T_d)
@@ -77,6 +109,7 @@ def run(quick=False):
         shown = size * 1e3 if a < 3 else math.degrees(size)
         rows.append([f"{shown:g} {unit} in {axis}", _fmt(fl), _fmt(fs),
                      _fmt(THESIS[name]) if mover == "halbach" else "-", f"{100 * diff:.1f} %"])
+    sens = _sensitivity(lin, g, T_d, steps, after)
     ev = np.linalg.eigvals(lin.continuous_without_delay()[0])
     S = lin.stiffness
     notes = (f"{what} at pose {np.round(pose, 4).tolist()} (m, rad); rise 10-90 % (s) / 2 % settling (s) / overshoot "
@@ -85,6 +118,9 @@ def run(quick=False):
              f"{', '.join(f'{v:.3g}' for v in np.sort(ev.real[ev.real > 1e-9])[::-1]) or 'none'} 1/s; decoupling at "
              f"the measured pose cancels the stiffness to {np.abs(lin.K @ lin.decoupling_gain + S).max() / np.abs(S).max():.2e} "
              "(max |K G + S| / max |S|: the table's error).")
+    notes += ("\n\nSensitivity (the linear model, same steps; each row changes one quantity from the first row's; "
+              "rise s / settling s / overshoot %; settling '-': not within 2 % by the end):\n\n"
+              + _table_md(sens, ["change"] + [f"{k} step" for k in steps]))
     return {"title": "linear model: closed-loop steps of linearize + the 1 kHz controller, against the simulator "
                      "and the thesis",
             "header": ["step", "linear model", "simulator (no noise)", "thesis (MagFloor, cameras)",

@@ -127,3 +127,17 @@ def test_cli_linearize_json_and_mat(tables, tmp_path):
     r = CliRunner().invoke(main, ["linearize", "--mover", "four_disc", "--table", t.path, "--pose",
                                   "20mm,0,22mm,0,0,5deg"])
     assert r.exit_code == 0 and "magnetic stiffness" in r.output and "unstable poles" in r.output
+
+
+def test_replace_rebuilds_the_matrices_from_the_changed_quantities(tables):
+    lin = linearize("four_disc", _centre_pose(tables["four_disc"]), table=tables["four_disc"], delay=0.003)
+    same = lin.replace()
+    for name in ("A", "B", "C", "D"):
+        np.testing.assert_array_equal(getattr(same, name), getattr(lin, name))
+    n = len(lin.coils)
+    slow = lin.replace(tau=2 * lin.tau, mass_matrix=2 * lin.mass_matrix)
+    np.testing.assert_allclose(slow.A[12:12 + n, 12:12 + n], 0.5 * lin.A[12:12 + n, 12:12 + n], rtol=1e-14)
+    np.testing.assert_allclose(slow.A[6:12, :6], 0.5 * lin.A[6:12, :6], rtol=1e-12, atol=1e-15)
+    assert lin.replace(delay=0.0).A.shape[0] == 12 + n  # no delay states
+    with pytest.raises(wrenchtab.InputError, match="replace"):
+        lin.replace(gains=1)

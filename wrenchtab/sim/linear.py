@@ -103,6 +103,22 @@ class LinearPlant:
     rows: tuple
     states: list = field(default_factory=list)
 
+    def replace(self, **changes):
+        """This plant with some physical quantities changed and the matrices rebuilt: any of
+        ``stiffness``, ``decoupling_gain``, ``K``, ``mass_matrix``, ``damping`` (6,), ``tau`` (s),
+        ``delay`` (s), ``pade_order`` (for a sensitivity study; the operating point stays)."""
+        bad = set(changes) - {"stiffness", "decoupling_gain", "K", "mass_matrix", "damping", "tau", "delay", "pade_order"}
+        if bad:
+            raise InputError(f"replace() got {sorted(bad)}; expected some of stiffness, decoupling_gain, K, "
+                             "mass_matrix, damping, tau, delay, pade_order")
+        v = {"stiffness": self.stiffness, "decoupling_gain": self.decoupling_gain, "K": self.K,
+             "mass_matrix": self.mass_matrix, "damping": self.damping, "tau": self.tau, "delay": self.delay,
+             "pade_order": self.pade_order, **changes}
+        return _assemble(self.pose, self.coils, self.currents, np.asarray(v["K"]), self.K_pinv, np.asarray(v["stiffness"]),
+                         np.asarray(v["decoupling_gain"]), np.asarray(v["mass_matrix"]),
+                         damping_vector(v["damping"]), float(v["tau"]), float(v["delay"]), int(v["pade_order"]),
+                         self.rows)
+
     def continuous_without_delay(self):
         """(A, B) of the plant without the delay states: [dp, dv, di]."""
         n = len(self.coils)
@@ -218,17 +234,22 @@ def linearize(mover, pose, stator=None, table=None, model=None, amplifier=None, 
     M = np.zeros((6, 6))
     M[:3, :3] = mv.mass * np.eye(3)
     M[3:, 3:] = Rz @ np.diag(mv.inertia) @ Rz.T
-    Dmp = np.diag(damping_vector(damping if damping is not None else (0.0,) * 6))
+    D = damping_vector(damping if damping is not None else (0.0,) * 6)
+    return _assemble(p0, np.asarray(coils), i0, K0, Kp, S, G, M, D, amp.tau, delay, pade_order, rows)
+
+
+def _assemble(p0, coils, i0, K0, Kp, S, G, M, D, tau, delay, pade_order, rows):
+    """The LinearPlant of these physical quantities (see the module docstring)."""
     n = len(coils)
     Minv = np.linalg.inv(M)
     A0 = np.zeros((12 + n, 12 + n))
     A0[:6, 6:12] = np.eye(6)
     A0[6:12, :6] = Minv @ S
-    A0[6:12, 6:12] = -Minv @ Dmp
+    A0[6:12, 6:12] = -Minv @ np.diag(D)
     A0[6:12, 12:] = Minv @ K0
-    A0[12:, 12:] = -np.eye(n) / amp.tau
+    A0[12:, 12:] = -np.eye(n) / tau
     B0 = np.zeros((12 + n, n))
-    B0[12:] = np.eye(n) / amp.tau
+    B0[12:] = np.eye(n) / tau
     a, b, c, dd = _pade(delay, pade_order)
     k = a.shape[0]
     A = np.zeros((12 + n + 6 * k, 12 + n + 6 * k))
@@ -245,7 +266,7 @@ def linearize(mover, pose, stator=None, table=None, model=None, amplifier=None, 
     B[:12 + n] = B0
     states = ([f"d{a_}" for a_ in AXES] + [f"d{a_}_rate" for a_ in AXES] + [f"di{c_}" for c_ in coils]
               + [f"delay_{a_}_{j}" for a_ in AXES for j in range(k)])
-    return LinearPlant(A, B, C, np.zeros((6, n)), p0, np.asarray(coils), i0, K0, Kp, S, G, M, np.diag(Dmp), amp.tau,
+    return LinearPlant(A, B, C, np.zeros((6, n)), p0, coils, i0, K0, Kp, S, G, M, np.asarray(D, dtype=float), tau,
                        delay, pade_order, rows, states)
 
 
