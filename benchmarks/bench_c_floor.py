@@ -17,15 +17,15 @@ random poses over the floor, and one pose repeated (everything in the caches).
 from pathlib import Path
 import shutil
 import subprocess
-import sys
 import tempfile
 
 import numpy as np
 
-from wrenchtab.export.c_export import TABLE_FILE, _CSRC, export_c
+from wrenchtab.export.c_export import TABLE_FILE, export_c
 from wrenchtab.runtime.table import load
 
 from .bench_decouple import random_poses, thesis_trajectory
+from .tables import tiny_coil_table
 
 
 REPO = Path(__file__).resolve().parent.parent
@@ -138,17 +138,12 @@ def _instrumented(src_dir):
     (Path(src_dir) / "wrenchtab.c").write_text(s)
 
 
-def _tiny_table():
-    from .bench_faults import _tiny_table as tiny
-    return tiny()
-
-
 def run(quick=False):
     if shutil.which("gcc") is None:
         return {"title": "C decoupler memory floor", "header": ["-"], "rows": [["no gcc on this machine"]]}
     path = REPO / "tables" / "halbach.h5"
     if quick:
-        tbl, what = _tiny_table(), "tiny coil table (--quick)"
+        tbl, what = tiny_coil_table(), "tiny coil table (--quick)"
     elif path.exists():
         tbl, what = load(path), "tables/halbach.h5"
     else:

@@ -21,7 +21,6 @@ import itertools
 import math
 import sys
 from pathlib import Path
-import tempfile
 
 import numpy as np
 from scipy.optimize import linprog
@@ -29,6 +28,8 @@ from scipy.optimize import linprog
 from wrenchtab.runtime.table import load
 from wrenchtab.sim import simulate
 from wrenchtab.sim.experiments import HALBACH_Z, START_HOLD
+
+from .tables import tiny_coil_table
 
 
 REPO = Path(__file__).resolve().parent.parent
@@ -53,21 +54,6 @@ def min_peak(K, w):
     r = linprog(c, A_ub=A, b_ub=np.zeros(2 * n), A_eq=np.hstack([K, np.zeros((K.shape[0], 1))]), b_eq=w,
                 bounds=[(None, None)] * n + [(0, None)], method="highs")
     return float(r.fun) if r.status == 0 else math.inf
-
-
-def _tiny_table():
-    from wrenchtab.tables.builder import build
-    from wrenchtab.tables.spec import spec_from_dict
-    ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)  # noqa: E731
-    spec = spec_from_dict({"name": "coil_tiny", "kind": "coil", "mover": "halbach", "stator": "magfloor",
-                           "activation": {"side": 406.4, "units": "mm", "slots": 36},
-                           "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
-                           "axes": {"x": ax(0.0, 210.0, 70.0, "mm"), "y": ax(0.0, 210.0, 70.0, "mm"),
-                                    "z": ax(-31.0, -14.0, 8.5, "mm"), "roll": ax(-2.0, 2.0, 2.0, "deg"),
-                                    "pitch": ax(-2.0, 2.0, 2.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})
-    out = Path(tempfile.mkdtemp(prefix="wrenchtab-bench-")) / "coil_tiny.h5"
-    build(spec, out, progress=False)
-    return load(out)
 
 
 def _poses(table, quick):
@@ -157,7 +143,7 @@ def _flight(table_path, quick):
 def run(quick=False):
     path = REPO / "tables" / "halbach.h5"
     if quick:
-        table, what = _tiny_table(), "tiny coil table (--quick)"
+        table, what = tiny_coil_table(), "tiny coil table (--quick)"
     else:
         if not path.exists():
             raise SystemExit(f"{path} is missing: build it first with `wrenchtab build --mover halbach`")

@@ -33,3 +33,18 @@ def get_table(mover, quick):
     out = tmp / f"{mover}_small.h5"
     build(_small_spec(mover), out)
     return load(out), "small test table (--quick)"
+
+
+def tiny_coil_table():
+    """A tiny coil-frame table of the Halbach mover on the MagFloor (36 slots, the direct model at a
+    coarse quadrature), built in a temporary folder: for --quick runs of the coil-table sections."""
+    ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)  # noqa: E731
+    spec = spec_from_dict({"name": "coil_tiny", "kind": "coil", "mover": "halbach", "stator": "magfloor",
+                           "activation": {"side": 406.4, "units": "mm", "slots": 36},
+                           "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
+                           "axes": {"x": ax(0.0, 210.0, 70.0, "mm"), "y": ax(0.0, 210.0, 70.0, "mm"),
+                                    "z": ax(-31.0, -14.0, 8.5, "mm"), "roll": ax(-2.0, 2.0, 2.0, "deg"),
+                                    "pitch": ax(-2.0, 2.0, 2.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})
+    out = Path(tempfile.mkdtemp(prefix="wrenchtab-bench-")) / "coil_tiny.h5"
+    build(spec, out, progress=False)
+    return load(out)

@@ -13,7 +13,7 @@ from wrenchtab.physics.presets import get_stator
 from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
 from wrenchtab.sim import TrajectoryBuilder, simulate
 from wrenchtab.sim.controller import resolve_gains
-from wrenchtab.sim.linear import closed_loop_step, hover_currents, linearize, magnetic_stiffness, step_figures
+from wrenchtab.sim.linear import closed_loop_step, linearize, magnetic_stiffness, step_figures
 
 
 def _centre_pose(table, dx=0.005, dy=-0.004, z=0.022, yaw=0.1):

@@ -366,7 +366,7 @@ def decouple(path, pose, units, wrench_, clamp, coil_positions, as_json):
     pnames = [f"K+ {r}" for r in d.rows]
     if d.clamped:
         click.echo("the pose was clamped into the table (--clamp)")
-    click.echo(f"K columns and K+ rows (K+ in A/N for force rows, A/(N m) for torque rows)")
+    click.echo("K columns and K+ rows (K+ in A/N for force rows, A/(N m) for torque rows)")
     click.echo(f"{'slot':>4} {'coil':>5} " + " ".join(f"{n:>9}" for n in names) + " | "
                + " ".join(f"{n:>9}" for n in pnames) + ("  current A" if "currents_A" in out else ""))
     for m, c in enumerate(out["coils"]):

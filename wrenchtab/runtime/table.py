@@ -30,6 +30,12 @@ _STATUS_AXIS = {L.ERR_X_RANGE: 0, L.ERR_Y_RANGE: 1, L.ERR_Z_RANGE: 2,
                 L.ERR_ROLL_RANGE: 3, L.ERR_PITCH_RANGE: 4}
 
 
+def _disabled_columns(mask, coils):
+    """(n,) bool: the columns of ``coils`` that the stator-wide disabled ``mask`` drops (empty slots,
+    coil -1, are not disabled), or None without a mask."""
+    return None if mask is None else mask[np.maximum(coils, 0)] & (coils >= 0)
+
+
 @dataclass(slots=True)
 class Decoupling:
     """The result of one decoupling.
@@ -404,12 +410,12 @@ class Table:
             if not isinstance(self._prows, slice):  # rows that are not a leading block: K+ is a copy
                 out.K_pinv[...] = buf[kb + 1][self._prows].T
             out.clamped = bool(code & 16)
-            out.disabled = None if mask is None else mask[np.maximum(coils, 0)] & (coils >= 0)
+            out.disabled = _disabled_columns(mask, coils)
             return out
         coils = self._coil_sets[code >> 5] if self._coil_sets else buf.reshape(-1)[self._coil_slice].astype(np.int64)
         return Decoupling(coils, buf[kb], buf[kb + 1].T if self._all_rows else buf[kb + 1][self._prows].T,
                           self.controlled_rows, bool(code & 16),
-                          None if mask is None else mask[np.maximum(coils, 0)] & (coils >= 0), buf, self)
+                          _disabled_columns(mask, coils), buf, self)
 
     def decouple_many(self, poses, clamp=False):
         """Batched ``decouple`` for offline analysis.
@@ -503,7 +509,6 @@ class Table:
         _fast.q1_pose_of(pose, self._packed.floats, self._packed.ints, q, info)
         name = AXIS_NAMES[d]
         v = self.axes[name]
-        unit = "m" if d < 3 else "rad"
         if d < 2:
             xg, yg = self.stator.array_centers()
             c = (xg if d == 0 else yg)[int(info[d])]
