@@ -2,7 +2,7 @@
 
 At the thesis' hover pose (0, 0, 19.2 mm: a 6.5 mm gap) with ``tables/halbach.h5`` as the
 controller's table, ``linearize`` gives the plant (stiffness from the direct model, K from the
-field maps, the 756 Hz amplifier lag, 70 N s/m damping on x, y, z, the 7 ms delay);
+field maps, the 756 Hz amplifier lag, the MagFloor cover sheet's damping (``MAGFLOOR_SHEET``), the 7 ms delay);
 ``closed_loop_step`` closes it under the thesis' gains (Table 4.1, MagFloor) with the 4 ms
 derivative filter at 1 kHz. The simulator flies the same steps (no noise: the figures of one run)
 with the same settings; its response is the step run minus a run without the step. Thesis figures:
@@ -51,7 +51,7 @@ def _sensitivity(lin, g, T_d, steps, after):
              (f"amplifier lag {1 / (2 * math.pi * lin.tau):.0f} -> 432 Hz (thesis, 3 A)",
               lin.replace(tau=1 / (2 * math.pi * 432.0)), T_d),
              ("damping x, y, z halved", lin.replace(damping=D * np.array([0.5] * 3 + [1.0] * 3)), T_d),
-             ("rotational damping +1 N m s/rad", lin.replace(damping=D + np.array([0.0] * 3 + [1.0] * 3)), T_d),
+             ("rotational damping halved", lin.replace(damping=D * np.array([1.0] * 3 + [0.5] * 3)), T_d),
              ("mass and inertia +5 %", lin.replace(mass_matrix=lin.mass_matrix * 1.05), T_d),
              (f"derivative filter {T_d * 1e3:g} -> {T_d * 1e3 + 2:g} ms", lin, T_d + 2e-3),
              ("no re-decoupling (K+ of the start pose held)", lin.replace(decoupling_gain=0 * lin.decoupling_gain), T_d),

@@ -28,5 +28,6 @@ def test_benchmark_suite_runs_quick():
     out = _run()
     for title in ("wrench matrix K", "table build", "decouple latency", "off-grid accuracy",
                   "K error against grid resolution", "current allocation", "measured coil locations",
-                  "closed-loop tracking", "failed coils", "memory floor", "single-precision", "linear model"):
+                  "closed-loop tracking", "failed coils", "memory floor", "single-precision", "linear model",
+                  "twin"):
         assert title in out

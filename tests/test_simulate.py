@@ -9,6 +9,7 @@ import pytest
 
 import wrenchtab
 from wrenchtab.cli.main import main
+from wrenchtab.errors import InputError
 from wrenchtab.physics.rotation import rotation_matrix
 from wrenchtab.sim import EXPERIMENTS, Amplifier, RigidBody, TrajectoryBuilder, design_gains, get_experiment, simulate
 from wrenchtab.sim.plant import G
@@ -357,3 +358,18 @@ def test_a_pose_the_plants_model_cannot_serve_loses_the_mover_with_the_reason(mo
     r = simulate("paper-four-translation", decoupling="exact", duration=0.05)
     assert r.lost and "the plant's field model cannot serve the mover's pose" in r.lost["reason"]
     assert "9 mm above the magnets' bottom plane (a test)" in r.lost["reason"] and 0 < r.lost["time_s"] < 0.05
+
+
+def test_sensor_sample_rate_holds_the_newest_sample_and_bad_rates_are_refused():
+    """At 500 Hz the controller sees, at each 1 ms tick, the true pose of the newest even
+    millisecond at or before t - delay; the integration rate must be a multiple of the rate."""
+    tr = TrajectoryBuilder([0.0, 0.0, 0.03, 0, 0, 0]).hold(0.01).step(0.05, x=0.001).build()
+    r = simulate(trajectory=tr, mover="single_disc", decoupling="exact", delay=0.003, sample_rate=500.0,
+                 progress=False)
+    assert r.summary["plant"]["sample_rate_Hz"] == pytest.approx(500.0)
+    k = np.arange(len(r.t) - 1)
+    src = np.maximum(k - 3, 0) // 2 * 2            # ms index of the sample the controller holds
+    np.testing.assert_array_equal(r.measured[k, 0], r.actual[src, 0])
+    assert np.any(r.measured[1:, 0] == r.measured[:-1, 0]) and not np.all(r.measured[1:, 0] == r.measured[:-1, 0])
+    with pytest.raises(InputError, match="sensor sample rate = 300 Hz; expected a divisor"):
+        simulate(trajectory=tr, mover="single_disc", decoupling="exact", sample_rate=300.0, progress=False)

@@ -583,13 +583,16 @@ def _fail_coils(items):
 @click.option("--damping-ratio", default=0.8, show_default=True, type=float, help="Damping ratio of the designed gains.")
 @click.option("--delay-ms", default=None, type=float, metavar="MS",
               help="Measurement delay (ms).  [default: 0 paper, 7 thesis]")
+@click.option("--sample-rate-hz", default=None, type=float, metavar="HZ",
+              help="Sensor sample rate (Hz), held between samples; the thesis' lasers report at 500.  "
+              "[default: 1000, every control period]")
 @click.option("--noise", default=None, metavar="none|PRESET|sx,...",
               help="Measurement noise: none, proto64-lasers, proto64-cameras, magfloor-cameras (thesis Table 5.3), or "
               "6 standard deviations in m and rad.  [default: none paper, magfloor-cameras thesis]")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the measurement noise.")
 @click.option("--damping", default=None, metavar="cx,cy,cz,croll,cpitch,cyaw",
               help="Linear damping (N s/m x3, N m s/rad x3) for the cover sheet's eddy currents.  "
-              "[default: none paper, 70,70,70,0,0,0 thesis]")
+              "[default: none paper; thesis: the MagFloor sheet, 70,70,140.3,1.11,1.11,1.14]")
 @click.option("--substeps", default=2, show_default=True, type=click.IntRange(min=1),
               help="RK4 steps per 1 ms control period.")
 @click.option("--fail-coil", "fail_coils", multiple=True, metavar="IDX@T",
@@ -606,7 +609,7 @@ def _fail_coils(items):
               help="Write the per-cycle log as CSV.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def simulate(mover, table_path, experiment, trajectory, params, units, duration, exact, allocation, current_limit,
-             amplifier_limit, amplifier_bandwidth_hz, amplifier_voltage, gains, bandwidth_hz, damping_ratio, delay_ms, noise, seed, damping, substeps,
+             amplifier_limit, amplifier_bandwidth_hz, amplifier_voltage, gains, bandwidth_hz, damping_ratio, delay_ms, sample_rate_hz, noise, seed, damping, substeps,
              fail_coils, fault_unaware, strict_range, as_json, plots, log_path, quiet):
     """Fly an experiment in closed loop: 1 kHz PIDs, the table's decoupling, the exact physics as plant.
 
@@ -640,8 +643,8 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
                     amplifier=amp,
                     duration=duration, params=_params(params, U.Units.parse(units)) or None, gains=None if gains == "design" else gains,
                     natural_frequency=bandwidth_hz, damping_ratio=damping_ratio,
-                    delay=None if delay_ms is None else delay_ms * 1e-3, noise=noise_v, seed=seed,
-                    damping=None if damping is None else _floats(damping, 6, "--damping"), substeps=substeps,
+                    delay=None if delay_ms is None else delay_ms * 1e-3, sample_rate=sample_rate_hz, noise=noise_v,
+                    seed=seed, damping=None if damping is None else _floats(damping, 6, "--damping"), substeps=substeps,
                     table_edge="lose" if strict_range else "clamp", faults=_fail_coils(fail_coils),
                     fault_aware=not fault_unaware, progress=not quiet)
     s = res.summary

@@ -13,7 +13,8 @@ import numpy as np
 from wrenchtab.base.checks import vector
 from wrenchtab.errors import GeometryError
 
-from .kernels.magnet_fields import KIND_DISC_EXACT, KIND_PRISM_NODES, MULTIPOLE_TERMS, disc_multipole_coefficients
+from .kernels.magnet_fields import (KIND_DISC_EXACT, KIND_PRISM_NODES, MULTIPOLE_TERMS, disc_multipole_coefficients,
+                                    mover_field as _mover_field)
 from .rotation import rotation_matrices
 
 
@@ -307,3 +308,30 @@ def pack_mover(mover, field="exact", nodes_per_face=None):
             verts[i, :nvert[i]] = p[0]
             signs[i, :nvert[i]] = p[1]
     return MoverArrays(kind, center, rot, dims, rem, verts, signs, nvert, mpole)
+
+
+def field_at(mover, pose, points, field="exact"):
+    """Flux density B (T) of ``mover``'s magnets at ``points`` in the system frame.
+
+    Parameters
+    ----------
+    mover : Mover
+    pose : array-like, shape (6,)
+        Mover pose (x, y, z in m; roll, pitch, yaw in rad; R = Rx Ry Rz).
+    points : array-like, shape (n, 3)
+        Field points in the system frame (m), outside the magnets.
+    field : {"exact", "nodes"}
+        Disc field model (``pack_mover``); cuboids are always exact.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        B in the system frame (T).
+    """
+    p = vector(pose, 6, "pose", "m, rad")
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    R = rotation_matrices(p[3:6])[0]
+    local = np.ascontiguousarray((pts - p[:3]) @ R)       # R^T (s - t), row-wise
+    out = np.empty_like(local)
+    _mover_field(local, *pack_mover(mover, field), out)
+    return out @ R.T

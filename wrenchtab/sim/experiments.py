@@ -62,13 +62,53 @@ PAPER_SPEED, PAPER_ACCEL = 0.300, 2.5                   # m/s, m/s^2 (ASSUMED, t
 PAPER_TILT_SPEED, PAPER_TILT_ACCEL = 40 * DEG, 400 * DEG  # ASSUMED
 PAPER_YAW_SPEED, PAPER_YAW_ACCEL = 180 * DEG, 720 * DEG   # speed: paper 5.3.3; accel ASSUMED
 HALBACH_Z = 0.0127 + 0.0065                             # m: 6.5 mm levitation height
-# Eddy-current damping of the MagFloor's cover sheet (an estimate; the thesis gives no value):
-# with the state estimator removing the latency's help, the 500 mm/s x ramp on the 64 coils
-# lags by 4.851 mm on average at constant speed (Section 7.2), so c >= kp e / v =
-# 10000 N/m * 4.851 mm / 0.5 m/s = 97 N s/m there; the MagFloor's sheet is 1.3 mm instead of
-# 1.8 mm thick (Section 6.3) and a thin sheet damps in proportion to its thickness: 70 N s/m.
-# Applied to x, y and z alike (ASSUMED), no rotational damping (ASSUMED).
-THESIS_DAMPING = (70.0, 70.0, 70.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CoverSheet:
+    """A stator's aluminium cover sheet and the damping it gives the Halbach mover.
+
+    ``tangential`` (N s/m along x and y) is the one estimated number; ``damping`` (6,) carries it
+    to all six axes with the thin-sheet model (``wrenchtab.sim.eddy.cover_sheet_damping``) for
+    the mover at levitation height ``height`` over a sheet whose mid-plane is at ``mid_z``
+    (both m above the coil windings, the system frame's z = 0). ``damping`` is written down here
+    (the sum takes a minute); a slow test recomputes it.
+    """
+
+    name: str
+    thickness: float        # m
+    mid_z: float            # m
+    height: float           # m: the magnets' bottom above the windings
+    tangential: float       # N s/m
+    damping: tuple          # N s/m x3, N m s/rad x3
+
+
+def _sheet(name, thickness, height, tangential, ratios):
+    return CoverSheet(name, thickness, 0.0015 + 0.5 * thickness, height, tangential,
+                      tuple(round(tangential * r, 4) for r in ratios))
+
+
+def sheet_damping_of(sheet, n=256):
+    """Recompute ``sheet.damping`` from the sheet model (the Halbach mover at zero tilt)."""
+    from wrenchtab.physics.presets import get_mover
+    from .eddy import cover_sheet_damping
+    return cover_sheet_damping(get_mover("halbach"), [0, 0, 0.0127 + sheet.height, 0, 0, 0], sheet.mid_z,
+                               sheet.tangential, n=n)
+
+
+# Eddy-current damping of the cover sheets (Section 6.3: 1.8 mm of aluminium on the 64 coils, 1.3 mm
+# on the MagFloor, each 1.5 mm above the windings). The thesis gives no coefficient; one is
+# estimated from one experiment: with the state estimator removing the latency's help, the
+# 500 mm/s x ramp on the 64 coils lags by 4.851 mm on average at constant speed (Section 7.2), so
+# c >= kp e / v = 10000 N/m * 4.851 mm / 0.5 m/s = 97 N s/m there (ASSUMED: the bound itself).
+# The MagFloor's sheet is 1.3 instead of 1.8 mm thick, and a thin sheet damps in proportion to its
+# thickness: 70 N s/m. The other axes follow from the thin-sheet model, not from a guess: z is
+# exactly x + y, and the tilts and yaw are x's coefficient times the ratios of the sums for the
+# mover's own field (grid 256^2 over 1 m, converged to 1e-3 against 384^2).
+PROTO64_SHEET = _sheet("proto64", 0.0018, 0.0070, 97.0, (1.0, 1.0, 2.002806, 0.015894, 0.015894, 0.016307))
+MAGFLOOR_SHEET = _sheet("magfloor", 0.0013, 0.0065, 70.0,
+                        (1.0, 1.0, 2.004048, 0.015894, 0.015894, 0.016287))
+THESIS_DAMPING = MAGFLOOR_SHEET.damping
 THESIS_DELAY = 0.007      # s, Section 6.2: "about a 7 ms delay" with the cameras
 START_HOLD, END_HOLD = 0.2, 0.3
 

@@ -186,7 +186,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
              allocation="pinv", current_limit=None, amplifier=None, duration=None, params=None,
              gains=None, natural_frequency=6.0, damping_ratio=0.8, integral_ratio=INTEGRAL_RATIO,
              derivative_time_constant=None, kick_threshold=KICK_THRESHOLD, gravity_feedforward=1.0,
-             delay=None, noise=None, seed=0, damping=None, substeps=DEFAULT_SUBSTEPS,
+             delay=None, sample_rate=None, noise=None, seed=0, damping=None, substeps=DEFAULT_SUBSTEPS,
              table_edge="clamp", limits=None, model=None, faults=None, fault_aware=True, progress=True):
     """Fly an experiment (or a user trajectory) in closed loop against the exact physics.
 
@@ -233,13 +233,18 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     delay : float, optional
         Measurement delay (s), rounded to the integration step; default the experiment's
         (0 for the paper, 7 ms for the thesis).
+    sample_rate : float, optional
+        Sensor sample rate (Hz; a divisor of the integration rate): the controller holds the
+        newest sample taken at or before t - delay. Default: every control period (the thesis'
+        cameras, 1000 Hz); its laser sensors report at 500 Hz (Section 6.3).
     noise : None, str or array-like (6,)
         Measurement noise: standard deviations (m, rad) or a preset of thesis Table 5.3
         ("proto64-lasers", "proto64-cameras", "magfloor-cameras"); default the experiment's
         (none for the paper, MagFloor cameras for the thesis). ``seed`` seeds it (default 0).
     damping : array-like (6,), optional
         Linear damping (N s/m x3, N m s/rad x3) for the cover sheet's eddy currents; default the
-        experiment's (none for the paper, 70 N s/m on x, y, z for the thesis).
+        experiment's (none for the paper; for the thesis the MagFloor cover sheet,
+        ``experiments.MAGFLOOR_SHEET``: 70 N s/m on x and y, 140 on z, ~1.1 N m s/rad on each angle).
     substeps : int
         RK4 steps per 1 ms control period (default 2: h = 0.5 ms).
     table_edge : {"clamp", "lose"}
@@ -344,6 +349,13 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         raise InputError(f"duration = {duration} s is shorter than one control period ({Ts} s)")
     h = Ts / substeps
     dsteps = int(round(delay / h))
+    hold = 1
+    if sample_rate is not None:
+        rate = number(sample_rate, "sensor sample rate", "Hz", minimum=0.0, strict=True)
+        hold = int(round(1.0 / (rate * h)))
+        if hold < 1 or abs(hold * h * rate - 1.0) > 1e-9:
+            raise InputError(f"sensor sample rate = {rate:g} Hz; expected a divisor of the integration rate "
+                             f"{1.0 / h:g} Hz (e.g. {CONTROL_RATE:g} or {CONTROL_RATE / 2:g} Hz)")
     T_d = derivative_time_constant if derivative_time_constant is not None else derivative_time_constant_for(st)
     T_d = number(T_d, "derivative time constant", "s", minimum=0.0)
     g = resolve_gains(gains, mv, st, natural_frequency=natural_frequency, damping_ratio=damping_ratio,
@@ -430,7 +442,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                     n = k
                     break
             # measurement
-            m = hist[max(k * substeps - dsteps, 0)].copy()
+            m = hist[max(k * substeps - dsteps, 0) // hold * hold].copy()
             if noise_name != "none":
                 m += sigma * rng.standard_normal(6)
             m[5] = meas_unwrap(m[5])
@@ -444,7 +456,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                         coils = tbl.decouple(m, clamp=True).coils
                         coils = coils[coils >= 0]
                     else:
-                        coils = st.active_coils(m[0], m[1])
+                        coils = st.active_coils_at(m)
                     if fault_aware and dead.any():
                         coils = coils[~dead[coils]]
                     K = plant.K(m, coils)
@@ -533,7 +545,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                        "step_s": h, "substeps": substeps},
         "plant": {"amplifier": amplifier.describe(), "damping": damp.tolist(),
                   "damping_units": "N s/m (x, y, z), N m s/rad (roll, pitch, yaw)",
-                  "delay_s": dsteps * h, "requested_delay_s": delay, "noise": noise_name,
+                  "delay_s": dsteps * h, "requested_delay_s": delay, "sample_rate_Hz": 1.0 / (hold * h), "noise": noise_name,
                   "noise_std": sigma.tolist(), "noise_seed": seed, "gravity_m_s2": G,
                   "field_model": plant.wm.model.describe()},
         "controller": {"gains": g.describe(), "derivative_time_constant_s": T_d,
