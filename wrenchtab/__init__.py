@@ -28,7 +28,8 @@ Then, in Python::
     r = wrenchtab.simulate("paper-four-yaw", table="tables/four_disc.h5")
     r.summary["tracking_error"]
 
-A coil that fails is dropped from the allocation with ``table.set_disabled_coils([...])``.
+A coil that fails is dropped from the allocation with ``table.set_disabled_coils([...])``; several
+movers on one stator are decoupled jointly where their coils meet with ``wrenchtab.Fleet``.
 The command line does the same (``wrenchtab --help``): ``describe``, ``wrench``, ``build``,
 ``plan``, ``verify``, ``decouple``, ``export`` (a C99 decoupler for a real-time target) and
 ``simulate``. The README walks through a first session; docs/ holds the physics, the file
@@ -43,13 +44,15 @@ from .physics.mover import ROW_NAMES, Magnet, Mover
 from .physics.presets import get_mover, get_stator
 from .physics.stator import Stator
 from .physics.wrench_model import FieldModel, WrenchModel, describe, wrench_matrix
-from .runtime.allocation import Allocation, allocate_currents, allocate_many, met_fraction
+from .runtime.allocation import Allocation, allocate_currents, allocate_many, allocate_stacked, met_fraction
+from .runtime.fleet import Fleet, FleetDecoupling
 from .runtime.table import Decoupling, Table, decouple, load
 from .runtime.yaw_unwrap import YawUnwrapper, unwrap_yaw
 from .sim import simulate
 
 
 __all__ = [
+    "Fleet", "FleetDecoupling", "allocate_stacked",
     "CoilGeometry", "coil_quadrature_rule", "CoilIndexError", "GeometryError", "InputError", "OutOfTableError",
     "PoseError", "PresetError", "TableError", "WrenchtabError", "Magnet", "Mover", "ROW_NAMES",
     "get_mover", "get_stator", "Stator", "FieldModel", "WrenchModel", "describe", "wrench_matrix",

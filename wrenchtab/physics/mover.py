@@ -170,6 +170,18 @@ class Mover:
             raise GeometryError(
                 f"yaw_period = {self.yaw_period!r} rad; expected a number in (0, 2 pi] or null")
 
+    def xy_bounds(self):
+        """(x_min, x_max, y_min, y_max) (m) of the magnets in the mover's own x-y plane: the
+        footprint of the mover at zero tilt."""
+        lo = np.full(2, np.inf)
+        hi = np.full(2, -np.inf)
+        for m in self.magnets:
+            r, half = m.kernel_frame()
+            ext = np.abs(r[:2]) @ half                  # half extent along the mover's x, y
+            lo = np.minimum(lo, m.center[:2] - ext)
+            hi = np.maximum(hi, m.center[:2] + ext)
+        return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
     @property
     def row_indices(self):
         return np.array([ROW_NAMES.index(r) for r in self.controlled_rows], dtype=np.int64)

@@ -275,6 +275,26 @@ def allocate_currents(K, wrench, rows=None, limit=CURRENT_LIMIT, method="optimal
     rows, rlist, run = _rows(rows)
     A = _rows_of(K, rlist, run, 0)
     w = _wrench(wrench, rlist, ())
+    return _allocate(A, w, rows, limit, method, max_saturated, max_iter)
+
+
+def allocate_stacked(A, wrench, limit=CURRENT_LIMIT, method="optimal", *, max_saturated=8, max_iter=None):
+    """``allocate_currents`` for a matrix of any number of rows: A (r, n) acting on n coils, e.g.
+    the controlled rows of several movers stacked (``wrenchtab.Fleet``); ``wrench`` (r,) in the
+    rows' units. The Allocation's ``rows`` are 0 .. r-1."""
+    try:
+        A = np.asarray(A, dtype=np.float64)
+        w = np.asarray(wrench, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("A and wrench must be numeric; expected an (r, n) matrix and r wrench values") from None
+    if A.ndim != 2 or A.shape[0] < 1 or A.shape[1] < 1 or w.shape != (A.shape[0],):
+        raise InputError(f"A has shape {A.shape} and wrench {w.shape}; expected (r, n) and (r,)")
+    A = A if A.flags.c_contiguous and A.flags.writeable else np.array(A, order="C")
+    w = w if w.flags.c_contiguous and w.flags.writeable else np.array(w, order="C")
+    return _allocate(A, w, tuple(range(A.shape[0])), limit, method, max_saturated, max_iter)
+
+
+def _allocate(A, w, rows, limit, method, max_saturated, max_iter):
     r, n = A.shape
     lim = _limits(limit, n)
     iwork = _params(method, max_saturated, max_iter, n)

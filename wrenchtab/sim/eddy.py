@@ -40,15 +40,6 @@ DEFAULT_POINTS = 256      # grid points per side of the sheet patch
 STEP = (1e-5, 1e-5, 1e-5, 1e-4, 1e-4, 1e-4)   # central-difference steps (m x3, rad x3)
 
 
-def _extent(mover):
-    """Half the side (m) of the square that holds every magnet, in the mover's xy plane."""
-    r = 0.0
-    for m in mover.magnets:
-        _, half = m.kernel_frame()
-        r = max(r, float(np.max(np.abs(m.center[:2]))) + float(np.max(half)))
-    return r
-
-
 def thin_sheet_damping(mover, pose, sheet_z, conductance, n=DEFAULT_POINTS, span=None):
     """Damping coefficients (6,) of a thin sheet at height ``sheet_z`` under ``mover`` at ``pose``.
 
@@ -76,7 +67,7 @@ def thin_sheet_damping(mover, pose, sheet_z, conductance, n=DEFAULT_POINTS, span
     p = np.asarray(pose, dtype=float).reshape(6)
     n = count(n, "sheet grid points per side", 16, 4096)
     conductance = number(conductance, "sheet conductance", "S", minimum=0.0)
-    span = number(span if span is not None else 6.0 * _extent(mover), "sheet patch side", "m", minimum=0.0,
+    span = number(span if span is not None else 3.0 * max(map(abs, mover.xy_bounds())) * 2.0, "sheet patch side", "m", minimum=0.0,
                   strict=True)
     h = span / n
     c = (np.arange(n) - n / 2 + 0.5) * h

@@ -28,7 +28,7 @@ capped at ``max_iter`` iterations.
 Inputs are trusted (see the package docstring), except that a non-finite A or w is reported
 (status NONFINITE, as the lookup reports a non-finite pose). ``allocate`` takes P problems at
 once (P = 1 in a control cycle) in few arguments (each one costs time in a call from Python):
-A C-contiguous (P, r, n) float64 with r <= 6, W (P, r), limits u (n,) > 0, out (P, n + r),
+A C-contiguous (P, r, n) float64, W (P, r), limits u (n,) > 0, out (P, n + r),
 info (P, 2) int64, scratch ``work`` float64 of ``work_size(r, n)`` and ``iwork`` int64 of
 ``iwork_size(n)`` whose first three entries are inputs: method, max_sat, max_iter. Nothing is
 allocated, so the kernels are ``realtime_kernel``s (compiled without reference counting).
@@ -56,14 +56,18 @@ EIG_RTOL = 1e-12         # eigenvalues of G below this fraction of the largest c
 GRAD_RTOL = 1e-12        # residual-level multipliers below this (relative) count as zero
 NORM_RTOL = 1e-11        # norm-level multipliers below this fraction of the limit count as zero
 
-# small-array offsets in work after M (r n), column norms (n), xs (n)
-_C, _D, _B, _LAM, _S, _T1, _T2, _EV, _G, _L, _V = 0, 6, 12, 18, 24, 30, 36, 42, 48, 84, 120
-_SMALL = 156
+# Small arrays in work after M (r n), column norms (n), xs (n): eight vectors c, D, b, lam, s, t1,
+# t2, ev of S = max(6, r) entries, then three S x S matrices G, L, V (row stride S). One mover's
+# r <= 6 rows always use S = 6; the stacked rows of several movers (``wrenchtab.Fleet``) more.
+def stride(r):
+    """Row stride S of the small matrices for r rows."""
+    return max(6, r)
 
 
 def work_size(r, n):
     """Length of the float64 ``work`` buffer for r controlled rows and n coils."""
-    return r * n + 2 * n + _SMALL
+    S = stride(r)
+    return r * n + 2 * n + 8 * S + 3 * S * S
 
 
 def iwork_size(n):
@@ -85,7 +89,7 @@ def _left_for_free(M, r, n, state, x, c, b):
 
 
 @realtime_kernel
-def _solve_free(M, r, n, state, b, xs, small):
+def _solve_free(M, r, S, n, state, b, xs, small):
     """Minimum-norm least-squares currents of the free coils (state 0): xs_F = M_F^T lam with
     lam = G^+ b, G = M_F M_F^T, refined once. Writes xs[k] for free k and lam.
 
@@ -93,14 +97,14 @@ def _solve_free(M, r, n, state, b, xs, small):
     largest diagonal entry, by the eigen-decomposition G = V diag(ev) V^T from cyclic Jacobi
     rotations with eigenvalues below EIG_RTOL of the largest set to zero.
     """
-    lam = small[_LAM:_LAM + 6]
-    s = small[_S:_S + 6]
-    t1 = small[_T1:_T1 + 6]
-    t2 = small[_T2:_T2 + 6]
-    ev = small[_EV:_EV + 6]
-    G = small[_G:_G + 36]
-    L = small[_L:_L + 36]
-    V = small[_V:_V + 36]
+    lam = small[3 * S:4 * S]
+    s = small[4 * S:5 * S]
+    t1 = small[5 * S:6 * S]
+    t2 = small[6 * S:7 * S]
+    ev = small[7 * S:8 * S]
+    G = small[8 * S:8 * S + S * S]
+    L = small[8 * S + S * S:8 * S + 2 * S * S]
+    V = small[8 * S + 2 * S * S:8 * S + 3 * S * S]
     gmax = 0.0
     for a in range(r):
         for c in range(a + 1):
@@ -108,47 +112,47 @@ def _solve_free(M, r, n, state, b, xs, small):
             for k in range(n):
                 if state[k] == 0:
                     acc += M[a * n + k] * M[c * n + k]
-            G[a * 6 + c] = acc
-            G[c * 6 + a] = acc
-        gmax = max(gmax, G[a * 6 + a])
+            G[a * S + c] = acc
+            G[c * S + a] = acc
+        gmax = max(gmax, G[a * S + a])
     chol = gmax > 0.0
     if chol:
         for a in range(r):
-            acc = G[a * 6 + a]
+            acc = G[a * S + a]
             for t in range(a):
-                acc -= L[a * 6 + t] * L[a * 6 + t]
+                acc -= L[a * S + t] * L[a * S + t]
             if not acc > CHOL_PIVOT_RTOL * gmax:
                 chol = False
                 break
             d = math.sqrt(acc)
-            L[a * 6 + a] = d
+            L[a * S + a] = d
             for c in range(a + 1, r):
-                acc = G[c * 6 + a]
+                acc = G[c * S + a]
                 for t in range(a):
-                    acc -= L[c * 6 + t] * L[a * 6 + t]
-                L[c * 6 + a] = acc / d
+                    acc -= L[c * S + t] * L[a * S + t]
+                L[c * S + a] = acc / d
     tol = 0.0
     if not chol:  # Jacobi eigen-decomposition, L is the working copy
         for p in range(r):
             for q in range(r):
-                L[p * 6 + q] = G[p * 6 + q]
-                V[p * 6 + q] = 1.0 if p == q else 0.0
+                L[p * S + q] = G[p * S + q]
+                V[p * S + q] = 1.0 if p == q else 0.0
         for sweep in range(40):
             off = 0.0
             diag = 0.0
             for p in range(r):
-                diag += L[p * 6 + p] * L[p * 6 + p]
+                diag += L[p * S + p] * L[p * S + p]
                 for q in range(p + 1, r):
-                    off += L[p * 6 + q] * L[p * 6 + q]
+                    off += L[p * S + q] * L[p * S + q]
             if off <= 1e-34 * diag or off == 0.0:
                 break
             for p in range(r - 1):
                 for q in range(p + 1, r):
-                    apq = L[p * 6 + q]
+                    apq = L[p * S + q]
                     if apq == 0.0:
                         continue
-                    app = L[p * 6 + p]
-                    aqq = L[q * 6 + q]
+                    app = L[p * S + p]
+                    aqq = L[q * S + q]
                     theta = (aqq - app) / (2.0 * apq)
                     if abs(theta) > 1e150:
                         t = 0.5 / theta
@@ -160,24 +164,24 @@ def _solve_free(M, r, n, state, b, xs, small):
                     sn = t * cs
                     for k in range(r):
                         if k != p and k != q:
-                            akp = L[k * 6 + p]
-                            akq = L[k * 6 + q]
-                            L[k * 6 + p] = cs * akp - sn * akq
-                            L[p * 6 + k] = L[k * 6 + p]
-                            L[k * 6 + q] = sn * akp + cs * akq
-                            L[q * 6 + k] = L[k * 6 + q]
-                    L[p * 6 + p] = app - t * apq
-                    L[q * 6 + q] = aqq + t * apq
-                    L[p * 6 + q] = 0.0
-                    L[q * 6 + p] = 0.0
+                            akp = L[k * S + p]
+                            akq = L[k * S + q]
+                            L[k * S + p] = cs * akp - sn * akq
+                            L[p * S + k] = L[k * S + p]
+                            L[k * S + q] = sn * akp + cs * akq
+                            L[q * S + k] = L[k * S + q]
+                    L[p * S + p] = app - t * apq
+                    L[q * S + q] = aqq + t * apq
+                    L[p * S + q] = 0.0
+                    L[q * S + p] = 0.0
                     for k in range(r):
-                        vkp = V[k * 6 + p]
-                        vkq = V[k * 6 + q]
-                        V[k * 6 + p] = cs * vkp - sn * vkq
-                        V[k * 6 + q] = sn * vkp + cs * vkq
+                        vkp = V[k * S + p]
+                        vkq = V[k * S + q]
+                        V[k * S + p] = cs * vkp - sn * vkq
+                        V[k * S + q] = sn * vkp + cs * vkq
         emax = 0.0
         for p in range(r):
-            ev[p] = L[p * 6 + p]
+            ev[p] = L[p * S + p]
             emax = max(emax, ev[p])
         tol = EIG_RTOL * emax
     # pass 0: lam = G^+ b, xs_F = M_F^T lam; pass 1 (refinement): the same on the residual
@@ -192,25 +196,25 @@ def _solve_free(M, r, n, state, b, xs, small):
             for a in range(r):  # L y = s
                 acc = s[a]
                 for c in range(a):
-                    acc -= L[a * 6 + c] * t1[c]
-                t1[a] = acc / L[a * 6 + a]
+                    acc -= L[a * S + c] * t1[c]
+                t1[a] = acc / L[a * S + a]
             for a in range(r - 1, -1, -1):  # L^T z = y
                 acc = t1[a]
                 for c in range(a + 1, r):
-                    acc -= L[c * 6 + a] * t1[c]
-                t1[a] = acc / L[a * 6 + a]
+                    acc -= L[c * S + a] * t1[c]
+                t1[a] = acc / L[a * S + a]
         else:
             for i in range(r):
                 acc = 0.0
                 if ev[i] > tol:
                     for a in range(r):
-                        acc += V[a * 6 + i] * s[a]
+                        acc += V[a * S + i] * s[a]
                     acc /= ev[i]
                 t2[i] = acc
             for a in range(r):
                 acc = 0.0
                 for i in range(r):
-                    acc += V[a * 6 + i] * t2[i]
+                    acc += V[a * S + i] * t2[i]
                 t1[a] = acc
         for a in range(r):
             lam[a] += t1[a]
@@ -252,11 +256,12 @@ def allocate(A, W, lim, out, info, work, iwork):
     cn = work[r * n:r * n + n]
     xs = work[r * n + n:r * n + 2 * n]
     small = work[r * n + 2 * n:]
-    c = small[_C:_C + 6]
-    D = small[_D:_D + 6]
-    b = small[_B:_B + 6]
-    lam = small[_LAM:_LAM + 6]
-    s = small[_S:_S + 6]
+    S = max(6, r)
+    c = small[0:S]
+    D = small[S:2 * S]
+    b = small[2 * S:3 * S]
+    lam = small[3 * S:4 * S]
+    s = small[4 * S:5 * S]
     state = iwork[3:3 + n]
     code = OK
     for pb in range(A.shape[0]):
@@ -291,7 +296,7 @@ def allocate(A, W, lim, out, info, work, iwork):
         # eq. 4.6: minimum-norm currents
         for a in range(r):
             b[a] = c[a]
-        _solve_free(M, r, n, state, b, xs, small)
+        _solve_free(M, r, S, n, state, b, xs, small)
         for k in range(n):
             x[k] = xs[k]
         its = 1
@@ -311,7 +316,7 @@ def allocate(A, W, lim, out, info, work, iwork):
             if nsat >= stop:
                 break
             _left_for_free(M, r, n, state, x, c, b)
-            _solve_free(M, r, n, state, b, xs, small)
+            _solve_free(M, r, S, n, state, b, xs, small)
             its += 1
             for k in range(n):
                 if state[k] == 0:
@@ -337,7 +342,7 @@ def allocate(A, W, lim, out, info, work, iwork):
             while its < max_iter:
                 its += 1
                 _left_for_free(M, r, n, state, x, c, b)
-                _solve_free(M, r, n, state, b, xs, small)
+                _solve_free(M, r, S, n, state, b, xs, small)
                 alpha = 1.0
                 blk = -1
                 for k in range(n):
