@@ -24,7 +24,8 @@ def test_movers_far_apart_are_their_own_decouplings_bit_for_bit(halbach_coil_tab
         assert np.array_equal(d.coils[sl], own.coils[use])
         assert np.array_equal(d.K[6 * k:6 * k + 6, sl], own.K[:, use])
         assert np.array_equal(d.K_pinv[sl][:, 6 * k:6 * k + 6], own.K_pinv[use])
-        assert np.array_equal(i[sl], own.currents(w[k])[use])
+        # the currents are K_pinv @ w over the used slots only: equal to the last bits BLAS keeps
+        np.testing.assert_allclose(i[sl], own.currents(w[k])[use], rtol=1e-14, atol=1e-14)
         other = d.K[6 * (1 - k):6 * (1 - k) + 6, sl]
         assert not other.any()                     # no coil of one reaches the other
 
@@ -119,3 +120,36 @@ def test_footprint_turns_with_yaw(halbach_coil_table):
     fp = footprint(halbach_coil_table.mover, [0.1, 0.2, Z, 0, 0, np.pi / 4])
     x0, x1, _, _ = halbach_coil_table.mover.xy_bounds()
     np.testing.assert_allclose(np.abs(fp - [0.1, 0.2]).max(axis=0), [x1 * np.sqrt(2)] * 2)
+
+
+def test_interaction_is_fed_forward_and_obeys_newtons_third_law(halbach_coil_table):
+    t = halbach_coil_table
+    fleet = Fleet([t, t])
+    poses = _shared_poses(t, 0.03)
+    W = fleet.interaction(poses)
+    np.testing.assert_allclose(W[0, :3], -W[1, :3], atol=1e-6 * np.abs(W).max())
+    assert W[0, 0] > 50.0 and W[1, 0] < -50.0          # edges aligned, 30 mm apart: ~100 N of attraction
+    d = fleet.decouple(poses)
+    w = np.array([[0, 0, 64.7, 0, 0, 0]] * 2, dtype=float)
+    np.testing.assert_allclose(d.currents(w, interaction=W), d.currents(w - W), rtol=0, atol=0)
+    np.testing.assert_allclose(fleet.interaction([[-0.8, 0, Z, 0, 0, 0], [0.8, 0, Z, 0, 0, 0]]), 0.0)
+
+
+def test_array_tables_of_two_movers_share_their_arrays(tables):
+    """A four-disc and a (5-row) single-disc mover on the 64-coil prototype, 4 x 4 arrays overlapping."""
+    fd, sd = tables["four_disc"], tables["single_disc"]
+    poses = np.array([[-0.07, 0.01, 0.025, 0.0, 0.0, 0.2], [0.07, -0.02, 0.03, 0.05, -0.03, 0.0]])
+    d = Fleet([fd, sd]).decouple(poses)
+    own = [fd.decouple(poses[0]), sd.decouple(poses[1])]
+    shared = set(own[0].coils.tolist()) & set(own[1].coils.tolist())
+    assert len(shared) >= 4 and d.groups == ((0, 1),)
+    union = sorted(set(own[0].coils.tolist()) | set(own[1].coils.tolist()))
+    assert d.coils.tolist() == union
+    A = np.zeros((12, len(union)))
+    for k, o in enumerate(own):
+        A[6 * k:6 * k + 6, [union.index(c) for c in o.coils.tolist()]] = o.K
+    assert np.array_equal(d.K, A)
+    rows = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]          # the single disc's yaw (row 11) is not controlled
+    Ap = np.linalg.pinv(A[rows])
+    assert np.abs(d.K_pinv[:, rows] - Ap).max() <= 1e-10 * np.abs(Ap).max()
+    assert not d.K_pinv[:, 11].any()

@@ -24,9 +24,11 @@ from wrenchtab.errors import InputError, PoseError
 from wrenchtab.physics.mover import ROW_NAMES
 
 from .allocation import allocate_stacked
+from .kernels import fleet as _fast
 
 
 DEFAULT_CLEARANCE = 0.010   # m, edge to edge
+INTERACTION_CUTOFF = 0.2     # m, edge to edge
 
 
 @dataclass
@@ -50,9 +52,6 @@ class FleetDecoupling:
         Each mover's controlled rows.
     columns : tuple of slice
         Each group's columns of ``coils`` and ``K``.
-    singles : tuple of Decoupling or None
-        Per mover: its own Decoupling when it is alone in its group, else None (overwritten by
-        the fleet's next ``decouple``).
     """
 
     coils: np.ndarray
@@ -61,7 +60,6 @@ class FleetDecoupling:
     groups: tuple
     rows: tuple
     columns: tuple
-    singles: tuple
 
     @property
     def n_movers(self):
@@ -71,23 +69,22 @@ class FleetDecoupling:
         """Indices into the 6 N rows of every mover's controlled rows."""
         return np.array([6 * k + ROW_NAMES.index(r) for k, rs in enumerate(self.rows) for r in rs], dtype=np.int64)
 
-    def currents(self, wrenches, limit=None, method="pinv"):
+    def currents(self, wrenches, limit=None, method="pinv", interaction=None):
         """Coil currents (m,) in A giving each mover its wrench.
 
-        ``wrenches`` (N, 6): the wrench each mover must receive from the coils (N, N m; rows a
-        mover does not control are ignored). Without ``limit``: K_pinv @ wrenches. With ``limit``
+        ``wrenches`` (N, 6): the wrench each mover must receive in total (N, N m; rows a mover
+        does not control are ignored). ``interaction`` (N, 6), e.g. ``Fleet.interaction(poses)``:
+        the wrench the other movers already exert on each, which the coils then need not supply
+        (fed forward: the coils give ``wrenches - interaction``). Without ``limit``: K_pinv @ w. With ``limit``
         (A, a scalar or one per coil of ``coils``), each group is allocated within the limits by
         ``method`` ("pinv", "recalc", "optimal"; ``wrenchtab.allocate_currents``) on its stacked
         controlled rows.
         """
         if limit is not None:
-            return self.allocate(wrenches, limit, method)[0]
-        w = self._wrenches(wrenches)
+            return self.allocate(wrenches, limit, method, interaction)[0]
+        w = self._wrenches(wrenches, interaction)
         i = np.empty(self.coils.size)
-        for g, sl, d in zip(self.groups, self.columns, (self.singles[g[0]] for g in self.groups)):
-            if d is not None:   # a mover alone: its own Decoupling's currents, bit for bit
-                i[sl] = d.currents(w[6 * g[0]:6 * g[0] + 6])[d.coils >= 0]
-                continue
+        for g, sl in zip(self.groups, self.columns):
             rows = np.array([6 * k + ROW_NAMES.index(r) for k in g for r in self.rows[k]], dtype=np.int64)
             with np.errstate(over="ignore", invalid="ignore"):
                 i[sl] = self.K_pinv[sl][:, rows] @ w[rows]
@@ -95,9 +92,10 @@ class FleetDecoupling:
             raise InputError("wrenches are too large: their currents overflow")
         return i
 
-    def allocate(self, wrenches, limit, method="optimal"):
-        """(currents (m,), [Allocation per group]): each group within ``limit`` by ``method``."""
-        w = self._wrenches(wrenches)
+    def allocate(self, wrenches, limit, method="optimal", interaction=None):
+        """(currents (m,), [Allocation per group]): each group within ``limit`` by ``method``
+        (``interaction`` fed forward as in ``currents``)."""
+        w = self._wrenches(wrenches, interaction)
         lim = np.broadcast_to(np.asarray(limit, dtype=float), self.coils.shape) if np.ndim(limit) == 0 else \
             np.asarray(limit, dtype=float)
         if lim.shape != self.coils.shape:
@@ -111,20 +109,26 @@ class FleetDecoupling:
             allocs.append(a)
         return out, allocs
 
-    def _wrenches(self, wrenches):
-        try:
-            w = np.asarray(wrenches, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(f"wrenches = {wrenches!r:.60}; expected ({self.n_movers}, 6) numbers (N, N m)") from None
-        if w.shape != (self.n_movers, 6):
-            raise InputError(f"wrenches have shape {w.shape}; expected ({self.n_movers}, 6): Fx, Fy, Fz (N), "
-                             "Tx, Ty, Tz (N m) per mover")
-        if not np.all(np.isfinite(w)):
-            raise InputError("wrenches are not finite; expected finite forces (N) and torques (N m)")
+    def _wrenches(self, wrenches, interaction=None):
+        w = self._per_mover(wrenches, "wrenches")
+        if interaction is not None:
+            w = w - self._per_mover(interaction, "interaction")
         w = w.reshape(-1).copy()
         keep = np.zeros(w.size, dtype=bool)
         keep[self._controlled()] = True
         w[~keep] = 0.0
+        return w
+
+    def _per_mover(self, v, what):
+        try:
+            w = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"{what} = {v!r:.60}; expected ({self.n_movers}, 6) numbers (N, N m)") from None
+        if w.shape != (self.n_movers, 6):
+            raise InputError(f"{what} have shape {w.shape}; expected ({self.n_movers}, 6): Fx, Fy, Fz (N), "
+                             "Tx, Ty, Tz (N m) per mover")
+        if not np.all(np.isfinite(w)):
+            raise InputError(f"{what} are not finite; expected finite forces (N) and torques (N m)")
         return w
 
 
@@ -199,7 +203,23 @@ class Fleet:
         self.tables = tables
         self.clearance = float(clearance)
         self.stator = st
-        self._outs = [None] * len(tables)
+        N = len(tables)
+        n = max(t.n_coils for t in tables)
+        self._bufs = [t.buffers() for t in tables]
+        self._K = np.zeros((N, 6, n))
+        self._KpT = np.zeros((N, 6, n))
+        self._coils = np.full((N, n), -1, dtype=np.int64)
+        self._rows = np.array([[1 if r in t.controlled_rows else 0 for r in ROW_NAMES] for t in tables],
+                              dtype=np.int64)
+        self._owner = np.full(st.n_coils, -1, dtype=np.int64)
+        self._colof = np.full(st.n_coils, -1, dtype=np.int64)
+        self._parent = np.zeros(N, dtype=np.int64)
+        self._out_coils = np.zeros(N * n, dtype=np.int64)
+        self._out_K = np.zeros((6 * N, N * n))
+        self._out_Kp = np.zeros((N * n, 6 * N))
+        self._group = np.zeros(N, dtype=np.int64)
+        self._work = np.zeros(_fast.work_size(N, n))
+        self._views = [(t.layout, t.n_coils) for t in tables]
 
     @property
     def n_movers(self):
@@ -233,99 +253,67 @@ class Fleet:
                     raise PoseError(f"movers {a} and {b} are {d * 1e3:.1f} mm apart edge to edge; expected at least "
                                     f"{self.clearance * 1e3:g} mm (the fleet's clearance)")
 
-    def decouple(self, poses, clamp=False):
-        """The joint decoupling (``FleetDecoupling``) at ``poses`` (N, 6): m, rad per mover."""
+    def interaction(self, poses, cutoff=INTERACTION_CUTOFF, order=6):
+        """(N, 6) the magnetic wrench of all other movers on each (N, N m; torque about its origin,
+        system frame), from the exact fields (``wrenchtab.physics.interaction``; about a second per
+        pair of Halbach movers: offline speed). Pairs whose footprints are more than ``cutoff`` m
+        apart (default 0.2 m: two Halbach movers pull with 0.02 N there) count as zero."""
+        from wrenchtab.physics.interaction import interaction_wrench
+        P = self._poses(poses)
+        out = np.zeros((self.n_movers, 6))
+        fp = [footprint(t.mover, p) for t, p in zip(self.tables, P)]
+        for a in range(self.n_movers):
+            for b in range(self.n_movers):
+                if a != b and edge_clearance(fp[a], fp[b]) <= cutoff:
+                    out[b] += interaction_wrench(self.tables[a].mover, P[a], self.tables[b].mover, P[b], order)
+        return out
+
+    def decouple_into(self, poses, clamp=False):
+        """The joint decoupling into the fleet's own buffers, allocating no arrays: returns m,
+        the number of columns. Read ``buffers()``'s coils[:m], K[:, :m], K_pinv[:m] and groups
+        (per mover: the smallest mover of its group). Refused poses raise PoseError naming the
+        mover."""
         P = self._poses(poses)
         self.check_separation(P)
-        singles = []
         for k, t in enumerate(self.tables):
-            try:
-                d = t.decouple(P[k], clamp=clamp, out=self._outs[k])
-            except PoseError as exc:
-                raise type(exc)(f"mover {k}: {exc}") from None
-            self._outs[k] = d
-            singles.append(d)
-        sets = [d.coils[d.coils >= 0] for d in singles]
-        groups = _groups(sets)
-        blocks, columns, coils_all = [], [], []
+            buf, ibuf = self._bufs[k]
+            lay, n = self._views[k]
+            buf[lay["pose"]] = P[k]
+            ibuf[lay["clamp"]] = 1 if clamp else 0
+            code = t.decouple_into(buf, ibuf)
+            if code != 0:
+                exc = t.status_error(code, P[k])
+                raise type(exc)(f"mover {k}: {exc}")
+            self._K[k, :, :n] = buf[lay["K"]].reshape(6, n)
+            self._KpT[k, :, :n] = buf[lay["K_pinv_T"]].reshape(6, n)
+            self._coils[k, :n] = ibuf[lay["coils"]]
+        m = _fast.join_movers(self._K, self._KpT, self._coils, self._rows, self._owner, self._colof, self._parent,
+                              self._out_coils, self._out_K, self._out_Kp, self._group, self._work)
+        if m < 0:
+            raise PoseError(f"movers at {np.round(P[:, :3], 4).tolist()} m: a joint group's wrench matrix is singular "
+                            "(the shared coils cannot give every mover every controlled row)")
+        return m
+
+    def buffers(self):
+        """The arrays ``decouple_into`` writes: dict of coils (M,), K (6 N, M), K_pinv (M, 6 N) and
+        groups (N,); the first m columns are the last decoupling's."""
+        return {"coils": self._out_coils, "K": self._out_K, "K_pinv": self._out_Kp, "groups": self._group}
+
+    def decouple(self, poses, clamp=False):
+        """The joint decoupling (``FleetDecoupling``) at ``poses`` (N, 6): m, rad per mover."""
+        m = self.decouple_into(poses, clamp)
+        gid = self._group.tolist()
+        groups = []
+        for k, g in enumerate(gid):
+            if g == k:
+                groups.append(tuple(j for j in range(len(gid)) if gid[j] == k))
+        columns, col = [], 0
         for g in groups:
-            if len(g) == 1:
-                d = singles[g[0]]
-                use = d.coils >= 0
-                blocks.append((g, d.coils[use], d.K[:, use], d.K_pinv[use]))
-            else:
-                blocks.append((g,) + _joint(g, singles, sets))
-        m = sum(b[1].size for b in blocks)
-        N = self.n_movers
-        K = np.zeros((6 * N, m))
-        Kp = np.zeros((m, 6 * N))
-        col = 0
-        for g, coils, Kg, Kpg in blocks:
-            n = coils.size
-            if len(g) == 1:
-                k = g[0]
-                K[6 * k:6 * k + 6, col:col + n] = Kg
-                rows = [6 * k + ROW_NAMES.index(r) for r in singles[k].rows]
-                Kp[col:col + n, rows] = Kpg
-            else:
-                rows = [6 * k + i for k in g for i in range(6)]
-                K[np.ix_(rows, range(col, col + n))] = Kg
-                crow = [6 * k + ROW_NAMES.index(r) for k in g for r in singles[k].rows]
-                Kp[np.ix_(range(col, col + n), crow)] = Kpg
-            coils_all.append(coils)
+            n = sum(int(np.count_nonzero(self._coils[k] >= 0)) for k in g) if len(g) == 1 else None
+            if n is None:   # a joint group: its columns run until the next group's first coil
+                members = set(self._coils[list(g)].ravel().tolist()) - {-1}
+                n = len(members)
             columns.append(slice(col, col + n))
             col += n
-        alone = [None] * N
-        for g in groups:
-            if len(g) == 1:
-                alone[g[0]] = singles[g[0]]
-        return FleetDecoupling(np.concatenate(coils_all).astype(np.int64), K, Kp, tuple(groups),
-                               tuple(d.rows for d in singles), tuple(columns), tuple(alone))
-
-
-def _groups(sets):
-    """Connected components of movers whose coil sets intersect, each sorted, ordered by first mover."""
-    n = len(sets)
-    parent = list(range(n))
-
-    def find(a):
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-    owner = {}
-    for k, s in enumerate(sets):
-        for c in s.tolist():
-            if c in owner:
-                ra, rb = find(owner[c]), find(k)
-                if ra != rb:
-                    parent[max(ra, rb)] = min(ra, rb)
-            else:
-                owner[c] = k
-    comp = {}
-    for k in range(n):
-        comp.setdefault(find(k), []).append(k)
-    return [tuple(v) for _, v in sorted(comp.items())]
-
-
-def _joint(g, singles, sets):
-    """(coils, K (6 |g|, m), K_c+ (m, r_total)) of a group: the union of its coils in stator order."""
-    coils = np.unique(np.concatenate([sets[k] for k in g]))
-    pos = {c: i for i, c in enumerate(coils.tolist())}
-    K = np.zeros((6 * len(g), coils.size))
-    for b, k in enumerate(g):
-        d = singles[k]
-        use = np.flatnonzero(d.coils >= 0)
-        K[6 * b:6 * b + 6, [pos[c] for c in d.coils[use].tolist()]] = d.K[:, use]
-    rows = [6 * b + ROW_NAMES.index(r) for b, k in enumerate(g) for r in singles[k].rows]
-    A = K[rows]
-    scale = 1.0 / np.linalg.norm(A, axis=1)
-    As = A * scale[:, None]
-    G = As @ As.T
-    try:
-        L = np.linalg.cholesky(G)
-    except np.linalg.LinAlgError:
-        raise PoseError(f"movers {list(g)}: their joint wrench matrix is singular (the shared coils cannot give "
-                        "every mover every controlled row)") from None
-    Y = np.linalg.solve(L.T, np.linalg.solve(L, As))     # (As As^T)^-1 As
-    return coils, K, (Y * scale[:, None]).T
+        return FleetDecoupling(self._out_coils[:m].copy(), self._out_K[:, :m].copy(), self._out_Kp[:m].copy(),
+                               tuple(groups), tuple(t.controlled_rows for t in self.tables), tuple(columns))

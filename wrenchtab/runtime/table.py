@@ -450,7 +450,12 @@ class Table:
 
     def describe_status(self, status, pose):
         """A sentence saying what status code ``status`` means for ``pose``."""
-        return str(self._error(status, np.asarray(pose, dtype=float)))
+        return str(self.status_error(status, pose))
+
+    def status_error(self, status, pose):
+        """The exception (PoseError, OutOfTableError, ...) ``decouple`` raises for status code
+        ``status`` at ``pose``: for callers of ``decouple_into`` that raise it themselves."""
+        return self._error(status, np.asarray(pose, dtype=float))
 
     def coil_poses(self, pose):
         """A coil table's active coils at ``pose``: (stator indices (m,), their top centres in the

@@ -1,0 +1,227 @@
+"""Several Halbach movers on the MagFloor: reach, mover-mover force, the smallest clearance, and the
+fleet decoupler's latency.
+
+1. Reach: the direct model's columns of the coils just beyond the 406.4 mm activation square,
+   relative to the strongest column inside, at a mover centred on a coil and between coils.
+2. Mover-mover wrench (``wrenchtab.physics.interaction``) of two movers side by side in x at the
+   thesis' 6.5 mm height against the edge clearance: edges aligned, and the second turned 90 deg.
+3. The smallest clearance, two ways:
+   - current: the two movers hover (m g each) and the coils must also cancel their attraction;
+     ``Fleet.allocate(..., limit=10 A, method="optimal")`` says whether currents within the thesis'
+     10 A amplifiers exist (the clearance where they stop existing);
+   - stability: the attraction's stiffness k = |dF/dgap| acts on the movers' relative motion as a
+     negative stiffness 2 k; the linear model (``wrenchtab.sim.linear``, thesis gains, 7 ms delay,
+     the sheet's damping) with S_xx + 2 k is stable up to a critical k (bisection on the growth of
+     its step response), which gives the clearance (the coils do not feed the attraction forward).
+4. ``Fleet.decouple`` latency for 1, 2 and 4 movers (the first two sharing coils), medians of
+   interleaved rounds, against one ``Table.decouple`` in the same run.
+"""
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+from wrenchtab.physics.interaction import interaction_wrench
+from wrenchtab.physics.mover import STANDARD_GRAVITY
+from wrenchtab.physics.presets import get_mover, get_stator
+from wrenchtab.physics.wrench_model import wrench_matrix
+
+REPO = Path(__file__).resolve().parent.parent
+IMG = REPO / "docs" / "img" / "fleet_clearance.png"
+Z = 0.0127 + 0.0065
+GAPS = (0.005, 0.010, 0.015, 0.020, 0.025, 0.030, 0.035, 0.040, 0.050, 0.060, 0.075, 0.100, 0.150)
+LIMIT = 10.0   # A, the thesis' amplifiers
+
+
+def _log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def reach_rows():
+    mv, st = get_mover("halbach"), get_stator("magfloor")
+    c = st.coil_centers()
+    rows = []
+    for label, pose in (("mover centred on a coil", [0.0381, 0.0381, Z, 0, 0, 0]),
+                        ("mover between coils", [0.0, 0.0, Z, 0, 0, 0])):
+        d = np.max(np.abs(c[:, :2] - pose[:2]), axis=1)
+        coils = np.flatnonzero(d < 0.32)     # the field maps reach 0.37 m
+        K = wrench_matrix(mv, st, pose, coils=coils)
+        f, t = np.linalg.norm(K[:3], axis=0), np.linalg.norm(K[3:], axis=0)
+        inside = d[coils] <= 0.2032
+        for ring in sorted(set(np.round(d[coils][~inside], 4).tolist())):
+            m = np.isclose(d[coils], ring)
+            rows.append([label, f"{ring * 1e3:.1f}", f"{100 * f[m].max() / f[inside].max():.2f} %",
+                         f"{100 * t[m].max() / t[inside].max():.2f} %", str(int(m.sum()))])
+    return rows
+
+
+def attraction(mv, gap, turn):
+    x0, x1, _, _ = mv.xy_bounds()
+    return interaction_wrench(mv, [0, 0, Z, 0, 0, 0], mv, [x1 - x0 + gap, 0, Z, 0, 0, turn])
+
+
+def current_limited(table, mv, gaps, force):
+    """Per gap: (the optimal allocation's status, its peak current A, the min-norm peak A)."""
+    from wrenchtab import Fleet
+    fleet = Fleet([table, table], clearance=0.0)
+    x0, x1, _, _ = mv.xy_bounds()
+    out = []
+    for g, F in zip(gaps, force):
+        half = 0.5 * (x1 - x0 + g)
+        poses = np.array([[0.0381 - half, 0.0381, Z, 0, 0, 0], [0.0381 + half, 0.0381, Z, 0, 0, 0]])
+        d = fleet.decouple(poses)
+        w = np.zeros((2, 6))
+        w[:, 2] = mv.mass * STANDARD_GRAVITY
+        w[0, 0], w[1, 0] = F, -F         # cancel the attraction: mover 1 is pulled by -F (toward 0)
+        free = d.currents(w)
+        cur, allocs = d.allocate(w, LIMIT, "optimal")
+        out.append((allocs[0].status if len(d.groups) == 1 else "/".join(a.status for a in allocs),
+                    float(np.abs(cur).max()), float(np.abs(free).max()), len(d.groups) == 1))
+    return out
+
+
+def critical_stiffness(table):
+    """The relative-mode negative stiffness (N/m) at which the thesis' x loop loses stability."""
+    from wrenchtab.sim import Amplifier
+    from wrenchtab.sim.controller import derivative_time_constant_for, resolve_gains
+    from wrenchtab.sim.experiments import MAGFLOOR_SHEET, THESIS_DELAY
+    from wrenchtab.sim.linear import closed_loop_step, linearize
+    lin = linearize("halbach", [0, 0, Z, 0, 0, 0], table=table, amplifier=Amplifier(LIMIT), delay=THESIS_DELAY,
+                    damping=MAGFLOOR_SHEET.damping)
+    g = resolve_gains("thesis", table.mover, table.stator)
+    T_d = derivative_time_constant_for(table.stator)
+    step = np.array([1e-4, 0, 0, 0, 0, 0])
+
+    def stable(k):
+        S = lin.stiffness.copy()
+        S[0, 0] += k
+        t, y = closed_loop_step(lin.replace(stiffness=S), g, step, duration=3.0, derivative_time_constant=T_d)
+        tail = np.abs(y[t > 2.5, 0] - step[0]).max()
+        return tail < 0.5 * step[0] and np.all(np.isfinite(y))
+    lo, hi = 0.0, 2e5
+    if not stable(lo):
+        return 0.0
+    for _ in range(24):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
+
+
+def latency_rows(table, rounds):
+    from wrenchtab import Fleet
+    x0, x1, _, _ = table.mover.xy_bounds()
+    half = 0.5 * (x1 - x0 + 0.03)
+    pair = [[0.0381 - half, 0.0381, Z, 0, 0, 0.01], [0.0381 + half, 0.0381, Z, 0, 0, -0.01]]
+    far = [[-0.75, -0.5, Z, 0, 0, 0.3], [0.75, 0.5, Z, 0, 0, -0.2]]
+    cases = {"1 mover (Fleet)": [pair[0]], "2 movers sharing coils": pair, "4 movers (2 sharing, 2 apart)": pair + far}
+    fleets = {k: Fleet([table] * len(v), clearance=0.0) for k, v in cases.items()}
+    poses = {k: np.array(v) for k, v in cases.items()}
+    one = np.array(pair[0])
+    times = {k: [] for k in ["Table.decouple"] + list(cases)}
+    for k in cases:
+        fleets[k].decouple(poses[k])
+    d = table.decouple(one)
+    for _ in range(rounds):   # interleaved: every case once per round
+        t0 = time.perf_counter()
+        for _ in range(20):
+            table.decouple(one, out=d)
+        times["Table.decouple"].append((time.perf_counter() - t0) / 20)
+        for k in cases:
+            t0 = time.perf_counter()
+            for _ in range(20):
+                fleets[k].decouple(poses[k])
+            times[k].append((time.perf_counter() - t0) / 20)
+    base = np.median(times["Table.decouple"])
+    return [[k, f"{np.median(v) * 1e6:.1f}", f"{np.median(v) / base:.2f}"] for k, v in times.items()]
+
+
+def _plot(gaps, f0, f90, g_current, g_stable):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    gm = np.asarray(gaps) * 1e3
+    ax.semilogy(gm, np.abs(f0), "o-", label="edges aligned: attraction")
+    ax.semilogy(gm, np.abs(f90), "s--", label="second mover turned 90 deg: repulsion")
+    ax.axhline(6.6 * STANDARD_GRAVITY, color="grey", lw=0.8, ls=":", label="the mover's weight")
+    if g_current is not None:
+        ax.axvline(g_current * 1e3, color="C3", lw=1, label=f"current limit (10 A): {g_current * 1e3:.0f} mm")
+    if g_stable is not None:
+        ax.axvline(g_stable * 1e3, color="C2", lw=1, label=f"lateral stability: {g_stable * 1e3:.0f} mm")
+    ax.set_xlabel("edge clearance between the magnet arrays (mm)")
+    ax.set_ylabel("|Fx| between the movers (N)")
+    ax.set_title("Two Halbach movers side by side at 6.5 mm (MagFloor)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    IMG.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(IMG, dpi=110)
+    plt.close(fig)
+
+
+def _crossing(gaps, values, threshold):
+    """Smallest gap above which ``values`` (decreasing with gap) stay below ``threshold``, by
+    log-linear interpolation between the bracketing gaps."""
+    v = np.asarray(values, dtype=float)
+    above = np.flatnonzero(v > threshold)
+    if not above.size:
+        return gaps[0]
+    i = above[-1]
+    if i + 1 >= len(gaps):
+        return None
+    a, b = math.log(v[i]), math.log(v[i + 1])
+    return gaps[i] + (gaps[i + 1] - gaps[i]) * (a - math.log(threshold)) / (a - b)
+
+
+def run(quick=False):
+    from .common import table as md
+    mv = get_mover("halbach")
+    hb = REPO / "tables" / "halbach.h5"
+    gaps = GAPS[::4] if quick else GAPS
+    _log("fleet: mover-mover wrench ...")
+    w0 = np.array([attraction(mv, g, 0.0) for g in gaps])
+    w90 = np.array([attraction(mv, g, math.pi / 2) for g in gaps])
+    f0 = -w0[:, 0]          # > 0: the second mover is pulled toward the first
+    eps = 5e-4
+    k0 = np.array([(attraction(mv, g - eps, 0.0)[0] - attraction(mv, g + eps, 0.0)[0]) / (2 * eps) for g in gaps])
+    k0 = -k0                # |dF/dgap| of the attraction (N/m)
+    rows = [[f"{g * 1e3:g}", f"{f:.2f}", f"{-w[0]:.2f}", f"{k:.0f}", f"{t[4]:.3f}"]
+            for g, f, w, k, t in zip(gaps, f0, w90, k0, w0)]
+    notes = ""
+    g_cur = g_stab = None
+    if not quick and hb.exists():
+        from wrenchtab.runtime.table import load
+        table = load(hb)
+        _log("fleet: current limit ...")
+        cur = current_limited(table, mv, gaps, f0)
+        for r, (status, peak, free, joint) in zip(rows, cur):
+            r += [status + ("" if joint else " (apart)"), f"{peak:.2f}", f"{free:.2f}"]
+        met = [c[0] in ("ok", "saturated") for c in cur]
+        bad = [g for g, m in zip(gaps, met) if not m]
+        g_cur = max(bad) if bad else None
+        _log("fleet: critical stiffness ...")
+        k_crit = critical_stiffness(table)
+        g_stab = _crossing(list(gaps), 2 * k0, k_crit)
+        _log("fleet: latency ...")
+        lat = latency_rows(table, 15)
+        notes += ("Smallest clearance: the current limit fails at and below "
+                  f"{g_cur * 1e3:g} mm" if g_cur is not None else "Within 10 A at every clearance listed")
+        notes += (f"; the relative lateral mode loses stability when 2 |dF/dgap| exceeds {k_crit:.0f} N/m (the thesis' "
+                  f"x loop, kp = 9000 N/m, 7 ms), i.e. below {g_stab * 1e3:.1f} mm of clearance (log-linear between "
+                  "the listed gaps). "
+                  if g_stab is not None else "; no stability limit found. ")
+        notes += "\n\nReach (coils beyond the activation square, direct model):\n\n" + md(
+            reach_rows(), ["pose", "coil ring (max |x|, |y| from the mover, mm)", "max |F| / strongest inside",
+                           "max |T| / strongest inside", "coils"])
+        notes += "\n\nLatency (medians of 15 interleaved rounds of 20 calls, us):\n\n" + md(
+            lat, ["case", "median us", "/ Table.decouple"])
+        _plot(gaps, f0, -w90[:, 0], g_cur, g_stab)
+        notes += f"\n\nPlot: `{IMG.relative_to(REPO)}`."
+    header = ["clearance mm", "Fx aligned N (attraction > 0)", "Fx turned 90 deg N", "|dF/dgap| aligned N/m",
+              "Ty aligned N m"]
+    if len(rows[0]) > len(header):
+        header += ["10 A allocation (optimal)", "its peak A", "min-norm peak A"]
+    return {"title": "fleet: two Halbach movers side by side -- force, clearance limit, reach, latency",
+            "header": header, "rows": rows, "notes": notes}

@@ -1,0 +1,195 @@
+"""The joint decoupling of several movers from their own decouplings (``wrenchtab.Fleet``).
+
+Inputs per mover k (N movers, n slots each at most): K[k] (6, n) and KpT[k] (6, n) -- its K and its
+K+ transposed, zero rows for the rows it does not control -- as its table's decoupling wrote them,
+coils[k] (n,) its stator indices (-1: empty slot) and rows[k] (6,) 1 for a controlled row.
+
+1. Groups: movers are joined when their coil sets share a coil (union by the smallest index).
+2. Output columns group by group, groups in the order of their smallest mover: a mover alone keeps
+   its own slot order and its K and K+ are copied bit for bit; a joint group takes the union of
+   its coils in stator order.
+3. A joint group's K+ is the minimum-norm inverse of its stacked controlled rows A (R x m):
+   rows scaled to unit norm (D A), G = (D A)(D A)^T, Cholesky G = L L^T, Y = G^-1 D A by two
+   triangular solves in place, K+ = (D Y)^T.
+
+``owner`` and ``colof`` (stator-wide int scratch) must hold -1 on entry and hold it again on
+return. Nothing is allocated. Returns the number of columns m, or -1 when a joint group's rows are
+linearly dependent (a Cholesky pivot <= 0).
+"""
+import math
+
+from wrenchtab.base.jit import realtime_kernel
+
+
+PIVOT_RTOL = 1e-13   # Cholesky pivots below this fraction of the largest diagonal entry: singular
+
+
+@realtime_kernel
+def _root(parent, k):
+    while parent[k] != k:
+        k = parent[k]
+    return k
+
+
+@realtime_kernel
+def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work):
+    N = K.shape[0]
+    n = K.shape[2]
+    for k in range(N):
+        parent[k] = k
+    for k in range(N):            # union movers that share a coil
+        for s in range(n):
+            c = coils[k, s]
+            if c < 0:
+                continue
+            o = owner[c]
+            if o < 0:
+                owner[c] = k
+            else:
+                a = _root(parent, o)
+                b = _root(parent, k)
+                if a != b:
+                    if a < b:
+                        parent[b] = a
+                    else:
+                        parent[a] = b
+    for k in range(N):
+        out_group[k] = _root(parent, k)
+    M = out_K.shape[1]
+    for i in range(out_K.shape[0]):
+        for j in range(M):
+            out_K[i, j] = 0.0
+    for j in range(M):
+        for i in range(out_Kp.shape[1]):
+            out_Kp[j, i] = 0.0
+    col = 0
+    status = 0
+    for g in range(N):
+        if out_group[g] != g:
+            continue
+        members = 0
+        for k in range(g, N):
+            if out_group[k] == g:
+                members += 1
+        if members == 1:           # a mover alone: its own decoupling, copied
+            for s in range(n):
+                c = coils[g, s]
+                if c < 0:
+                    continue
+                out_coils[col] = c
+                for r in range(6):
+                    out_K[6 * g + r, col] = K[g, r, s]
+                    out_Kp[col, 6 * g + r] = KpT[g, r, s]
+                col += 1
+            continue
+        # the union's columns in stator order
+        lo = owner.shape[0]
+        hi = -1
+        for k in range(g, N):
+            if out_group[k] != g:
+                continue
+            for s in range(n):
+                c = coils[k, s]
+                if c >= 0:
+                    lo = min(lo, c)
+                    hi = max(hi, c)
+        c0 = col
+        for c in range(lo, hi + 1):
+            o = owner[c]
+            if o >= 0 and out_group[o] == g:
+                colof[c] = col
+                out_coils[col] = c
+                col += 1
+        m = col - c0
+        R = 0
+        for k in range(g, N):
+            if out_group[k] != g:
+                continue
+            for s in range(n):
+                c = coils[k, s]
+                if c >= 0:
+                    j = colof[c]
+                    for r in range(6):
+                        out_K[6 * k + r, j] = K[k, r, s]
+            for r in range(6):
+                R += rows[k, r]
+        # A = D K_c, row-major (R, m), in work[0:R m]; D in work[R m: R m + R]; L after it
+        A = work[0:R * m]
+        D = work[R * m:R * m + R]
+        L = work[R * m + R:R * m + R + R * R]
+        rr = 0
+        for k in range(g, N):
+            if out_group[k] != g:
+                continue
+            for r in range(6):
+                if rows[k, r] == 0:
+                    continue
+                acc = 0.0
+                for j in range(m):
+                    v = out_K[6 * k + r, c0 + j]
+                    A[rr * m + j] = v
+                    acc += v * v
+                d = 1.0 / math.sqrt(acc) if acc > 0.0 else 1.0
+                D[rr] = d
+                for j in range(m):
+                    A[rr * m + j] *= d
+                rr += 1
+        gmax = 0.0
+        for a in range(R):
+            for b in range(a + 1):
+                acc = 0.0
+                for j in range(m):
+                    acc += A[a * m + j] * A[b * m + j]
+                L[a * R + b] = acc
+            gmax = max(gmax, L[a * R + a])
+        for a in range(R):          # Cholesky in place (lower triangle)
+            acc = L[a * R + a]
+            for t in range(a):
+                acc -= L[a * R + t] * L[a * R + t]
+            if not acc > PIVOT_RTOL * gmax:
+                status = -1
+                break
+            d = math.sqrt(acc)
+            L[a * R + a] = d
+            for b in range(a + 1, R):
+                acc = L[b * R + a]
+                for t in range(a):
+                    acc -= L[b * R + t] * L[a * R + t]
+                L[b * R + a] = acc / d
+        if status < 0:
+            break
+        for j in range(m):          # Y = G^-1 (D A), column by column, in place of D A
+            for a in range(R):
+                acc = A[a * m + j]
+                for t in range(a):
+                    acc -= L[a * R + t] * A[t * m + j]
+                A[a * m + j] = acc / L[a * R + a]
+            for a in range(R - 1, -1, -1):
+                acc = A[a * m + j]
+                for t in range(a + 1, R):
+                    acc -= L[t * R + a] * A[t * m + j]
+                A[a * m + j] = acc / L[a * R + a]
+        rr = 0
+        for k in range(g, N):
+            if out_group[k] != g:
+                continue
+            for r in range(6):
+                if rows[k, r] == 0:
+                    continue
+                for j in range(m):
+                    out_Kp[c0 + j, 6 * k + r] = A[rr * m + j] * D[rr]
+                rr += 1
+    for k in range(N):              # restore the scratch
+        for s in range(n):
+            c = coils[k, s]
+            if c >= 0:
+                owner[c] = -1
+                colof[c] = -1
+    return col if status == 0 else -1
+
+
+def work_size(n_movers, n_slots):
+    """float64 scratch of ``join_movers`` for N movers of at most n slots."""
+    R = 6 * n_movers
+    m = n_movers * n_slots
+    return R * m + R + R * R
