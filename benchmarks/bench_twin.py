@@ -15,10 +15,11 @@ Rigs (the Halbach mover flown with the thesis' gains, Table 4.1):
 
 No Halbach table of the 64-coil prototype is built, so its rigs decouple with the direct model
 (the plant's own K, which a table matches to ~2e-3). Figures are taken from the true pose of one
-run (noise seed 0) with the step at t = 0.2 s: rise 10-90 %, 2 % settling, overshoot. Latency by
+run (noise seed 0), the steps from t = 0.2 s: rise 10-90 %, 2 % settling, overshoot. Latency by
 the thesis' own method (eq. 6.2): the time the measured x crosses 0.1 mm after an x step, minus
 sqrt(2 d / (kp s / m)), the time the P-term's force alone would need; steps of 1, 4 and 8 mm.
-Nothing here is fitted: every input is a seed number or the one estimate named in
+The figures are given for the true pose and for the measured pose (delay and noise included:
+what the thesis' sensors saw; the deviation is computed from it). Nothing here is fitted: every input is a seed number or the one estimate named in
 ``wrenchtab.sim.experiments``.
 """
 from dataclasses import replace
@@ -46,6 +47,10 @@ THESIS_STEPS = {
 # Section 6.2: latency (ms) of 1, 4 and 8 mm x steps on the 64 coils.
 THESIS_LATENCY = {"proto64-cameras": (7.1, 7.4, 8.2), "proto64-lasers": (6.1, 6.5, 6.8)}
 STEPS = {"x": ("x", 0.008), "z": ("z", 0.001), "yaw": ("yaw", math.radians(1.0))}
+# Steps per figure, up and down alternately, averaged as the thesis averaged its steps: four on the
+# MagFloor, whose camera noise (1.2 % of the 1 mm z step) biases the figures of one step; one on
+# the 64 coils, whose sensors are ten times quieter.
+STEPS_PER_RIG = {"magfloor-cameras": 4, "proto64-cameras": 1, "proto64-lasers": 1}
 LATENCY_STEPS = (0.001, 0.004, 0.008)
 CROSS = 1e-4     # m: the thesis' 0.1 mm
 
@@ -83,13 +88,28 @@ def _fly(kw, start, duration, **step):
     return r
 
 
-def step_response(kw, start, axis, size, duration=AFTER):
-    """Figures (rise s, settling s, overshoot %) of one step on the true pose."""
+def step_response(kw, start, axis, size, steps=1, duration=AFTER):
+    """Figures (rise s, settling s, overshoot %) of ``steps`` alternating steps (up, down, ...),
+    averaged, on the true pose and on the measured one (what the thesis' sensors saw)."""
     a = ("x", "y", "z", "roll", "pitch", "yaw").index(axis)
-    r = _fly(kw, start, duration, **{axis: size})
-    k0 = int(round(HOLD * 1000))
-    y = r.actual[k0:, a] - start[a]
-    return step_figures(r.t[k0:] - HOLD, y, size)
+    b = TrajectoryBuilder(start).hold(HOLD)
+    for j in range(steps):
+        b.step(duration, **{axis: size if j % 2 == 0 else -size})
+    tr = b.build("twin")
+    r = simulate(trajectory=tr, **{k: v for k, v in kw.items() if v is not None})
+    if r.lost:
+        raise RuntimeError(f"twin run lost the mover: {r.summary['lost']}")
+    n = int(round(duration * 1000))
+    out = []
+    for signal in (r.actual, r.measured):
+        figs = []
+        for j in range(steps):
+            k0 = int(round(HOLD * 1000)) + j * n
+            sign = 1.0 if j % 2 == 0 else -1.0
+            y = sign * (signal[k0:k0 + n, a] - (start[a] if j % 2 == 0 else start[a] + size))
+            figs.append(step_figures(r.t[k0:k0 + n] - r.t[k0], y, size))
+        out.append(tuple(float(np.mean(v)) for v in zip(*figs)))
+    return out
 
 
 def latency(kw, start, size, mass, kp):
@@ -121,7 +141,7 @@ def run(quick=False):
     if quick or not hb.exists():
         _log("twin: --quick (or no tables/halbach.h5): one short proto64-lasers x step and one latency")
         kw, start, _ = rigs()["proto64-lasers"]
-        f = step_response(kw, start, "x", 0.002, duration=0.15)
+        f = step_response(kw, start, "x", 0.002, duration=0.15)[0]
         lat = latency(kw, start, 0.004, 7.0, THESIS_GAINS["proto64"]["kp"][0])
         return {"title": "twin (quick): proto64-lasers, 2 mm x step over 0.15 s",
                 "header": ["rig", "x step: rise / settling / overshoot", "latency 4 mm (ms)"],
@@ -130,14 +150,15 @@ def run(quick=False):
     table = load(hb)
     rows, worst = [], {}
     for rig, (kw, start, yaw_start) in rigs(table).items():
+        steps = STEPS_PER_RIG[rig]
         for name, (axis, size) in STEPS.items():
-            _log(f"twin: {rig} {name} step ...")
-            f = step_response(kw, yaw_start if axis == "yaw" else start, axis, size)
+            _log(f"twin: {rig} {name} x{steps} ...")
+            true, meas = step_response(kw, yaw_start if axis == "yaw" else start, axis, size, steps)
             ref = THESIS_STEPS[rig][name]
-            dev = _dev(f, ref)
+            dev = _dev(meas, ref)
             worst[rig] = max(worst.get(rig, 0.0), dev)
-            rows.append([rig, f"{name} {size * 1e3:g} mm" if axis != "yaw" else "yaw 1 deg", _fmt(f), _fmt(ref),
-                         f"{dev:.0f} %"])
+            rows.append([rig, (f"{name} {size * 1e3:g} mm" if axis != "yaw" else "yaw 1 deg") + f", {steps}x",
+                         _fmt(true), _fmt(meas), _fmt(ref), f"{dev:.0f} %"])
     lat_rows = []
     for rig, ref in THESIS_LATENCY.items():
         kw, start, _ = rigs(table)[rig]
@@ -155,5 +176,6 @@ def run(quick=False):
              "Latency (thesis eq. 6.2 on the measured x; ms) of 1 / 4 / 8 mm x steps:\n\n"
              + md_table(lat_rows, ["rig", "simulated", "thesis (Section 6.2)"]))
     return {"title": "twin: simulated step responses against the thesis' three rigs",
-            "header": ["rig", "step", "simulated", "thesis (Section 6.3)", "deviation"],
+            "header": ["rig", "step", "simulated (true pose)", "simulated (measured)", "thesis (Section 6.3)",
+                       "deviation (measured)"],
             "rows": rows, "notes": notes}

@@ -220,6 +220,8 @@ class Fleet:
         self._group = np.zeros(N, dtype=np.int64)
         self._work = np.zeros(_fast.work_size(N, n))
         self._views = [(t.layout, t.n_coils) for t in tables]
+        self._radius = [float(np.hypot(*np.abs(np.array(t.mover.xy_bounds())).reshape(2, 2).max(axis=1)))
+                        for t in tables]   # circumscribed radius of each footprint about its origin
 
     @property
     def n_movers(self):
@@ -238,13 +240,13 @@ class Fleet:
     def check_separation(self, poses):
         """Refuse (PoseError) two movers whose footprints overlap or come closer than the clearance."""
         P = self._poses(poses)
-        fp = [footprint(t.mover, p) for t, p in zip(self.tables, P)]
-        for a in range(len(fp)):
-            for b in range(a + 1, len(fp)):
-                if np.max(np.abs(P[a, :2] - P[b, :2])) > 2 * (np.abs(fp[a] - P[a, :2]).max()
-                                                            + np.abs(fp[b] - P[b, :2]).max()) + self.clearance:
-                    continue
-                d = edge_clearance(fp[a], fp[b])
+        xy = P[:, :2].tolist()
+        rad = self._radius
+        for a in range(len(xy)):
+            for b in range(a + 1, len(xy)):
+                if math.hypot(xy[a][0] - xy[b][0], xy[a][1] - xy[b][1]) > rad[a] + rad[b] + self.clearance:
+                    continue      # farther apart than their circumscribed circles allow
+                d = edge_clearance(footprint(self.tables[a].mover, P[a]), footprint(self.tables[b].mover, P[b]))
                 if d == 0.0:
                     raise PoseError(f"movers {a} and {b} overlap (centres {P[a, :2].round(4).tolist()} and "
                                     f"{P[b, :2].round(4).tolist()} m); expected at least {self.clearance * 1e3:g} mm "
