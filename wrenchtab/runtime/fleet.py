@@ -133,42 +133,19 @@ class FleetDecoupling:
 
 
 def footprint(mover, pose):
-    """Corners (4, 2) of ``mover``'s magnet footprint at ``pose`` (m, rad), system frame, counter-
-    clockwise (tilt ignored: the movers fly level)."""
-    x0, x1, y0, y1 = mover.xy_bounds()
-    c, s = math.cos(pose[5]), math.sin(pose[5])
-    local = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    return local @ np.array([[c, s], [-s, c]]) + np.asarray(pose[:2], dtype=float)
-
-
-def _overlap(a, b):
-    """True when convex polygons a, b (k, 2) overlap (separating-axis test)."""
-    for poly in (a, b):
-        for i in range(len(poly)):
-            e = poly[(i + 1) % len(poly)] - poly[i]
-            n = np.array([-e[1], e[0]])
-            pa, pb = a @ n, b @ n
-            if pa.max() <= pb.min() or pb.max() <= pa.min():
-                return False
-    return True
-
-
-def _point_segment(p, a, b):
-    ab = b - a
-    t = min(1.0, max(0.0, float((p - a) @ ab) / float(ab @ ab)))
-    return float(np.hypot(*(p - a - t * ab)))
+    """Corners (4, 2) of ``mover``'s magnet footprint (its magnets' x-y bounding box) at ``pose``
+    (m, rad), system frame, counter-clockwise (tilt ignored: the movers fly level)."""
+    out = np.empty((4, 2))
+    _fast.corners(np.array([mover.xy_bounds()]), np.array([pose], dtype=float), 0, out)
+    return out
 
 
 def edge_clearance(a, b):
-    """Smallest distance (m) between convex polygons a, b (k, 2); 0 when they overlap."""
-    if _overlap(a, b):
-        return 0.0
-    d = math.inf
-    for P, Q in ((a, b), (b, a)):
-        for p in P:
-            for i in range(len(Q)):
-                d = min(d, _point_segment(p, Q[i], Q[(i + 1) % len(Q)]))
-    return d
+    """Smallest distance (m) between two footprints a, b (4, 2 corners, counter-clockwise); 0 when
+    they overlap."""
+    a = np.ascontiguousarray(a, dtype=float)
+    b = np.ascontiguousarray(b, dtype=float)
+    return float(_fast.gap(a, b)) if _fast.separated(a, b) else 0.0
 
 
 class Fleet:
@@ -220,8 +197,11 @@ class Fleet:
         self._group = np.zeros(N, dtype=np.int64)
         self._work = np.zeros(_fast.work_size(N, n))
         self._views = [(t.layout, t.n_coils) for t in tables]
-        self._radius = [float(np.hypot(*np.abs(np.array(t.mover.xy_bounds())).reshape(2, 2).max(axis=1)))
-                        for t in tables]   # circumscribed radius of each footprint about its origin
+        self._bounds = np.array([t.mover.xy_bounds() for t in tables])
+        # circumscribed radius of each footprint about its mover's origin
+        self._radius = np.hypot(np.abs(self._bounds[:, :2]).max(axis=1), np.abs(self._bounds[:, 2:]).max(axis=1))
+        self._corners = np.zeros((2, 4, 2))
+        self._found = np.zeros(3)
 
     @property
     def n_movers(self):
@@ -235,25 +215,24 @@ class Fleet:
                             "roll, pitch, yaw (rad) per mover") from None
         if P.shape != (self.n_movers, 6):
             raise PoseError(f"poses have shape {P.shape}; expected ({self.n_movers}, 6): one pose per mover")
-        return P
+        if not np.all(np.isfinite(P)):
+            k = int(np.flatnonzero(~np.all(np.isfinite(P), axis=1))[0])
+            raise PoseError(f"mover {k}: pose {P[k].tolist()} is not finite; expected finite numbers (m, rad)")
+        return np.ascontiguousarray(P)
 
     def check_separation(self, poses):
         """Refuse (PoseError) two movers whose footprints overlap or come closer than the clearance."""
         P = self._poses(poses)
-        xy = P[:, :2].tolist()
-        rad = self._radius
-        for a in range(len(xy)):
-            for b in range(a + 1, len(xy)):
-                if math.hypot(xy[a][0] - xy[b][0], xy[a][1] - xy[b][1]) > rad[a] + rad[b] + self.clearance:
-                    continue      # farther apart than their circumscribed circles allow
-                d = edge_clearance(footprint(self.tables[a].mover, P[a]), footprint(self.tables[b].mover, P[b]))
-                if d == 0.0:
-                    raise PoseError(f"movers {a} and {b} overlap (centres {P[a, :2].round(4).tolist()} and "
-                                    f"{P[b, :2].round(4).tolist()} m); expected at least {self.clearance * 1e3:g} mm "
-                                    "between their magnets")
-                if d < self.clearance:
-                    raise PoseError(f"movers {a} and {b} are {d * 1e3:.1f} mm apart edge to edge; expected at least "
-                                    f"{self.clearance * 1e3:g} mm (the fleet's clearance)")
+        code = _fast.check_separation(P, self._bounds, self._radius, self.clearance, self._corners, self._found)
+        if code == 0:
+            return
+        a, b, d = int(self._found[0]), int(self._found[1]), float(self._found[2])
+        if code == 1:
+            raise PoseError(f"movers {a} and {b} overlap (centres {P[a, :2].round(4).tolist()} and "
+                            f"{P[b, :2].round(4).tolist()} m); expected at least {self.clearance * 1e3:g} mm "
+                            "between their magnets")
+        raise PoseError(f"movers {a} and {b} are {d * 1e3:.1f} mm apart edge to edge; expected at least "
+                        f"{self.clearance * 1e3:g} mm (the fleet's clearance)")
 
     def interaction(self, poses, cutoff=INTERACTION_CUTOFF, order=6):
         """(N, 6) the magnetic wrench of all other movers on each (N, N m; torque about its origin,
@@ -263,7 +242,9 @@ class Fleet:
         from wrenchtab.physics.interaction import interaction_wrench
         P = self._poses(poses)
         out = np.zeros((self.n_movers, 6))
-        fp = [footprint(t.mover, p) for t, p in zip(self.tables, P)]
+        fp = [np.empty((4, 2)) for _ in range(self.n_movers)]
+        for k in range(self.n_movers):
+            _fast.corners(self._bounds, P, k, fp[k])
         for a in range(self.n_movers):
             for b in range(self.n_movers):
                 if a != b and edge_clearance(fp[a], fp[b]) <= cutoff:
