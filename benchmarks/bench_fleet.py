@@ -198,7 +198,7 @@ def run(quick=False):
         cur = current_limited(table, mv, gaps, f0)
         for r, (status, peak, free, joint) in zip(rows, cur):
             r += [status + ("" if joint else " (apart)"), f"{peak:.2f}", f"{free:.2f}"]
-        met = [c[0] in ("ok", "saturated") for c in cur]
+        met = [all(part in ("ok", "saturated") for part in c[0].split("/")) for c in cur]
         bad = [g for g, m in zip(gaps, met) if not m]
         g_cur = max(bad) if bad else None
         _log("fleet: critical stiffness ...")
@@ -206,8 +206,8 @@ def run(quick=False):
         g_stab = _crossing(list(gaps), 2 * k0, k_crit)
         _log("fleet: latency ...")
         lat = latency_rows(table, 15)
-        notes += ("Smallest clearance: the current limit fails at and below "
-                  f"{g_cur * 1e3:g} mm" if g_cur is not None else "Within 10 A at every clearance listed")
+        notes += (f"Smallest clearance: no currents within 10 A hold both movers at and below {g_cur * 1e3:g} mm "
+                  "of clearance" if g_cur is not None else "Within 10 A at every clearance listed")
         notes += (f"; the relative lateral mode loses stability when 2 |dF/dgap| exceeds {k_crit:.0f} N/m (the thesis' "
                   f"x loop, kp = 9000 N/m, 7 ms), i.e. below {g_stab * 1e3:.1f} mm of clearance (log-linear between "
                   "the listed gaps). "

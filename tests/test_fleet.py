@@ -153,3 +153,22 @@ def test_array_tables_of_two_movers_share_their_arrays(tables):
     Ap = np.linalg.pinv(A[rows])
     assert np.abs(d.K_pinv[:, rows] - Ap).max() <= 1e-10 * np.abs(Ap).max()
     assert not d.K_pinv[:, 11].any()
+
+
+def test_one_table_for_all_and_a_table_each_give_the_same_bits(halbach_coil_table, tmp_path):
+    """The one-kernel path (one Table object for every mover) and the per-table path (a second
+    load of the same file) agree bit for bit; a refused pose names its mover on both."""
+    import wrenchtab
+    t = halbach_coil_table
+    t2 = wrenchtab.load(t.path)
+    poses = np.vstack([_shared_poses(t, 0.03), [[0.0, 0.6, Z, 0, 0, 0.3]]])
+    a = Fleet([t, t, t]).decouple(poses)
+    b = Fleet([t, t2, t]).decouple(poses)
+    for f in ("coils", "K", "K_pinv"):
+        assert np.array_equal(getattr(a, f), getattr(b, f))
+    assert a.groups == b.groups and a.columns == b.columns
+    bad = poses.copy()
+    bad[2, 2] = 0.5
+    for fleet in (Fleet([t, t, t]), Fleet([t, t2, t])):
+        with pytest.raises(PoseError, match="mover 2: "):
+            fleet.decouple(bad)

@@ -595,6 +595,12 @@ def _fail_coils(items):
               "[default: none paper; thesis: the MagFloor sheet, 70,70,140.3,1.11,1.11,1.14]")
 @click.option("--substeps", default=2, show_default=True, type=click.IntRange(min=1),
               help="RK4 steps per 1 ms control period.")
+@click.option("--plant-tolerances", default=None, metavar="PRESET|FILE.json",
+              help="Fly a machine as built: the plant's magnets, coil positions and gains drawn from tolerances "
+                   "(typical, thesis-coil-heights, typical+thesis, or a JSON file of remanence, magnet_offset, coil_xy, "
+                   "coil_z, coil_z_uniform, coil_gain in SI); the controller keeps the nominal table.")
+@click.option("--tolerance-seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Seed of the machine drawn by --plant-tolerances.")
 @click.option("--fail-coil", "fail_coils", multiple=True, metavar="IDX@T",
               help="Stator coil IDX fails (carries no current) from T seconds on, e.g. 16@0.5; repeat for more.  "
                    "The controller drops it from the allocation at once (Table.set_disabled_coils).")
@@ -610,7 +616,7 @@ def _fail_coils(items):
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def simulate(mover, table_path, experiment, trajectory, params, units, duration, exact, allocation, current_limit,
              amplifier_limit, amplifier_bandwidth_hz, amplifier_voltage, gains, bandwidth_hz, damping_ratio, delay_ms, sample_rate_hz, noise, seed, damping, substeps,
-             fail_coils, fault_unaware, strict_range, as_json, plots, log_path, quiet):
+             plant_tolerances, tolerance_seed, fail_coils, fault_unaware, strict_range, as_json, plots, log_path, quiet):
     """Fly an experiment in closed loop: 1 kHz PIDs, the table's decoupling, the exact physics as plant.
 
     Reports per-axis RMS and max tracking error, coil current peak and RMS, saturation and whether
@@ -646,7 +652,8 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
                     delay=None if delay_ms is None else delay_ms * 1e-3, sample_rate=sample_rate_hz, noise=noise_v,
                     seed=seed, damping=None if damping is None else _floats(damping, 6, "--damping"), substeps=substeps,
                     table_edge="lose" if strict_range else "clamp", faults=_fail_coils(fail_coils),
-                    fault_aware=not fault_unaware, progress=not quiet)
+                    fault_aware=not fault_unaware, plant_tolerances=plant_tolerances,
+                    tolerance_seed=tolerance_seed, progress=not quiet)
     s = res.summary
     if log_path:
         s["log"] = res.write_csv(log_path)

@@ -197,6 +197,14 @@ class Fleet:
         self._group = np.zeros(N, dtype=np.int64)
         self._work = np.zeros(_fast.work_size(N, n))
         self._views = [(t.layout, t.n_coils) for t in tables]
+        # one table for every mover: the whole cycle in one kernel call, on stacked buffers
+        self._one = tables[0] if all(t is tables[0] for t in tables) else None
+        if self._one is not None:
+            lay = tables[0].layout
+            self._bufs_all = np.zeros((N, self._bufs[0][0].size))
+            self._ibufs_all = np.zeros((N, self._bufs[0][1].size), dtype=np.int64)
+            self._k_off, self._kp_off = lay["K"].start, lay["K_pinv_T"].start
+        self._status = np.zeros(N, dtype=np.int64)
         self._bounds = np.array([t.mover.xy_bounds() for t in tables])
         # circumscribed radius of each footprint about its mover's origin
         self._radius = np.hypot(np.abs(self._bounds[:, :2]).max(axis=1), np.abs(self._bounds[:, 2:]).max(axis=1))
@@ -255,23 +263,35 @@ class Fleet:
         """The joint decoupling into the fleet's own buffers, allocating no arrays: returns m,
         the number of columns. Read ``buffers()``'s coils[:m], K[:, :m], K_pinv[:m] and groups
         (per mover: the smallest mover of its group). Refused poses raise PoseError naming the
-        mover."""
+        mover. When one table serves every mover, the whole cycle is one kernel call."""
         P = self._poses(poses)
         self.check_separation(P)
-        for k, t in enumerate(self.tables):
-            buf, ibuf = self._bufs[k]
-            lay, n = self._views[k]
-            buf[lay["pose"]] = P[k]
-            ibuf[lay["clamp"]] = 1 if clamp else 0
-            code = t.decouple_into(buf, ibuf)
-            if code != 0:
-                exc = t.status_error(code, P[k])
+        if self._one is not None:
+            t = self._one
+            floats, ints, coeffs = t.packed.arrays
+            m = _fast.decouple_fleet(floats, ints, coeffs, P, 1 if clamp else 0, self._bufs_all, self._ibufs_all,
+                                     self._k_off, self._kp_off, self._K, self._KpT, self._coils, self._rows,
+                                     self._owner, self._colof, self._parent, self._out_coils, self._out_K,
+                                     self._out_Kp, self._group, self._work, self._status)
+            if m <= -2:
+                k = -2 - m
+                exc = t.status_error(int(self._status[k]), P[k])
                 raise type(exc)(f"mover {k}: {exc}")
-            self._K[k, :, :n] = buf[lay["K"]].reshape(6, n)
-            self._KpT[k, :, :n] = buf[lay["K_pinv_T"]].reshape(6, n)
-            self._coils[k, :n] = ibuf[lay["coils"]]
-        m = _fast.join_movers(self._K, self._KpT, self._coils, self._rows, self._owner, self._colof, self._parent,
-                              self._out_coils, self._out_K, self._out_Kp, self._group, self._work)
+        else:
+            for k, t in enumerate(self.tables):
+                buf, ibuf = self._bufs[k]
+                lay, n = self._views[k]
+                buf[lay["pose"]] = P[k]
+                ibuf[lay["clamp"]] = 1 if clamp else 0
+                code = t.decouple_into(buf, ibuf)
+                if code != 0:
+                    exc = t.status_error(code, P[k])
+                    raise type(exc)(f"mover {k}: {exc}")
+                self._K[k, :, :n] = buf[lay["K"]].reshape(6, n)
+                self._KpT[k, :, :n] = buf[lay["K_pinv_T"]].reshape(6, n)
+                self._coils[k, :n] = ibuf[lay["coils"]]
+            m = _fast.join_movers(self._K, self._KpT, self._coils, self._rows, self._owner, self._colof,
+                                  self._parent, self._out_coils, self._out_K, self._out_Kp, self._group, self._work)
         if m < 0:
             raise PoseError(f"movers at {np.round(P[:, :3], 4).tolist()} m: a joint group's wrench matrix is singular "
                             "(the shared coils cannot give every mover every controlled row)")

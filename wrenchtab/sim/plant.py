@@ -235,6 +235,9 @@ class Plant:
         (N s/m, N m s/rad); default none.
     model : FieldModel, optional
         Field model of K_true; default the library's default (exact discs, (6, 4, 6) quadrature).
+    coil_gain : ndarray, shape (n_coils,), optional
+        Current each coil carries per ampere of its amplifier's current (a machine as built,
+        ``physics.tolerances``); default 1.
     """
 
     mover: object
@@ -243,6 +246,7 @@ class Plant:
     damping: object = field(default_factory=lambda: np.zeros(6))
     model: object = None
     gravity: float = G
+    coil_gain: object = None
 
     def __post_init__(self):
         self.wm = WrenchModel(self.mover, self.stator, self.model)
@@ -285,6 +289,7 @@ class Plant:
         offsets = np.arange(2 * substeps + 1) * (0.5 * h)
         cur = self.amplifier.currents(i0, command, offsets)   # (2 substeps + 1, n)
         xyz = self.centers[coils][None]
+        carried = cur if self.coil_gain is None else cur * self.coil_gain[coils]   # what the windings carry
         states = np.empty((substeps, _fast.STATE_SIZE))
         y0 = y
         wm = self.wm
@@ -294,6 +299,6 @@ class Plant:
             def wrench_at(stage, pose, base=base):
                 self.k_evaluations += 1
                 K = wm.compute(pose[None], xyz, serial=True, strict=False)[0]
-                return K @ cur[base + (0, 1, 1, 2)[stage]]
+                return K @ carried[base + (0, 1, 1, 2)[stage]]
             y0 = self.body.rk4_step(y0, h, wrench_at, states[j])
         return states, cur[-1]

@@ -187,7 +187,8 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
              gains=None, natural_frequency=6.0, damping_ratio=0.8, integral_ratio=INTEGRAL_RATIO,
              derivative_time_constant=None, kick_threshold=KICK_THRESHOLD, gravity_feedforward=1.0,
              delay=None, sample_rate=None, noise=None, seed=0, damping=None, substeps=DEFAULT_SUBSTEPS,
-             table_edge="clamp", limits=None, model=None, faults=None, fault_aware=True, progress=True):
+             table_edge="clamp", limits=None, model=None, faults=None, fault_aware=True, plant_tolerances=None,
+             tolerance_seed=0, progress=True):
     """Fly an experiment (or a user trajectory) in closed loop against the exact physics.
 
     Parameters
@@ -255,6 +256,11 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         in rad).
     model : FieldModel, optional
         The plant's (and exact decoupling's) field model; default exact discs, (6, 4, 6).
+    plant_tolerances : str, dict, path or Tolerances, optional
+        Fly a machine as built instead of the nominal one: the plant's magnets, coil positions and
+        coil gains drawn from these tolerances (``wrenchtab.physics.tolerances``: presets
+        "typical", "thesis-coil-heights", "typical+thesis"; seeded by ``tolerance_seed``), while the
+        controller keeps the nominal table (and, with ``decoupling="exact"``, the nominal model).
     faults : iterable of (coil, time), optional
         Coils that fail mid-flight: from ``time`` (s) on, stator coil ``coil`` carries no current
         (an open amplifier or winding). Default none.
@@ -376,7 +382,14 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         ref[:, 5] = 0.0   # a free yaw is not commanded
     _check_reference(name, ref, t, mv, st, tbl)
 
-    plant = Plant(mv, st, amplifier, damp, model)
+    built = None
+    if plant_tolerances is not None:
+        from wrenchtab.physics.tolerances import perturb
+        built = perturb(mv, st, plant_tolerances, tolerance_seed)
+        plant = Plant(built.mover, built.stator, amplifier, damp, model, coil_gain=built.coil_gain)
+        nominal = Plant(mv, st, amplifier, damp, model)   # what an exact-decoupling controller knows
+    else:
+        plant = nominal = Plant(mv, st, amplifier, damp, model)
     ff = np.zeros(6)
     ff[2] = ff_frac * mv.mass * G
     pid = PIDController(g, Ts, T_d, kick_threshold, ff)
@@ -459,7 +472,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                         coils = st.active_coils_at(m)
                     if fault_aware and dead.any():
                         coils = coils[~dead[coils]]
-                    K = plant.K(m, coils)
+                    K = nominal.K(m, coils)
                     controller_k += 1
                 else:
                     try:
@@ -544,6 +557,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         "integrator": {"method": "classic Runge-Kutta 4 (quaternion attitude), currents in closed form",
                        "step_s": h, "substeps": substeps},
         "plant": {"amplifier": amplifier.describe(), "damping": damp.tolist(),
+                  "tolerances": None if built is None else {**built.tolerances.describe(), "seed": built.seed},
                   "damping_units": "N s/m (x, y, z), N m s/rad (roll, pitch, yaw)",
                   "delay_s": dsteps * h, "requested_delay_s": delay, "sample_rate_Hz": 1.0 / (hold * h), "noise": noise_name,
                   "noise_std": sigma.tolist(), "noise_seed": seed, "gravity_m_s2": G,

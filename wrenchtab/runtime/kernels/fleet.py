@@ -20,6 +20,9 @@ import math
 
 from wrenchtab.base.jit import realtime_kernel
 
+from .layout import B_POSE, IB_CLAMP, IB_COILS
+from .lookup import decouple_packed
+
 
 PIVOT_RTOL = 1e-13   # Cholesky pivots below this fraction of the largest diagonal entry: singular
 
@@ -158,17 +161,22 @@ def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out
                 L[b * R + a] = acc / d
         if status < 0:
             break
-        for j in range(m):          # Y = G^-1 (D A), column by column, in place of D A
-            for a in range(R):
-                acc = A[a * m + j]
-                for t in range(a):
-                    acc -= L[a * R + t] * A[t * m + j]
-                A[a * m + j] = acc / L[a * R + a]
-            for a in range(R - 1, -1, -1):
-                acc = A[a * m + j]
-                for t in range(a + 1, R):
-                    acc -= L[t * R + a] * A[t * m + j]
-                A[a * m + j] = acc / L[a * R + a]
+        for a in range(R):          # Y = G^-1 (D A) in place of D A: L Z = D A, row by row ...
+            for t in range(a):
+                f = L[a * R + t]
+                for j in range(m):
+                    A[a * m + j] -= f * A[t * m + j]
+            f = L[a * R + a]
+            for j in range(m):
+                A[a * m + j] /= f
+        for a in range(R - 1, -1, -1):   # ... then L^T Y = Z
+            for t in range(a + 1, R):
+                f = L[t * R + a]
+                for j in range(m):
+                    A[a * m + j] -= f * A[t * m + j]
+            f = L[a * R + a]
+            for j in range(m):
+                A[a * m + j] /= f
         rr = 0
         for k in range(g, N):
             if out_group[k] != g:
@@ -276,3 +284,30 @@ def check_separation(pose, bounds, radius, clearance, scratch, found):
                 found[2] = d
                 return 2
     return 0
+
+
+@realtime_kernel
+def decouple_fleet(floats, ints, coeffs, poses, clamp, bufs, ibufs, k_off, kp_off, K, KpT, coils, rows, owner, colof,
+                   parent, out_coils, out_K, out_Kp, out_group, work, status):
+    """Every mover decoupled by one table (``decouple_packed`` on its own row of ``bufs``,
+    ``ibufs``; K at k_off, K+ transposed at kp_off), then ``join_movers``. Returns the columns m,
+    -1 for a singular joint group, or -2 - k when mover k's pose is refused (its code in status[k])."""
+    N = poses.shape[0]
+    n = K.shape[2]
+    for k in range(N):
+        buf = bufs[k]
+        ibuf = ibufs[k]
+        for j in range(6):
+            buf[B_POSE + j] = poses[k, j]
+        ibuf[IB_CLAMP] = clamp
+        st = decouple_packed(floats, ints, coeffs, buf, ibuf)
+        status[k] = st
+        if st != 0:
+            return -2 - k
+        for r in range(6):
+            for s in range(n):
+                K[k, r, s] = buf[k_off + r * n + s]
+                KpT[k, r, s] = buf[kp_off + r * n + s]
+        for s in range(n):
+            coils[k, s] = ibuf[IB_COILS + s]
+    return join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work)
