@@ -385,3 +385,49 @@ def test_single_precision_build_is_float_and_close_to_the_double_build(which, ta
     exe = _compile(d, True, tmp_path)
     code, msg = _load(exe, d / TABLE_FILE)
     assert code == 27, (code, msg)
+
+
+@pytest.mark.parametrize("which", ["coil", "four_disc"])
+def test_fleet_path_is_bit_identical_in_c(which, coil_export, exported, rng):
+    """wt_fleet_decouple against wrenchtab.Fleet with one table: random groups of three movers,
+    some sharing coils, some apart, some too close or refused; every output bit for bit."""
+    from wrenchtab import Fleet
+    from wrenchtab.errors import PoseError
+    from wrenchtab.export.c_export import run_fleet_check_tool
+    tbl, d, exe = coil_export if which == "coil" else exported[which]
+    x0, x1, _, _ = tbl.mover.xy_bounds()
+    w = x1 - x0
+    if which == "coil":
+        z, lo, hi, apart = 0.0192, (-0.7, -0.35), (0.4, 0.35), w + 0.08
+    else:
+        z, lo, hi, apart = 0.025, (-0.1, -0.06), (-0.02, 0.06), w + 0.03
+    cases = []
+    for _ in range(60):
+        c = rng.uniform(lo, hi)
+        gap = rng.uniform(-0.01, 0.06)          # edge to edge: overlapping, too close, sharing, apart
+        lead = [c[0], c[1], z, rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01), rng.uniform(0, 0.03)]
+        side = [c[0] + w + gap, c[1] + rng.uniform(-0.03, 0.03), z, 0.0, 0.0, rng.uniform(-0.03, 0.03)]
+        third = [c[0], c[1] - apart if c[1] > 0 else c[1] + apart, z, 0.0, 0.0, rng.uniform(0, 2 * np.pi)]
+        cases.append([lead, side, third])
+    cases = np.array(cases)
+    fleet = Fleet([tbl] * 3, clearance=0.01)
+    c = run_fleet_check_tool(exe, d / TABLE_FILE, cases, tbl.mover.xy_bounds(), 0.01)
+    ok = joint = refused = 0
+    reasons = []
+    for k, P in enumerate(cases):
+        try:
+            m = fleet.decouple_into(P)
+        except PoseError as exc:
+            assert c["status"][k] != 0, exc
+            refused += 1
+            reasons.append(int(c["status"][k]))
+            continue
+        assert c["status"][k] == 0 and c["m"][k] == m
+        b = fleet.buffers()
+        assert np.array_equal(c["coils"][k][:m], b["coils"][:m])
+        assert np.array_equal(c["groups"][k], b["groups"])
+        assert np.array_equal(c["K"][k][:, :m], b["K"][:, :m])
+        assert np.array_equal(c["K_pinv"][k][:m], b["K_pinv"][:m])
+        ok += 1
+        joint += len(set(b["groups"].tolist())) < 3
+    assert ok >= 20 and joint >= 10 and refused >= 3, (ok, joint, refused, reasons)

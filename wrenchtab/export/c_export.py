@@ -233,6 +233,25 @@ def run_check_tool(exe, binary, poses, clamp=False, disabled=()):
     return {k: r[k] for k in rec.names}
 
 
+def run_fleet_check_tool(exe, binary, cases, bounds, clearance, clamp=False):
+    """Run the C fleet decoupler (``wt_fleet_decouple``) on ``cases`` (P, N, 6): dict of ``status``,
+    ``which``, ``m`` (P,), ``coils`` (P, M), ``groups`` (P, N), ``K`` (P, 6 N, M) and ``K_pinv``
+    (P, M, 6 N), M = N n, as ``Fleet.buffers()`` lays them out."""
+    C = np.ascontiguousarray(cases, dtype="<f8")
+    N = C.shape[1]
+    d = Path(exe).parent
+    pin, pout = d / "fleet.f64", d / "fleet.bin"
+    pin.write_bytes(C.tobytes())
+    subprocess.run([str(exe), "fleet", str(binary), str(pin), str(pout), "1" if clamp else "0", str(N),
+                    ",".join(repr(float(b)) for b in bounds), repr(float(clearance))],
+                   check=True, capture_output=True, text=True)
+    M = N * _n_coils_of(binary)
+    rec = np.dtype([("status", "<i4"), ("which", "<i4"), ("m", "<i4"), ("coils", "<i4", M), ("groups", "<i4", N),
+                    ("K", "<f8", (6 * N, M)), ("K_pinv", "<f8", (M, 6 * N))])
+    r = np.fromfile(pout, dtype=rec)
+    return {k: r[k] for k in rec.names}
+
+
 def _n_coils_of(binary):
     """The active-coil count n stored in a binary image (its int parameter I_NCOIL)."""
     with open(binary, "rb") as f:

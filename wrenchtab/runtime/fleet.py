@@ -24,7 +24,7 @@ from wrenchtab.errors import InputError, PoseError
 from wrenchtab.physics.mover import ROW_NAMES
 
 from .allocation import allocate_stacked
-from .kernels import fleet as _fast
+from .kernels import fleet as _fast, layout as L
 
 
 DEFAULT_CLEARANCE = 0.010   # m, edge to edge
@@ -235,7 +235,7 @@ class Fleet:
         if code == 0:
             return
         a, b, d = int(self._found[0]), int(self._found[1]), float(self._found[2])
-        if code == 1:
+        if code == L.ERR_OVERLAP:
             raise PoseError(f"movers {a} and {b} overlap (centres {P[a, :2].round(4).tolist()} and "
                             f"{P[b, :2].round(4).tolist()} m); expected at least {self.clearance * 1e3:g} mm "
                             "between their magnets")

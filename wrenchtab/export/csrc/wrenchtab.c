@@ -467,6 +467,8 @@ const char *wt_strerror(int status)
     case WT_ERR_SINGULAR: return "K K^T is numerically singular on the controlled rows";
     case WT_ERR_SLOTS: return "more coils in the activation square than the table has slots";
     case WT_ERR_OFF_STATOR: return "the mover centre is beyond the stator's coils";
+    case WT_ERR_OVERLAP: return "two movers' magnet footprints overlap";
+    case WT_ERR_CLEARANCE: return "two movers are closer than the fleet's clearance";
     case WT_ERR_ARGUMENT: return "invalid argument (NULL pointer or unknown flag)";
     case WT_ERR_IO: return "the table file cannot be opened or read";
     case WT_ERR_MAGIC: return "not a wrenchtab table (wrong magic); export one with `wrenchtab export`";
@@ -1232,4 +1234,370 @@ static int decouple(const wt_table *t, const wt_real pose[6], int clamp, int *co
 int wt_decouple(const wt_table *t, const wt_real pose[6], int *coils, wt_real *K, wt_real *K_pinv)
 {
     return wt_decouple_ex(t, pose, 0u, coils, K, K_pinv);
+}
+
+/* ---- several movers on one stator (wt_fleet; wrenchtab.Fleet, runtime/kernels/fleet.py) ------- */
+
+struct wt_fleet {
+    const wt_table *t;
+    int n, nc;                 /* movers, slots per mover */
+    double bounds[4], clearance, radius;
+    wt_real *K, *KpT;          /* (n, 6, nc): each mover's K and K+ transposed */
+    int *coils;                /* (n, nc) */
+    int *owner, *colof, *parent;
+    wt_real *work;
+    int rows[6];
+};
+
+int wt_fleet_new(const wt_table *t, int n_movers, const double bounds[4], double clearance, wt_fleet **fleet)
+{
+    wt_fleet *f;
+    int k, R, m;
+    if (t == NULL || fleet == NULL || bounds == NULL || n_movers < 1 || n_movers > WT_MAX_MOVERS ||
+        !(clearance >= 0.0))
+        return WT_ERR_ARGUMENT;
+    f = (wt_fleet *)calloc(1, sizeof *f);
+    if (f == NULL)
+        return WT_ERR_NOMEM;
+    f->t = t;
+    f->n = n_movers;
+    f->nc = t->nc;
+    for (k = 0; k < 4; k++)
+        f->bounds[k] = bounds[k];
+    f->clearance = clearance;
+    f->radius = sqrt(fmax(fabs(bounds[0]), fabs(bounds[1])) * fmax(fabs(bounds[0]), fabs(bounds[1])) +
+                     fmax(fabs(bounds[2]), fabs(bounds[3])) * fmax(fabs(bounds[2]), fabs(bounds[3])));
+    R = 6 * n_movers;
+    m = n_movers * t->nc;
+    f->K = (wt_real *)calloc((size_t)(6 * m), sizeof(wt_real));
+    f->KpT = (wt_real *)calloc((size_t)(6 * m), sizeof(wt_real));
+    f->coils = (int *)calloc((size_t)m, sizeof(int));
+    f->owner = (int *)malloc((size_t)t->n_stator * sizeof(int));
+    f->colof = (int *)malloc((size_t)t->n_stator * sizeof(int));
+    f->parent = (int *)calloc((size_t)n_movers, sizeof(int));
+    f->work = (wt_real *)calloc((size_t)(R * m + R + R * R), sizeof(wt_real));
+    if (!f->K || !f->KpT || !f->coils || !f->owner || !f->colof || !f->parent || !f->work) {
+        wt_fleet_free(f);
+        return WT_ERR_NOMEM;
+    }
+    for (k = 0; k < t->n_stator; k++)
+        f->owner[k] = f->colof[k] = -1;
+    for (k = 0; k < 6; k++)
+        f->rows[k] = 0;
+    for (k = 0; k < wt_n_controlled(t); k++)
+        f->rows[wt_controlled_row(t, k)] = 1;
+    *fleet = f;
+    return WT_OK;
+}
+
+void wt_fleet_free(wt_fleet *f)
+{
+    if (f == NULL)
+        return;
+    free(f->K);
+    free(f->KpT);
+    free(f->coils);
+    free(f->owner);
+    free(f->colof);
+    free(f->parent);
+    free(f->work);
+    free(f);
+}
+
+static void fleet_corners(const double b[4], const wt_real *pose, double out[4][2])
+{
+    double c = cos((double)pose[5]), s = sin((double)pose[5]), x, y;
+    int i;
+    for (i = 0; i < 4; i++) {
+        x = (i == 0 || i == 3) ? b[0] : b[1];
+        y = i < 2 ? b[2] : b[3];
+        out[i][0] = c * x - s * y + (double)pose[0];
+        out[i][1] = s * x + c * y + (double)pose[1];
+    }
+}
+
+static int fleet_separated(double a[4][2], double b[4][2])
+{
+    int q, i, j, v;
+    for (q = 0; q < 2; q++) {
+        double (*p)[2] = q == 0 ? a : b;
+        for (i = 0; i < 4; i++) {
+            double nx, ny, amin = 1e300, amax = -1e300, bmin = 1e300, bmax = -1e300;
+            j = (i + 1) % 4;
+            nx = p[i][1] - p[j][1];
+            ny = p[j][0] - p[i][0];
+            for (v = 0; v < 4; v++) {
+                double pa = a[v][0] * nx + a[v][1] * ny, pb = b[v][0] * nx + b[v][1] * ny;
+                amin = fmin(amin, pa);
+                amax = fmax(amax, pa);
+                bmin = fmin(bmin, pb);
+                bmax = fmax(bmax, pb);
+            }
+            if (amax <= bmin || bmax <= amin)
+                return 1;
+        }
+    }
+    return 0;
+}
+
+static double fleet_gap(double a[4][2], double b[4][2])
+{
+    double d = 1e300;
+    int q, v, i, j;
+    for (q = 0; q < 2; q++) {
+        double (*p)[2] = q == 0 ? a : b, (*e)[2] = q == 0 ? b : a;
+        for (v = 0; v < 4; v++)
+            for (i = 0; i < 4; i++) {
+                double ex, ey, t, dx, dy;
+                j = (i + 1) % 4;
+                ex = e[j][0] - e[i][0];
+                ey = e[j][1] - e[i][1];
+                t = ((p[v][0] - e[i][0]) * ex + (p[v][1] - e[i][1]) * ey) / (ex * ex + ey * ey);
+                t = fmin(1.0, fmax(0.0, t));
+                dx = p[v][0] - e[i][0] - t * ex;
+                dy = p[v][1] - e[i][1] - t * ey;
+                d = fmin(d, sqrt(dx * dx + dy * dy));
+            }
+    }
+    return d;
+}
+
+static int fleet_root(const int *parent, int k)
+{
+    while (parent[k] != k)
+        k = parent[k];
+    return k;
+}
+
+int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_out, int *coils, wt_real *K,
+                      wt_real *K_pinv, int *groups, int *which)
+{
+    int N, n, M, a, b, k, s, r, g, c, col = 0, status = WT_OK;
+    wt_real Kk[6 * WT_MAX_COILS], Kpk[6 * WT_MAX_COILS];
+    if (f == NULL || poses == NULL || m_out == NULL || coils == NULL || K == NULL || K_pinv == NULL ||
+        groups == NULL || which == NULL || (flags & ~WT_CLAMP) != 0u)
+        return WT_ERR_ARGUMENT;
+    N = f->n;
+    n = f->nc;
+    M = N * n;
+    *which = -1;
+    for (a = 0; a < N; a++)
+        for (k = 0; k < 6; k++)
+            if (!isfinite(poses[6 * a + k])) {
+                *which = a;
+                return WT_ERR_NONFINITE;
+            }
+    for (a = 0; a < N; a++)      /* separation, as runtime/kernels/fleet.py check_separation */
+        for (b = a + 1; b < N; b++) {
+            double dx = (double)poses[6 * a] - (double)poses[6 * b], dy = (double)poses[6 * a + 1] - (double)poses[6 * b + 1];
+            double ca[4][2], cb[4][2];
+            if (sqrt(dx * dx + dy * dy) > f->radius + f->radius + f->clearance)
+                continue;
+            fleet_corners(f->bounds, poses + 6 * a, ca);
+            fleet_corners(f->bounds, poses + 6 * b, cb);
+            *which = a;
+            if (!fleet_separated(ca, cb))
+                return WT_ERR_OVERLAP;
+            if (fleet_gap(ca, cb) < f->clearance)
+                return WT_ERR_CLEARANCE;
+        }
+    for (k = 0; k < N; k++) {    /* each mover by the table */
+        int moved = 0;
+        int st = decouple(f->t, poses + 6 * k, (flags & WT_CLAMP) != 0u, f->coils + k * n, Kk, Kpk, &moved);
+        if (st != WT_OK) {
+            *which = k;
+            return st;
+        }
+        for (r = 0; r < 6; r++)
+            for (s = 0; s < n; s++) {
+                f->K[(k * 6 + r) * n + s] = Kk[r * n + s];
+                f->KpT[(k * 6 + r) * n + s] = Kpk[s * 6 + r];
+            }
+    }
+    /* join_movers */
+    for (k = 0; k < N; k++)
+        f->parent[k] = k;
+    for (k = 0; k < N; k++)
+        for (s = 0; s < n; s++) {
+            int o;
+            c = f->coils[k * n + s];
+            if (c < 0)
+                continue;
+            o = f->owner[c];
+            if (o < 0) {
+                f->owner[c] = k;
+            } else {
+                int ra = fleet_root(f->parent, o), rb = fleet_root(f->parent, k);
+                if (ra != rb) {
+                    if (ra < rb)
+                        f->parent[rb] = ra;
+                    else
+                        f->parent[ra] = rb;
+                }
+            }
+        }
+    for (k = 0; k < N; k++)
+        groups[k] = fleet_root(f->parent, k);
+    for (a = 0; a < 6 * N; a++)
+        for (b = 0; b < M; b++)
+            K[a * M + b] = WT_C(0.0);
+    for (b = 0; b < M; b++)
+        for (a = 0; a < 6 * N; a++)
+            K_pinv[b * 6 * N + a] = WT_C(0.0);
+    for (g = 0; g < N && status == WT_OK; g++) {
+        int members = 0, lo, hi, c0, m, R, rr, t_;
+        wt_real *A, *D, *L, gmax, acc, d, fac;
+        if (groups[g] != g)
+            continue;
+        for (k = g; k < N; k++)
+            members += groups[k] == g;
+        if (members == 1) {
+            for (s = 0; s < n; s++) {
+                c = f->coils[g * n + s];
+                if (c < 0)
+                    continue;
+                coils[col] = c;
+                for (r = 0; r < 6; r++) {
+                    K[(6 * g + r) * M + col] = f->K[(g * 6 + r) * n + s];
+                    K_pinv[col * 6 * N + 6 * g + r] = f->KpT[(g * 6 + r) * n + s];
+                }
+                col++;
+            }
+            continue;
+        }
+        lo = f->t->n_stator;
+        hi = -1;
+        for (k = g; k < N; k++) {
+            if (groups[k] != g)
+                continue;
+            for (s = 0; s < n; s++) {
+                c = f->coils[k * n + s];
+                if (c >= 0) {
+                    lo = c < lo ? c : lo;
+                    hi = c > hi ? c : hi;
+                }
+            }
+        }
+        c0 = col;
+        for (c = lo; c <= hi; c++) {
+            int o = f->owner[c];
+            if (o >= 0 && groups[o] == g) {
+                f->colof[c] = col;
+                coils[col] = c;
+                col++;
+            }
+        }
+        m = col - c0;
+        R = 0;
+        for (k = g; k < N; k++) {
+            if (groups[k] != g)
+                continue;
+            for (s = 0; s < n; s++) {
+                c = f->coils[k * n + s];
+                if (c >= 0)
+                    for (r = 0; r < 6; r++)
+                        K[(6 * k + r) * M + f->colof[c]] = f->K[(k * 6 + r) * n + s];
+            }
+            for (r = 0; r < 6; r++)
+                R += f->rows[r];
+        }
+        A = f->work;
+        D = A + R * m;
+        L = D + R;
+        rr = 0;
+        for (k = g; k < N; k++) {
+            if (groups[k] != g)
+                continue;
+            for (r = 0; r < 6; r++) {
+                int j;
+                if (!f->rows[r])
+                    continue;
+                acc = WT_C(0.0);
+                for (j = 0; j < m; j++) {
+                    wt_real v = K[(6 * k + r) * M + c0 + j];
+                    A[rr * m + j] = v;
+                    acc += v * v;
+                }
+                d = acc > WT_C(0.0) ? WT_C(1.0) / wt_sqrt(acc) : WT_C(1.0);
+                D[rr] = d;
+                for (j = 0; j < m; j++)
+                    A[rr * m + j] *= d;
+                rr++;
+            }
+        }
+        gmax = WT_C(0.0);
+        for (a = 0; a < R; a++) {
+            for (b = 0; b <= a; b++) {
+                int j;
+                acc = WT_C(0.0);
+                for (j = 0; j < m; j++)
+                    acc += A[a * m + j] * A[b * m + j];
+                L[a * R + b] = acc;
+            }
+            gmax = L[a * R + a] > gmax ? L[a * R + a] : gmax;
+        }
+        for (a = 0; a < R; a++) {
+            acc = L[a * R + a];
+            for (t_ = 0; t_ < a; t_++)
+                acc -= L[a * R + t_] * L[a * R + t_];
+            if (!(acc > WT_C(FLEET_PIVOT_RTOL) * gmax)) {
+                status = WT_ERR_SINGULAR;
+                *which = g;
+                break;
+            }
+            d = wt_sqrt(acc);
+            L[a * R + a] = d;
+            for (b = a + 1; b < R; b++) {
+                acc = L[b * R + a];
+                for (t_ = 0; t_ < a; t_++)
+                    acc -= L[b * R + t_] * L[a * R + t_];
+                L[b * R + a] = acc / d;
+            }
+        }
+        if (status != WT_OK)
+            break;
+        for (a = 0; a < R; a++) {
+            int j;
+            for (t_ = 0; t_ < a; t_++) {
+                fac = L[a * R + t_];
+                for (j = 0; j < m; j++)
+                    A[a * m + j] -= fac * A[t_ * m + j];
+            }
+            fac = L[a * R + a];
+            for (j = 0; j < m; j++)
+                A[a * m + j] /= fac;
+        }
+        for (a = R - 1; a >= 0; a--) {
+            int j;
+            for (t_ = a + 1; t_ < R; t_++) {
+                fac = L[t_ * R + a];
+                for (j = 0; j < m; j++)
+                    A[a * m + j] -= fac * A[t_ * m + j];
+            }
+            fac = L[a * R + a];
+            for (j = 0; j < m; j++)
+                A[a * m + j] /= fac;
+        }
+        rr = 0;
+        for (k = g; k < N; k++) {
+            if (groups[k] != g)
+                continue;
+            for (r = 0; r < 6; r++) {
+                int j;
+                if (!f->rows[r])
+                    continue;
+                for (j = 0; j < m; j++)
+                    K_pinv[(c0 + j) * 6 * N + 6 * k + r] = A[rr * m + j] * D[rr];
+                rr++;
+            }
+        }
+    }
+    for (k = 0; k < N; k++)
+        for (s = 0; s < n; s++) {
+            c = f->coils[k * n + s];
+            if (c >= 0)
+                f->owner[c] = f->colof[c] = -1;
+        }
+    *m_out = col;
+    return status;
 }

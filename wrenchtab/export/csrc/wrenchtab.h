@@ -99,6 +99,25 @@ int wt_set_coil_disabled(wt_table *t, int coil, int disabled);
 int wt_coil_disabled(const wt_table *t, int coil);  /* 1 when disabled */
 int wt_n_stator_coils(const wt_table *t);           /* coils of the stator (valid indices 0 .. n - 1) */
 
+/* Several movers on one stator, all decoupled by table t (wrenchtab.Fleet with one table; the
+ * same bits in double precision). wt_fleet_new: n_movers (1 .. WT_MAX_MOVERS) movers whose magnet
+ * footprint is the box bounds = {x_min, x_max, y_min, y_max} (m, mover frame; wrenchtab's
+ * Mover.xy_bounds) and that must stay clearance (m) apart edge to edge; it allocates the fleet's
+ * scratch once (free it with wt_fleet_free; t must outlive it).
+ * wt_fleet_decouple: poses[6 * n_movers]; with n = wt_n_coils(t) and M = n_movers * n it writes
+ * *m (columns used), coils[M] (the union's stator indices, group by group), K[6 n_movers * M]
+ * (row-major, row stride M: mover k's wrench in rows 6k .. 6k+5), K_pinv[M * 6 n_movers] (row-major,
+ * row stride 6 n_movers: the joint minimum-norm inverse, zero columns for uncontrolled rows) and
+ * groups[n_movers] (each mover's group: its smallest mover). Returns WT_OK, WT_ERR_OVERLAP or
+ * WT_ERR_CLEARANCE (movers *which and a later one), a mover's decoupling status (mover *which), or
+ * WT_ERR_SINGULAR (a joint group's rows are dependent). */
+#define WT_MAX_MOVERS 16
+typedef struct wt_fleet wt_fleet;
+int wt_fleet_new(const wt_table *t, int n_movers, const double bounds[4], double clearance, wt_fleet **fleet);
+int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m, int *coils, wt_real *K,
+                      wt_real *K_pinv, int *groups, int *which);
+void wt_fleet_free(wt_fleet *f);
+
 #ifdef __cplusplus
 }
 #endif

@@ -7,6 +7,9 @@
  *        float64 K[6 * n], float64 K_pinv[n * 6] (packed, little-endian), n = wt_n_coils (also
  *        from the single-precision build, -DWT_SINGLE: its float results widened);
  *        DISABLED: comma-separated stator coils to disable first
+ *   wt_check fleet TABLE POSES OUT CLAMP NMOVERS XMIN,XMAX,YMIN,YMAX CLEARANCE
+ *        POSES: float64 (P, NMOVERS, 6); OUT per case: int32 status, which, m, coils[M], groups[N],
+ *        float64 K[6 N * M], K_pinv[M * 6 N] (M = N * wt_n_coils)
  *   wt_check bench TABLE POSES OUT REPEAT
  *        OUT: float64 nanoseconds per call, P * REPEAT values (in pose order, repeated)
  */
@@ -127,6 +130,50 @@ int main(int argc, char **argv)
             fwrite(Kd, sizeof Kd[0], (size_t)(6 * nc), out);
             fwrite(Kpd, sizeof Kpd[0], (size_t)(6 * nc), out);
         }
+    } else if (strcmp(argv[1], "fleet") == 0 && argc >= 9) {
+        unsigned flags = atoi(argv[5]) ? WT_CLAMP : 0u;
+        int N = atoi(argv[6]), M, m, which, *fc, *groups;
+        double bounds[4];
+        wt_real *fK, *fKp;
+        wt_fleet *fl = NULL;
+        if (sscanf(argv[7], "%lf,%lf,%lf,%lf", &bounds[0], &bounds[1], &bounds[2], &bounds[3]) != 4 ||
+            wt_fleet_new(t, N, bounds, atof(argv[8]), &fl) != WT_OK)
+            return 2;
+        M = N * nc;
+        fc = (int *)malloc((size_t)M * sizeof(int));
+        groups = (int *)malloc((size_t)N * sizeof(int));
+        fK = (wt_real *)malloc((size_t)(6 * N * M) * sizeof(wt_real));
+        fKp = (wt_real *)malloc((size_t)(6 * N * M) * sizeof(wt_real));
+        if (!fc || !groups || !fK || !fKp)
+            return 2;
+        for (i = 0; i + N <= n; i += N) {
+            int s32, q;
+            m = 0;
+            which = -1;
+            memset(fc, 0, (size_t)M * sizeof(int));
+            memset(groups, 0, (size_t)N * sizeof(int));
+            memset(fK, 0, (size_t)(6 * N * M) * sizeof(wt_real));
+            memset(fKp, 0, (size_t)(6 * N * M) * sizeof(wt_real));
+            s32 = wt_fleet_decouple(fl, rposes + 6 * i, flags, &m, fc, fK, fKp, groups, &which);
+            fwrite(&s32, sizeof s32, 1, out);
+            fwrite(&which, sizeof which, 1, out);
+            fwrite(&m, sizeof m, 1, out);
+            fwrite(fc, sizeof fc[0], (size_t)M, out);
+            fwrite(groups, sizeof groups[0], (size_t)N, out);
+            for (q = 0; q < 6 * N * M; q++) {
+                double v = (double)fK[q];
+                fwrite(&v, sizeof v, 1, out);
+            }
+            for (q = 0; q < 6 * N * M; q++) {
+                double v = (double)fKp[q];
+                fwrite(&v, sizeof v, 1, out);
+            }
+        }
+        free(fc);
+        free(groups);
+        free(fK);
+        free(fKp);
+        wt_fleet_free(fl);
     } else if (strcmp(argv[1], "bench") == 0) {
         double *ns, t0;
         repeat = atol(argv[5]);

@@ -20,7 +20,7 @@ import math
 
 from wrenchtab.base.jit import realtime_kernel
 
-from .layout import B_POSE, IB_CLAMP, IB_COILS
+from .layout import B_POSE, ERR_CLEARANCE, ERR_OVERLAP, IB_CLAMP, IB_COILS
 from .lookup import decouple_packed
 
 
@@ -263,7 +263,7 @@ def gap(a, b):
 @realtime_kernel
 def check_separation(pose, bounds, radius, clearance, scratch, found):
     """0 when every pair of movers' footprints (x-y bounds (N, 4) turned by yaw) is at least
-    ``clearance`` apart; else 1 (overlap) or 2 (too close) for the first such pair, with
+    ``clearance`` apart; else ERR_OVERLAP or ERR_CLEARANCE for the first such pair, with
     found = (a, b, distance). ``scratch`` (2, 4, 2)."""
     N = pose.shape[0]
     for a in range(N):
@@ -278,11 +278,11 @@ def check_separation(pose, bounds, radius, clearance, scratch, found):
             found[1] = b
             if not separated(scratch[0], scratch[1]):
                 found[2] = 0.0
-                return 1
+                return ERR_OVERLAP
             d = gap(scratch[0], scratch[1])
             if d < clearance:
                 found[2] = d
-                return 2
+                return ERR_CLEARANCE
     return 0
 
 

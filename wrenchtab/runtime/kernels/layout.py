@@ -57,6 +57,8 @@ ERR_IMPOSSIBLE = STATUS.add("ERR_IMPOSSIBLE", 1, "a magnet would cut through the
 ERR_SINGULAR = STATUS.add("ERR_SINGULAR", 1, "K K^T is (numerically) singular on the controlled rows")
 ERR_SLOTS = STATUS.add("ERR_SLOTS", 1, "coil table: more coils in the activation square than the table has slots")
 ERR_OFF_STATOR = STATUS.add("ERR_OFF_STATOR", 1, "coil table: the mover centre is beyond the stator's coils")
+ERR_OVERLAP = STATUS.add("ERR_OVERLAP", 1, "fleet: two movers' magnet footprints overlap")
+ERR_CLEARANCE = STATUS.add("ERR_CLEARANCE", 1, "fleet: two movers closer than the fleet's clearance")
 STATUS_CODES = {name: off for name, off, _, _ in STATUS.entries}
 
 # ---- int parameters (ints) -----------------------------------------------------------------------
@@ -244,9 +246,10 @@ def c_defines():
         lines.append(f"#define {prefix}{'HEADER' if prefix != 'MAG_' else 'STRIDE'} {block.size}")
     from .interpolate import KC_LANES
     from .pinv import PIVOT_RTOL
+    from .fleet import PIVOT_RTOL as FLEET_PIVOT_RTOL
     for name, value in (("MAX_AXES", MAX_AXES), ("MAX_TAPS", MAX_TAPS), ("ORDER_LINEAR", ORDER_LINEAR),
                         ("ORDER_CUBIC", ORDER_CUBIC), ("PIVOT_RTOL", repr(float(PIVOT_RTOL))),
-                        ("COIL_LANES", KC_LANES)):
+                        ("COIL_LANES", KC_LANES), ("FLEET_PIVOT_RTOL", repr(float(FLEET_PIVOT_RTOL)))):
         lines.append(f"#define {name} {value}")
     return lines
 
