@@ -225,6 +225,8 @@ def test_makefile_demo_and_embedded_table(tables, tmp_path):
     assert r.exit_code == 0, r.output
     res = json.loads(r.output)
     assert res["check"]["ok"] and res["check"]["poses"] == 200
+    fl = res["check"]
+    assert fl["fleet_cases"] >= 50 and fl["fleet_mismatch"] == 0 and fl["fleet_joint"] >= 10, fl
     names = {p.split("/")[-1] for p in res["files"]}
     assert names >= {"wrenchtab.h", "wrenchtab.c", "example.c", "Makefile", "README.md", TABLE_FILE,
                      "wrenchtab_table_data.h"}
@@ -316,9 +318,10 @@ def test_export_refuses_to_overwrite_files_it_did_not_write_and_checks_in_a_scra
     r = CliRunner().invoke(main, ["export", tbl.path, "--out", str(tmp_path), "--force", "--check", "50"])
     assert r.exit_code == 0, r.output
     assert "refused poses" in r.output and "clamp mismatches 0" in r.output
+    assert "fleet path on" in r.output and ": 0 not bit-identical" in r.output, r.output
     export_c(tbl.path, tmp_path, table=tbl)  # its own files again: fine
     left = {p.name for p in tmp_path.iterdir()}
-    assert not left & {"wt_check", "poses.f64", "out.bin"}, left  # --check left nothing behind
+    assert not left & {"wt_check", "poses.f64", "out.bin", "fleet.f64", "fleet.bin"}, left  # --check left nothing
     (tmp_path / "Makefile").write_text("edited by hand\n")
     with pytest.raises(wrenchtab.TableError, match="Makefile"):
         export_c(tbl.path, tmp_path, table=tbl)

@@ -417,6 +417,9 @@ def export(path, target, out_dir, dtype, embed, check_n, force, as_json):
                        f"clamping): {'OK' if c['ok'] else 'MISMATCH'} - status mismatches {c['status_mismatch']}, "
                        f"clamp mismatches {c['clamp_mismatch']}, coil mismatches {c['coil_mismatch']}, max rel. "
                        f"difference K {c['K_rel_max']:.1e}, K+ {c['K_pinv_rel_max']:.1e}")
+            if "fleet_cases" in c:
+                click.echo(f"fleet path on {c['fleet_cases']} pairs of movers side by side ({c['fleet_joint']} sharing "
+                           f"coils, {c['fleet_refused']} refused): {c['fleet_mismatch']} not bit-identical")
     if check_n and not res["check"]["ok"]:
         sys.exit(1)
 

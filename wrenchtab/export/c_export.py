@@ -328,6 +328,46 @@ def _check_export(table, export_dir, n, seed, cc, dtype, sample_poses, work):
         res["K_rel_max"] = max(res["K_rel_max"], _rel_max(cb["K"][ok], pb["K"][ok]))
         if not clamp:
             res["refused_by_python"] = int((pb["status"] != 0).sum())
+    fleet_ok = True
+    if packed.coeffs.dtype == table.packed.coeffs.dtype:   # the fleet path, bit for bit (same storage type)
+        res.update(_check_fleet(table, exe, binary, P[py["status"] == 0], seed))
+        fleet_ok = res["fleet_mismatch"] == 0
     res["ok"] = (res["status_mismatch"] == 0 and res["coil_mismatch"] == 0 and res["clamp_mismatch"] == 0
-                 and res["K_rel_max"] <= 1e-12 and res["K_pinv_rel_max"] <= 1e-12)
+                 and res["K_rel_max"] <= 1e-12 and res["K_pinv_rel_max"] <= 1e-12 and fleet_ok)
+    return res
+
+
+def _check_fleet(table, exe, binary, valid, seed, clearance=0.005):
+    """Pairs of movers side by side (5-60 mm apart, so that most share coils) at valid poses of
+    the table: ``wt_fleet_decouple`` against ``Fleet.decouple_into``, every output bit for bit."""
+    from wrenchtab.errors import PoseError
+    from wrenchtab.runtime.fleet import Fleet
+    rng = np.random.default_rng(seed + 1)
+    x0, x1, _, _ = table.mover.xy_bounds()
+    cases = []
+    for p in valid[:200]:
+        lead = p.copy()
+        lead[5] = rng.uniform(-0.02, 0.02)
+        side = lead + [x1 - x0 + rng.uniform(0.005, 0.06), rng.uniform(-0.02, 0.02), 0.0, 0.0, 0.0,
+                       rng.uniform(-0.02, 0.02)]
+        cases.append([lead, side])
+    res = {"fleet_cases": len(cases), "fleet_joint": 0, "fleet_refused": 0, "fleet_mismatch": 0}
+    if not cases:
+        return res
+    cases = np.array(cases)
+    c = run_fleet_check_tool(exe, binary, cases, (x0, x1) + table.mover.xy_bounds()[2:], clearance)
+    fleet = Fleet([table, table], clearance=clearance)
+    for k, P in enumerate(cases):
+        try:
+            m = fleet.decouple_into(P)
+        except PoseError:
+            res["fleet_refused"] += 1
+            res["fleet_mismatch"] += int(c["status"][k] == 0)
+            continue
+        b = fleet.buffers()
+        same = (c["status"][k] == 0 and c["m"][k] == m and np.array_equal(c["coils"][k][:m], b["coils"][:m])
+                and np.array_equal(c["groups"][k], b["groups"]) and np.array_equal(c["K"][k][:, :m], b["K"][:, :m])
+                and np.array_equal(c["K_pinv"][k][:m], b["K_pinv"][:m]))
+        res["fleet_mismatch"] += int(not same)
+        res["fleet_joint"] += int(b["groups"][1] == 0)
     return res

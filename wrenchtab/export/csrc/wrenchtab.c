@@ -35,6 +35,7 @@
 #define WT_ON_NODE WT_C(1e-6)    /* |v - v0| of a single-node axis (m or rad) */
 #define WT_TOL_MIN WT_C(1e-4)    /* least grid tolerance (cells): float rounding of (v - v0) / step */
 #define WT_PIVOT WT_C(1e-6)      /* least Cholesky pivot of the unit-diagonal Gram matrix */
+#define WT_FLEET_PIVOT WT_C(1e-6) /* least Cholesky pivot (relative) of a fleet group's Gram matrix */
 #else
 #define WT_C(x) x
 #define wt_sqrt sqrt
@@ -48,6 +49,7 @@
 #define wt_cos cos
 #define WT_ON_NODE 1e-12
 #define WT_PIVOT PIVOT_RTOL
+#define WT_FLEET_PIVOT FLEET_PIVOT_RTOL
 #endif
 
 struct wt_table {
@@ -1540,7 +1542,7 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
             acc = L[a * R + a];
             for (t_ = 0; t_ < a; t_++)
                 acc -= L[a * R + t_] * L[a * R + t_];
-            if (!(acc > WT_C(FLEET_PIVOT_RTOL) * gmax)) {
+            if (!(acc > WT_FLEET_PIVOT * gmax)) {
                 status = WT_ERR_SINGULAR;
                 *which = g;
                 break;
