@@ -79,7 +79,9 @@ def run(quick=False):
     if not quick and hb.exists():
         from wrenchtab.runtime.table import load
         hbt = load(hb)
-        cases += [("halbach", "magfloor", "thesis-coil-heights", hbt), ("halbach", "magfloor", "typical+thesis", hbt)]
+        # (magnet tolerances on the Halbach mover break its symmetry: its field maps then cover the
+        # whole extent, an hour's build here; the coil heights alone use the nominal maps)
+        cases += [("halbach", "magfloor", "thesis-coil-heights", hbt)]
     for mover, stator, preset, tbl in cases:
         _log(f"tolerances: K of {mover} on {stator}, {preset} ...")
         e, et = k_distance(mover, stator, preset, 0, _poses(rng, n if mover != "halbach" else n // 4, mover), tbl)
