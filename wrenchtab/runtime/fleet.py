@@ -65,9 +65,10 @@ class FleetDecoupling:
     def n_movers(self):
         return len(self.rows)
 
-    def _controlled(self):
-        """Indices into the 6 N rows of every mover's controlled rows."""
-        return np.array([6 * k + ROW_NAMES.index(r) for k, rs in enumerate(self.rows) for r in rs], dtype=np.int64)
+    def _controlled(self, movers=None):
+        """Indices into the 6 N rows of the controlled rows of ``movers`` (default all)."""
+        movers = range(self.n_movers) if movers is None else movers
+        return np.array([6 * k + ROW_NAMES.index(r) for k in movers for r in self.rows[k]], dtype=np.int64)
 
     def currents(self, wrenches, limit=None, method="pinv", interaction=None):
         """Coil currents (m,) in A giving each mover its wrench.
@@ -75,8 +76,8 @@ class FleetDecoupling:
         ``wrenches`` (N, 6): the wrench each mover must receive in total (N, N m; rows a mover
         does not control are ignored). ``interaction`` (N, 6), e.g. ``Fleet.interaction(poses)``:
         the wrench the other movers already exert on each, which the coils then need not supply
-        (fed forward: the coils give ``wrenches - interaction``). Without ``limit``: K_pinv @ w. With ``limit``
-        (A, a scalar or one per coil of ``coils``), each group is allocated within the limits by
+        (fed forward: the coils give ``wrenches - interaction``). Without ``limit``: K_pinv @ w.
+        With ``limit`` (A, a scalar or one per coil of ``coils``), each group is allocated within the limits by
         ``method`` ("pinv", "recalc", "optimal"; ``wrenchtab.allocate_currents``) on its stacked
         controlled rows.
         """
@@ -85,7 +86,7 @@ class FleetDecoupling:
         w = self._wrenches(wrenches, interaction)
         i = np.empty(self.coils.size)
         for g, sl in zip(self.groups, self.columns):
-            rows = np.array([6 * k + ROW_NAMES.index(r) for k in g for r in self.rows[k]], dtype=np.int64)
+            rows = self._controlled(g)
             with np.errstate(over="ignore", invalid="ignore"):
                 i[sl] = self.K_pinv[sl][:, rows] @ w[rows]
         if not np.all(np.isfinite(i)):
@@ -103,7 +104,7 @@ class FleetDecoupling:
         out = np.zeros(self.coils.size)
         allocs = []
         for g, sl in zip(self.groups, self.columns):
-            rows = np.array([6 * k + ROW_NAMES.index(r) for k in g for r in self.rows[k]], dtype=np.int64)
+            rows = self._controlled(g)
             a = allocate_stacked(self.K[rows, sl], w[rows], np.ascontiguousarray(lim[sl]), method)
             out[sl] = a.currents
             allocs.append(a)
@@ -311,11 +312,8 @@ class Fleet:
             if g == k:
                 groups.append(tuple(j for j in range(len(gid)) if gid[j] == k))
         columns, col = [], 0
-        for g in groups:
-            n = sum(int(np.count_nonzero(self._coils[k] >= 0)) for k in g) if len(g) == 1 else None
-            if n is None:   # a joint group: its columns run until the next group's first coil
-                members = set(self._coils[list(g)].ravel().tolist()) - {-1}
-                n = len(members)
+        for g in groups:   # a group's columns: the distinct coils of its movers
+            n = len(set(self._coils[list(g)].ravel().tolist()) - {-1})
             columns.append(slice(col, col + n))
             col += n
         return FleetDecoupling(self._out_coils[:m].copy(), self._out_K[:, :m].copy(), self._out_Kp[:m].copy(),
