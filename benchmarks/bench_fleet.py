@@ -13,8 +13,8 @@ fleet decoupler's latency.
      negative stiffness 2 k; the linear model (``wrenchtab.sim.linear``, thesis gains, 7 ms delay,
      the sheet's damping) with S_xx + 2 k is stable up to a critical k (bisection on the growth of
      its step response), which gives the clearance (the coils do not feed the attraction forward).
-4. ``Fleet.decouple`` latency for 1, 2 and 4 movers (the first two sharing coils), medians of
-   interleaved rounds, against one ``Table.decouple`` in the same run.
+4. ``Fleet.decouple_into`` latency for 1, 2 and 4 movers (the first two sharing coils), medians of
+   interleaved rounds, against one mover's ``Table.decouple(pose, out=d)`` in the same run.
 """
 import math
 from pathlib import Path
@@ -115,25 +115,28 @@ def latency_rows(table, rounds):
     half = 0.5 * (x1 - x0 + 0.03)
     pair = [[0.0381 - half, 0.0381, Z, 0, 0, 0.01], [0.0381 + half, 0.0381, Z, 0, 0, -0.01]]
     far = [[-0.75, -0.5, Z, 0, 0, 0.3], [0.75, 0.5, Z, 0, 0, -0.2]]
-    cases = {"1 mover (Fleet)": [pair[0]], "2 movers sharing coils": pair, "4 movers (2 sharing, 2 apart)": pair + far}
+    cases = {"Fleet.decouple_into, 1 mover": [pair[0]], "... 2 movers sharing coils": pair,
+             "... 4 movers (2 sharing, 2 apart)": pair + far}
     fleets = {k: Fleet([table] * len(v), clearance=0.0) for k, v in cases.items()}
     poses = {k: np.array(v) for k, v in cases.items()}
     one = np.array(pair[0])
-    times = {k: [] for k in ["Table.decouple"] + list(cases)}
+    base_name = "Table.decouple(pose, out=d), one mover"
+    times = {k: [] for k in [base_name] + list(cases)}
     for k in cases:
-        fleets[k].decouple(poses[k])
+        fleets[k].decouple_into(poses[k])
     d = table.decouple(one)
     for _ in range(rounds):   # interleaved: every case once per round
         t0 = time.perf_counter()
         for _ in range(20):
             table.decouple(one, out=d)
-        times["Table.decouple"].append((time.perf_counter() - t0) / 20)
+        times[base_name].append((time.perf_counter() - t0) / 20)
         for k in cases:
+            f, p = fleets[k], poses[k]
             t0 = time.perf_counter()
             for _ in range(20):
-                fleets[k].decouple(poses[k])
+                f.decouple_into(p)
             times[k].append((time.perf_counter() - t0) / 20)
-    base = np.median(times["Table.decouple"])
+    base = np.median(times[base_name])
     return [[k, f"{np.median(v) * 1e6:.1f}", f"{np.median(v) / base:.2f}"] for k, v in times.items()]
 
 
@@ -215,8 +218,8 @@ def run(quick=False):
         notes += "\n\nReach (coils beyond the activation square, direct model):\n\n" + md(
             reach_rows(), ["pose", "coil ring (max |x|, |y| from the mover, mm)", "max |F| / strongest inside",
                            "max |T| / strongest inside", "coils"])
-        notes += "\n\nLatency (medians of 15 interleaved rounds of 20 calls, us):\n\n" + md(
-            lat, ["case", "median us", "/ Table.decouple"])
+        notes += ("\n\nLatency (tables/halbach.h5; medians of 15 interleaved rounds of 20 calls, us; the fleet's "
+                  "allocation-free path, one table for every mover):\n\n" + md(lat, ["case", "median us", "/ one mover"]))
         _plot(gaps, f0, -w90[:, 0], g_cur, g_stab)
         notes += f"\n\nPlot: `{IMG.relative_to(REPO)}`."
     header = ["clearance mm", "Fx aligned N (attraction > 0)", "Fx turned 90 deg N", "|dF/dgap| aligned N/m",

@@ -28,6 +28,7 @@ from .kernels import fleet as _fast, layout as L
 
 
 DEFAULT_CLEARANCE = 0.010   # m, edge to edge
+_F64 = np.dtype(np.float64)
 INTERACTION_CUTOFF = 0.2     # m, edge to edge
 
 
@@ -206,6 +207,7 @@ class Fleet:
             self._ibufs_all = np.zeros((N, self._bufs[0][1].size), dtype=np.int64)
             self._k_off, self._kp_off = lay["K"].start, lay["K_pinv_T"].start
         self._status = np.zeros(N, dtype=np.int64)
+        self._shape = (N, 6)
         self._bounds = np.array([t.mover.xy_bounds() for t in tables])
         # circumscribed radius of each footprint about its mover's origin
         self._radius = np.hypot(np.abs(self._bounds[:, :2]).max(axis=1), np.abs(self._bounds[:, 2:]).max(axis=1))
@@ -224,24 +226,25 @@ class Fleet:
                             "roll, pitch, yaw (rad) per mover") from None
         if P.shape != (self.n_movers, 6):
             raise PoseError(f"poses have shape {P.shape}; expected ({self.n_movers}, 6): one pose per mover")
-        if not np.all(np.isfinite(P)):
-            k = int(np.flatnonzero(~np.all(np.isfinite(P), axis=1))[0])
-            raise PoseError(f"mover {k}: pose {P[k].tolist()} is not finite; expected finite numbers (m, rad)")
         return np.ascontiguousarray(P)
 
     def check_separation(self, poses):
         """Refuse (PoseError) two movers whose footprints overlap or come closer than the clearance."""
         P = self._poses(poses)
         code = _fast.check_separation(P, self._bounds, self._radius, self.clearance, self._corners, self._found)
-        if code == 0:
-            return
+        if code:
+            raise self._separation_error(code, P)
+
+    def _separation_error(self, code, P):
         a, b, d = int(self._found[0]), int(self._found[1]), float(self._found[2])
+        if code == L.ERR_NONFINITE:
+            return PoseError(f"mover {a}: pose {P[a].tolist()} is not finite; expected finite numbers (m, rad)")
         if code == L.ERR_OVERLAP:
-            raise PoseError(f"movers {a} and {b} overlap (centres {P[a, :2].round(4).tolist()} and "
-                            f"{P[b, :2].round(4).tolist()} m); expected at least {self.clearance * 1e3:g} mm "
-                            "between their magnets")
-        raise PoseError(f"movers {a} and {b} are {d * 1e3:.1f} mm apart edge to edge; expected at least "
-                        f"{self.clearance * 1e3:g} mm (the fleet's clearance)")
+            return PoseError(f"movers {a} and {b} overlap (centres {P[a, :2].round(4).tolist()} and "
+                             f"{P[b, :2].round(4).tolist()} m); expected at least {self.clearance * 1e3:g} mm "
+                             "between their magnets")
+        return PoseError(f"movers {a} and {b} are {d * 1e3:.1f} mm apart edge to edge; expected at least "
+                         f"{self.clearance * 1e3:g} mm (the fleet's clearance)")
 
     def interaction(self, poses, cutoff=INTERACTION_CUTOFF, order=6):
         """(N, 6) the magnetic wrench of all other movers on each (N, N m; torque about its origin,
@@ -265,20 +268,26 @@ class Fleet:
         the number of columns. Read ``buffers()``'s coils[:m], K[:, :m], K_pinv[:m] and groups
         (per mover: the smallest mover of its group). Refused poses raise PoseError naming the
         mover. When one table serves every mover, the whole cycle is one kernel call."""
-        P = self._poses(poses)
-        self.check_separation(P)
+        P = poses if (type(poses) is np.ndarray and poses.dtype is _F64 and poses.shape == self._shape
+                      and poses.flags.c_contiguous) else self._poses(poses)
         if self._one is not None:
             t = self._one
             floats, ints, coeffs = t.packed.arrays
-            m = _fast.decouple_fleet(floats, ints, coeffs, P, 1 if clamp else 0, self._bufs_all, self._ibufs_all,
+            m = _fast.decouple_fleet(floats, ints, coeffs, P, 1 if clamp else 0, self._bounds, self._radius,
+                                     self.clearance, self._corners, self._found, self._bufs_all, self._ibufs_all,
                                      self._k_off, self._kp_off, self._K, self._KpT, self._coils, self._rows,
                                      self._owner, self._colof, self._parent, self._out_coils, self._out_K,
                                      self._out_Kp, self._group, self._work, self._status)
+            if m <= -1000:
+                raise self._separation_error(-1000 - m, P)
             if m <= -2:
                 k = -2 - m
                 exc = t.status_error(int(self._status[k]), P[k])
                 raise type(exc)(f"mover {k}: {exc}")
         else:
+            code = _fast.check_separation(P, self._bounds, self._radius, self.clearance, self._corners, self._found)
+            if code:
+                raise self._separation_error(code, P)
             for k, t in enumerate(self.tables):
                 buf, ibuf = self._bufs[k]
                 lay, n = self._views[k]

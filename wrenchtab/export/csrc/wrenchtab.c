@@ -1529,12 +1529,18 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
         }
         gmax = WT_C(0.0);
         for (a = 0; a < R; a++) {
-            for (b = 0; b <= a; b++) {
-                int j;
-                acc = WT_C(0.0);
-                for (j = 0; j < m; j++)
-                    acc += A[a * m + j] * A[b * m + j];
-                L[a * R + b] = acc;
+            for (b = 0; b <= a; b++) {   /* four partial sums per entry (runtime/kernels/fleet.py's order) */
+                int j = 0;
+                wt_real s0 = WT_C(0.0), s1 = WT_C(0.0), s2 = WT_C(0.0), s3 = WT_C(0.0);
+                for (; j + 4 <= m; j += 4) {
+                    s0 += A[a * m + j] * A[b * m + j];
+                    s1 += A[a * m + j + 1] * A[b * m + j + 1];
+                    s2 += A[a * m + j + 2] * A[b * m + j + 2];
+                    s3 += A[a * m + j + 3] * A[b * m + j + 3];
+                }
+                for (; j < m; j++)
+                    s0 += A[a * m + j] * A[b * m + j];
+                L[a * R + b] = (s0 + s1) + (s2 + s3);
             }
             gmax = L[a * R + a] > gmax ? L[a * R + a] : gmax;
         }

@@ -20,7 +20,7 @@ import math
 
 from wrenchtab.base.jit import realtime_kernel
 
-from .layout import B_POSE, ERR_CLEARANCE, ERR_OVERLAP, IB_CLAMP, IB_COILS
+from .layout import B_POSE, ERR_CLEARANCE, ERR_NONFINITE, ERR_OVERLAP, IB_CLAMP, IB_COILS
 from .lookup import decouple_packed
 
 
@@ -138,12 +138,23 @@ def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out
                     A[rr * m + j] *= d
                 rr += 1
         gmax = 0.0
-        for a in range(R):
+        for a in range(R):          # G = (D A)(D A)^T: four partial sums per entry (the C code's order)
             for b in range(a + 1):
-                acc = 0.0
-                for j in range(m):
-                    acc += A[a * m + j] * A[b * m + j]
-                L[a * R + b] = acc
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                j = 0
+                while j + 4 <= m:
+                    s0 += A[a * m + j] * A[b * m + j]
+                    s1 += A[a * m + j + 1] * A[b * m + j + 1]
+                    s2 += A[a * m + j + 2] * A[b * m + j + 2]
+                    s3 += A[a * m + j + 3] * A[b * m + j + 3]
+                    j += 4
+                while j < m:
+                    s0 += A[a * m + j] * A[b * m + j]
+                    j += 1
+                L[a * R + b] = (s0 + s1) + (s2 + s3)
             gmax = max(gmax, L[a * R + a])
         for a in range(R):          # Cholesky in place (lower triangle)
             acc = L[a * R + a]
@@ -264,8 +275,14 @@ def gap(a, b):
 def check_separation(pose, bounds, radius, clearance, scratch, found):
     """0 when every pair of movers' footprints (x-y bounds (N, 4) turned by yaw) is at least
     ``clearance`` apart; else ERR_OVERLAP or ERR_CLEARANCE for the first such pair, with
-    found = (a, b, distance). ``scratch`` (2, 4, 2)."""
+    found = (a, b, distance), or ERR_NONFINITE for a pose with a NaN or an infinity (found[0] its
+    mover). ``scratch`` (2, 4, 2)."""
     N = pose.shape[0]
+    for a in range(N):
+        for j in range(6):
+            if not math.isfinite(pose[a, j]):
+                found[0] = a
+                return ERR_NONFINITE
     for a in range(N):
         for b in range(a + 1, N):
             dx = pose[a, 0] - pose[b, 0]
@@ -287,11 +304,104 @@ def check_separation(pose, bounds, radius, clearance, scratch, found):
 
 
 @realtime_kernel
-def decouple_fleet(floats, ints, coeffs, poses, clamp, bufs, ibufs, k_off, kp_off, K, KpT, coils, rows, owner, colof,
-                   parent, out_coils, out_K, out_Kp, out_group, work, status):
-    """Every mover decoupled by one table (``decouple_packed`` on its own row of ``bufs``,
-    ``ibufs``; K at k_off, K+ transposed at kp_off), then ``join_movers``. Returns the columns m,
-    -1 for a singular joint group, or -2 - k when mover k's pose is refused (its code in status[k])."""
+def corners(bounds, pose, k, out):
+    """Footprint corners (4 x 2, counter-clockwise) of mover k at pose[k] into out."""
+    c = math.cos(pose[k, 5])
+    s = math.sin(pose[k, 5])
+    for i in range(4):
+        x = bounds[k, 0] if i == 0 or i == 3 else bounds[k, 1]
+        y = bounds[k, 2] if i < 2 else bounds[k, 3]
+        out[i, 0] = c * x - s * y + pose[k, 0]
+        out[i, 1] = s * x + c * y + pose[k, 1]
+
+
+@realtime_kernel
+def separated(a, b):
+    """True when an edge normal of a or b separates the two quadrilaterals."""
+    for q in range(2):
+        p = a if q == 0 else b
+        for i in range(4):
+            j = (i + 1) % 4
+            nx = p[i, 1] - p[j, 1]
+            ny = p[j, 0] - p[i, 0]
+            amin = 1e300
+            amax = -1e300
+            bmin = 1e300
+            bmax = -1e300
+            for v in range(4):
+                pa = a[v, 0] * nx + a[v, 1] * ny
+                pb = b[v, 0] * nx + b[v, 1] * ny
+                amin = min(amin, pa)
+                amax = max(amax, pa)
+                bmin = min(bmin, pb)
+                bmax = max(bmax, pb)
+            if amax <= bmin or bmax <= amin:
+                return True
+    return False
+
+
+@realtime_kernel
+def gap(a, b):
+    """Distance between two separated quadrilaterals: the nearest vertex-edge pair."""
+    d = 1e300
+    for q in range(2):
+        p = a if q == 0 else b
+        e = b if q == 0 else a
+        for v in range(4):
+            for i in range(4):
+                j = (i + 1) % 4
+                ex = e[j, 0] - e[i, 0]
+                ey = e[j, 1] - e[i, 1]
+                t = ((p[v, 0] - e[i, 0]) * ex + (p[v, 1] - e[i, 1]) * ey) / (ex * ex + ey * ey)
+                t = min(1.0, max(0.0, t))
+                dx = p[v, 0] - e[i, 0] - t * ex
+                dy = p[v, 1] - e[i, 1] - t * ey
+                d = min(d, math.sqrt(dx * dx + dy * dy))
+    return d
+
+
+@realtime_kernel
+def check_separation(pose, bounds, radius, clearance, scratch, found):
+    """0 when every pair of movers' footprints (x-y bounds (N, 4) turned by yaw) is at least
+    ``clearance`` apart; else ERR_OVERLAP or ERR_CLEARANCE for the first such pair, with
+    found = (a, b, distance), or ERR_NONFINITE for a pose with a NaN or an infinity (found[0] its
+    mover). ``scratch`` (2, 4, 2)."""
+    N = pose.shape[0]
+    for a in range(N):
+        for j in range(6):
+            if not math.isfinite(pose[a, j]):
+                found[0] = a
+                return ERR_NONFINITE
+    for a in range(N):
+        for b in range(a + 1, N):
+            dx = pose[a, 0] - pose[b, 0]
+            dy = pose[a, 1] - pose[b, 1]
+            if math.sqrt(dx * dx + dy * dy) > radius[a] + radius[b] + clearance:
+                continue
+            corners(bounds, pose, a, scratch[0])
+            corners(bounds, pose, b, scratch[1])
+            found[0] = a
+            found[1] = b
+            if not separated(scratch[0], scratch[1]):
+                found[2] = 0.0
+                return ERR_OVERLAP
+            d = gap(scratch[0], scratch[1])
+            if d < clearance:
+                found[2] = d
+                return ERR_CLEARANCE
+    return 0
+
+
+@realtime_kernel
+def decouple_fleet(floats, ints, coeffs, poses, clamp, bounds, radius, clearance, scratch, found, bufs, ibufs, k_off,
+                   kp_off, K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work, status):
+    """``check_separation``, then every mover decoupled by one table (``decouple_packed`` on its own
+    row of ``bufs``, ``ibufs``; K at k_off, K+ transposed at kp_off), then ``join_movers``. Returns the
+    columns m; -1 for a singular joint group; -2 - k when mover k's pose is refused (its code in
+    status[k]); -1000 - code when the separation check fails (``found`` as there)."""
+    code = check_separation(poses, bounds, radius, clearance, scratch, found)
+    if code != 0:
+        return -1000 - code
     N = poses.shape[0]
     n = K.shape[2]
     for k in range(N):
@@ -311,3 +421,6 @@ def decouple_fleet(floats, ints, coeffs, poses, clamp, bufs, ibufs, k_off, kp_of
         for s in range(n):
             coils[k, s] = ibuf[IB_COILS + s]
     return join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work)
+
+
+
