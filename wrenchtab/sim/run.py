@@ -387,7 +387,8 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         from wrenchtab.physics.tolerances import perturb
         built = perturb(mv, st, plant_tolerances, tolerance_seed)
         plant = Plant(built.mover, built.stator, amplifier, damp, model, coil_gain=built.coil_gain)
-        nominal = Plant(mv, st, amplifier, damp, model)   # what an exact-decoupling controller knows
+        # what an exact-decoupling controller knows: the nominal machine
+        nominal = Plant(mv, st, amplifier, damp, model) if decoupling == "exact" else None
     else:
         plant = nominal = Plant(mv, st, amplifier, damp, model)
     ff = np.zeros(6)
