@@ -89,6 +89,26 @@ def _left_for_free(M, r, n, state, x, c, b):
 
 
 @realtime_kernel
+def cholesky(G, L, r, S, tol):
+    """L L^T = G for the lower triangle of the r x r matrix G (row stride S) into L (which may be
+    G itself); False as soon as a pivot is not above ``tol`` (L is then partly written)."""
+    for a in range(r):
+        acc = G[a * S + a]
+        for t in range(a):
+            acc -= L[a * S + t] * L[a * S + t]
+        if not acc > tol:
+            return False
+        d = math.sqrt(acc)
+        L[a * S + a] = d
+        for c in range(a + 1, r):
+            acc = G[c * S + a]
+            for t in range(a):
+                acc -= L[c * S + t] * L[a * S + t]
+            L[c * S + a] = acc / d
+    return True
+
+
+@realtime_kernel
 def _solve_free(M, r, S, n, state, b, xs, small):
     """Minimum-norm least-squares currents of the free coils (state 0): xs_F = M_F^T lam with
     lam = G^+ b, G = M_F M_F^T, refined once. Writes xs[k] for free k and lam.
@@ -115,22 +135,7 @@ def _solve_free(M, r, S, n, state, b, xs, small):
             G[a * S + c] = acc
             G[c * S + a] = acc
         gmax = max(gmax, G[a * S + a])
-    chol = gmax > 0.0
-    if chol:
-        for a in range(r):
-            acc = G[a * S + a]
-            for t in range(a):
-                acc -= L[a * S + t] * L[a * S + t]
-            if not acc > CHOL_PIVOT_RTOL * gmax:
-                chol = False
-                break
-            d = math.sqrt(acc)
-            L[a * S + a] = d
-            for c in range(a + 1, r):
-                acc = G[c * S + a]
-                for t in range(a):
-                    acc -= L[c * S + t] * L[a * S + t]
-                L[c * S + a] = acc / d
+    chol = gmax > 0.0 and cholesky(G, L, r, S, CHOL_PIVOT_RTOL * gmax)
     tol = 0.0
     if not chol:  # Jacobi eigen-decomposition, L is the working copy
         for p in range(r):
