@@ -184,7 +184,6 @@ class Fleet:
         self.stator = st
         N = len(tables)
         n = max(t.n_coils for t in tables)
-        self._bufs = [t.buffers() for t in tables]
         self._K = np.zeros((N, 6, n))
         self._KpT = np.zeros((N, 6, n))
         self._coils = np.full((N, n), -1, dtype=np.int64)
@@ -198,14 +197,17 @@ class Fleet:
         self._out_Kp = np.zeros((N * n, 6 * N))
         self._group = np.zeros(N, dtype=np.int64)
         self._work = np.zeros(_fast.work_size(N, n))
-        self._views = [(t.layout, t.n_coils) for t in tables]
-        # one table for every mover: the whole cycle in one kernel call, on stacked buffers
+        # one table for every mover: the whole cycle in one kernel call, on stacked buffers;
+        # else each table's decouple_into on its own buffers, then the join
         self._one = tables[0] if all(t is tables[0] for t in tables) else None
         if self._one is not None:
+            buf, ibuf = tables[0].buffers()
             lay = tables[0].layout
-            self._bufs_all = np.zeros((N, self._bufs[0][0].size))
-            self._ibufs_all = np.zeros((N, self._bufs[0][1].size), dtype=np.int64)
+            self._bufs_all = np.zeros((N, buf.size))
+            self._ibufs_all = np.zeros((N, ibuf.size), dtype=np.int64)
             self._k_off, self._kp_off = lay["K"].start, lay["K_pinv_T"].start
+        else:
+            self._bufs = [t.buffers() for t in tables]
         self._status = np.zeros(N, dtype=np.int64)
         self._shape = (N, 6)
         self._bounds = np.array([t.mover.xy_bounds() for t in tables])
@@ -290,7 +292,7 @@ class Fleet:
                 raise self._separation_error(code, P)
             for k, t in enumerate(self.tables):
                 buf, ibuf = self._bufs[k]
-                lay, n = self._views[k]
+                lay, n = t.layout, t.n_coils
                 buf[lay["pose"]] = P[k]
                 ibuf[lay["clamp"]] = 1 if clamp else 0
                 code = t.decouple_into(buf, ibuf)
