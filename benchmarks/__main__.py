@@ -10,7 +10,7 @@ from pathlib import Path
 import sys
 
 from . import (bench_accuracy, bench_accuracy_memory, bench_allocation, bench_build, bench_c_floor, bench_c_single, bench_calibration,
-               bench_closed_loop, bench_coil_table, bench_decouple, bench_faults, bench_fleet, bench_linear, bench_resolution,
+               bench_closed_loop, bench_coil_table, bench_decouple, bench_faults, bench_fit, bench_fleet, bench_linear, bench_resolution,
                bench_tolerances, bench_twin, bench_wrench)
 from .common import commit, machine, table
 
@@ -22,7 +22,7 @@ SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run, "decouple": be
             "coil-vs-array": bench_coil_table.run, "faults": bench_faults.run,
             "c-floor": bench_c_floor.run, "c-single": bench_c_single.run, "linear": bench_linear.run,
             "twin": bench_twin.run, "fleet": bench_fleet.run,
-            "tolerances": bench_tolerances.run}
+            "tolerances": bench_tolerances.run, "calibrate": bench_fit.run}
 
 
 def main(argv=None):

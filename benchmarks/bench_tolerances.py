@@ -46,7 +46,7 @@ def k_distance(mover, stator, preset, seed, poses, table=None):
         else:
             coils = st.active_coils_at(p)
         K0 = wrench_matrix(mv, st, p, coils=coils)
-        K1 = wrench_matrix(m.mover, m.stator, p, coils=coils) * m.coil_gain[coils]
+        K1 = wrench_matrix(m.mover, m.stator, p, coils=coils)  # the built stator's coil gains included
         s = np.abs(K0).max()
         e.append(np.abs(K1 - K0).max() / s)
         if table is not None:

@@ -29,5 +29,5 @@ def test_benchmark_suite_runs_quick():
     for title in ("wrench matrix K", "table build", "decouple latency", "off-grid accuracy",
                   "K error against grid resolution", "current allocation", "measured coil locations",
                   "closed-loop tracking", "failed coils", "memory floor", "single-precision", "linear model",
-                  "twin", "fleet", "tolerances"):
+                  "twin", "fleet", "tolerances", "calibrate: fitted"):
         assert title in out

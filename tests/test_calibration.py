@@ -238,3 +238,90 @@ def test_cli_coil_positions(tables, tmp_path):
         "four_disc", moved, [0.001, 0.002, 0.024, 0, 0, 0.1], coils=[27]), rtol=1e-14)
     r = CliRunner().invoke(main, ["decouple", tbl.path, "--pose", pose, "--coil-positions", str(tmp_path / "x.csv")])
     assert r.exit_code == 2 and "does not exist" in r.output
+
+
+# ---- calibrated coil gains ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("which", ["four_disc", "coil"])
+def test_coil_gains_scale_the_columns_and_pinv_follows(which, tables, halbach_coil_table, tmp_path):
+    """K per ampere commanded: the table's column times the coil's gain (as the direct model of a
+    stator with those gains), K+ the pseudoinverse of that K (numpy), the same on every entry point,
+    together with a disabled coil, and bit for bit in the exported C decoupler."""
+    import shutil
+    from wrenchtab.export.c_export import TABLE_FILE, compile_check_tool, run_check_tool
+    t = tables["four_disc"] if which == "four_disc" else halbach_coil_table
+    pose = (np.array([0.0381, 0.0, 0.025, 0.0, 0.0, 0.1]) if which == "four_disc"
+            else np.array([0.1, 0.05, 0.02, 0.0, 0.0, 0.3]))
+    rng = np.random.default_rng(5)
+    gains = 1.0 + 0.05 * rng.standard_normal(t.stator.n_coils)
+    d0 = t.decouple(pose)
+    rows = [wrenchtab.ROW_NAMES.index(r) for r in d0.rows]
+    poses = pose + rng.uniform(-1, 1, (30, 6)) * [0.003, 0.003, 0.0005, 0.002, 0.002, 0.05]
+    try:
+        t.set_coil_gains(gains)
+        assert np.array_equal(t.coil_gains, gains) and np.array_equal(t.stator.gains(), gains)
+        d = t.decouple(pose)
+        act = d.active
+        np.testing.assert_array_equal(d.K[:, act], d0.K[:, act] * gains[d.coils[act]])
+        ref = np.linalg.pinv(d.K[np.ix_(rows, np.flatnonzero(act))])
+        assert np.abs(d.K_pinv[act] - ref).max() <= 1e-10 * np.abs(ref).max()
+        w = np.array([0.1, -0.2, 5.0, 0.01, 0.0, 0.002])[rows]
+        i = d.currents(w)
+        np.testing.assert_allclose(d.K[rows] @ i, w, atol=1e-9)   # the wrench from commanded amperes
+        many = t.decouple_many(poses)
+        fail = [int(d.coils[act][2])]
+        t.set_disabled_coils(fail)
+        dd = t.decouple(pose)
+        dead = np.isin(dd.coils, fail)
+        assert np.all(dd.K[:, dead] == 0)
+        np.testing.assert_array_equal(dd.K[:, ~dead], d.K[:, ~dead])
+        if shutil.which("gcc") is not None:
+            from wrenchtab.export.c_export import export_c
+            export_c(t.path, tmp_path / "c", table=t)
+            exe = compile_check_tool(tmp_path / "c")
+            t.set_disabled_coils(())
+            c = run_check_tool(exe, tmp_path / "c" / TABLE_FILE, poses, gains=gains)
+            ok = many["status"] == 0
+            assert ok.sum() >= 20
+            np.testing.assert_array_equal(c["K"][ok], many["K"][ok])
+            np.testing.assert_array_equal(c["K_pinv"][ok], many["K_pinv"][ok])
+    finally:
+        t.set_disabled_coils(())
+        t.set_coil_gains(None)
+    d1 = t.decouple(pose)
+    np.testing.assert_array_equal(d1.K, d0.K)
+    with pytest.raises(wrenchtab.WrenchtabError, match="coil gains have shape"):
+        t.set_coil_gains(np.ones(3))
+    with pytest.raises(wrenchtab.WrenchtabError, match="finite numbers > 0"):
+        t.set_coil_gains(-np.ones(t.stator.n_coils))
+
+
+def test_set_machine_takes_a_calibrated_stator_file(tables, tmp_path):
+    from wrenchtab.base.toml_text import dumps
+    from wrenchtab.physics.presets import get_stator
+    t = tables["four_disc"]
+    st = get_stator("proto64")
+    c = st.coil_centers()
+    c[27] += [2e-4, -1e-4, 5e-4]
+    g = np.ones(st.n_coils)
+    g[27] = 1.02
+    cal = st.with_coil_positions(c).with_coil_gains(g)
+    f = tmp_path / "stator.toml"
+    f.write_text(dumps(cal.describe()))
+    pose = [0.0381, 0.0, 0.025, 0.0, 0.0, 0.1]
+    try:
+        t.set_machine(str(f))
+        assert t.measured and np.array_equal(t.coil_gains, g)
+        d = t.decouple(pose)
+        t.set_coil_gains(None)                      # the same measured positions, gains 1
+        d2 = t.decouple(pose)
+        np.testing.assert_array_equal(d.K, d2.K * g[d.coils])
+        col = list(d.coils).index(27)
+        assert d.K[2, col] == pytest.approx(1.02 * d2.K[2, col], rel=1e-15)
+        t.set_coil_positions(None)
+        assert np.abs(t.decouple(pose).K - d2.K).max() > 0   # the positions are applied too
+    finally:
+        t.set_coil_positions(None)
+        t.set_coil_gains(None)
+    with pytest.raises(wrenchtab.WrenchtabError, match="is not this table's"):
+        t.set_machine("magfloor")

@@ -57,7 +57,7 @@ def test_the_plant_flies_the_built_machine_and_the_controller_the_nominal_table(
     m = perturb(t.mover, t.stator, "typical", 1)
     pose = [0.01, 0.0, 0.025, 0, 0, 0.1]
     K0, coils = wrench_matrix(t.mover, t.stator, pose, return_coils=True)
-    K1 = wrench_matrix(m.mover, m.stator, pose, coils=coils) * m.coil_gain[coils]
+    K1 = wrench_matrix(m.mover, m.stator, pose, coils=coils)  # the built stator's coil gains included
     assert 2e-3 < np.abs(K1 - K0).max() / np.abs(K0).max() < 0.1
     r = CliRunner().invoke(main, ["simulate", "--mover", "four_disc", "--table", str(t.path), "--trajectory",
                                   str(_csv(tmp_path)), "--plant-tolerances", "typical", "--tolerance-seed", "2",

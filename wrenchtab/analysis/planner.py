@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from wrenchtab.base import toml_text as _toml
 from wrenchtab.base.progress import reporter
 from wrenchtab.errors import InputError, TableError
 from wrenchtab.physics.wrench_model import WrenchModel
@@ -432,42 +433,16 @@ def to_toml(d, header_lines):
     lines = [f"# {h}" if h else "#" for h in header_lines]
     for k in ("name", "kind", "mover", "stator", "array_size", "dtype"):
         if k in d and not (k == "array_size" and d.get("kind") == "coil"):
-            lines.append(f"{k} = {_toml_value(d[k])}")
+            lines.append(f"{k} = {_toml.value(d[k])}")
     for section in ("activation", "model"):
         if section in d:
-            lines += _toml_table(section, d[section])
+            lines += _toml.table_lines(section, d[section])
     for a, s in d["axes"].items():
         lines += ["", f"[axes.{a}]"]
         for k in ("start", "stop", "step", "units", "interpolation"):
             if k in s:
-                lines.append(f"{k} = {_toml_value(s[k])}")
+                lines.append(f"{k} = {_toml.value(s[k])}")
     return "\n".join(lines) + "\n"
-
-
-def _toml_table(name, table):
-    """``[name]`` with its scalar entries, then its sub-tables as ``[name.key]``."""
-    lines = ["", f"[{name}]"]
-    subs = []
-    for k, v in table.items():
-        if isinstance(v, dict):
-            subs.append((k, v))
-        elif v is not None:
-            lines.append(f"{k} = {_toml_value(v)}")
-    for k, v in subs:
-        lines += _toml_table(f"{name}.{k}", v)
-    return lines
-
-
-def _toml_value(v):
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
 
 
 def parse_bytes(text):

@@ -4,6 +4,7 @@ Machine-readable output (``--json``) is in SI units: m, rad, T, A, N, N m, kg.
 """
 import json
 import math
+from pathlib import Path
 import sys
 
 import click
@@ -604,6 +605,10 @@ def _fail_coils(items):
                    "coil_z, coil_z_uniform, coil_gain in SI); the controller keeps the nominal table.")
 @click.option("--tolerance-seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="Seed of the machine drawn by --plant-tolerances.")
+@click.option("--calibration", default=None, type=click.Path(file_okay=False, exists=True), metavar="DIR",
+              help="What the controller knows of the machine: the mover.toml and stator.toml that wrenchtab calibrate "
+                   "wrote into DIR (the --table must be built from that mover: calibrate --table-spec; its coil "
+                   "positions and gains are applied). The plant stays the nominal mover, or --plant-tolerances'.")
 @click.option("--fail-coil", "fail_coils", multiple=True, metavar="IDX@T",
               help="Stator coil IDX fails (carries no current) from T seconds on, e.g. 16@0.5; repeat for more.  "
                    "The controller drops it from the allocation at once (Table.set_disabled_coils).")
@@ -619,7 +624,8 @@ def _fail_coils(items):
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def simulate(mover, table_path, experiment, trajectory, params, units, duration, exact, allocation, current_limit,
              amplifier_limit, amplifier_bandwidth_hz, amplifier_voltage, gains, bandwidth_hz, damping_ratio, delay_ms, sample_rate_hz, noise, seed, damping, substeps,
-             plant_tolerances, tolerance_seed, fail_coils, fault_unaware, strict_range, as_json, plots, log_path, quiet):
+             plant_tolerances, tolerance_seed, calibration, fail_coils, fault_unaware, strict_range, as_json, plots, log_path,
+             quiet):
     """Fly an experiment in closed loop: 1 kHz PIDs, the table's decoupling, the exact physics as plant.
 
     Reports per-axis RMS and max tracking error, coil current peak and RMS, saturation and whether
@@ -656,7 +662,7 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
                     seed=seed, damping=None if damping is None else _floats(damping, 6, "--damping"), substeps=substeps,
                     table_edge="lose" if strict_range else "clamp", faults=_fail_coils(fail_coils),
                     fault_aware=not fault_unaware, plant_tolerances=plant_tolerances,
-                    tolerance_seed=tolerance_seed, progress=not quiet)
+                    tolerance_seed=tolerance_seed, calibration=calibration, progress=not quiet)
     s = res.summary
     if log_path:
         s["log"] = res.write_csv(log_path)
@@ -685,6 +691,87 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
             click.echo(f"  wrote {f}")
     if s["lost"]:
         sys.exit(1)
+
+
+@main.command()
+@click.option("--mover", required=True, metavar="NAME|FILE",
+              help="The description the fit starts from: a mover preset or a TOML/JSON file.")
+@_stator_opt
+@click.option("--flight-log", "flight_logs", multiple=True, type=click.Path(dir_okay=False), metavar="LOG.csv",
+              help="A flight log: t_s, meas_x_m .. meas_yaw_rad and i<coil>_A columns (simulate --log writes one). "
+                   "Repeat for more.")
+@click.option("--load-cell", "load_cells", multiple=True, type=click.Path(dir_okay=False), metavar="REC.csv",
+              help="Load-cell records, one driven coil per row, with the columns x_m, y_m, z_m, roll_rad, pitch_rad, "
+                   "yaw_rad, coil, current_A, Fx_N, Fy_N, Fz_N, Tx_Nm, Ty_Nm, Tz_Nm (the wrench the coil's current adds, "
+                   "about the mover origin, system frame). Repeat for more.")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), metavar="DIR",
+              help="Where mover.toml, stator.toml and report.json are written.")
+@click.option("--fit", "groups", default="remanence,magnet-offset,coil-position,coil-gain", show_default=True,
+              metavar="GROUPS",
+              help="Parameter groups to fit, comma-separated: remanence, magnet-offset, coil-position, coil-height "
+                   "(z only), coil-gain. Coil parameters are fitted for the coils the records drive.")
+@click.option("--smoothing-ms", default=100.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="Savitzky-Golay window of the flight logs' pose and currents.")
+@click.option("--stride-ms", default=50.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="One flight-log record every this many ms.")
+@click.option("--table-spec", default=None, metavar="NAME|FILE",
+              help="Also rebuild this table spec (a shipped name such as four_disc, or a file) from the calibrated "
+                   "mover: DIR/table.toml and DIR/table.h5.")
+@click.option("--jobs", "-j", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Parallel workers of the table rebuild.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (SI units).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
+def calibrate(mover, stator, flight_logs, load_cells, out_dir, groups, smoothing_ms, stride_ms, table_spec, jobs,
+              as_json, quiet):
+    """Fit the mover and stator description to flight logs and/or load-cell records.
+
+    Estimates per-magnet remanence and offset and per-coil position (or height) and gain by least
+    squares on the wrench balance, reports what the records identify (Jacobian rank, condition,
+    standard errors) and refuses what they cannot. Writes DIR/mover.toml and DIR/stator.toml
+    (usable as --mover / --stator anywhere) and DIR/report.json.
+    """
+    from wrenchtab.calibrate import calibrate as _calibrate, combine, parse_groups, read_flight_log, read_load_cell
+    from wrenchtab.physics.presets import get_mover, get_stator
+    if not flight_logs and not load_cells:
+        raise click.UsageError("give at least one --flight-log LOG.csv or --load-cell REC.csv")
+    groups = parse_groups(groups)
+    mv, st = get_mover(mover), get_stator(stator)
+    say = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
+    parts = [read_load_cell(f, st) for f in load_cells]
+    parts += [read_flight_log(f, mv, st, smoothing=smoothing_ms * 1e-3, stride=stride_ms * 1e-3) for f in flight_logs]
+    obs = combine(parts)
+    say(f"{len(obs)} records from {len(load_cells) + len(flight_logs)} file(s), {obs.used_coils.size} coils driven")
+    cal = _calibrate(mv, st, obs, groups, progress=say)
+    files = cal.write(out_dir)
+    if table_spec is not None:
+        from wrenchtab.calibrate.rebuild import rebuild_table
+        files.update(rebuild_table(table_spec, files["mover"], out_dir, jobs=jobs, progress=not quiet))
+    cal.report["files"] = files
+    Path(files["report"]).write_text(json.dumps(cal.report, indent=2))
+    r = cal.report
+    if as_json:
+        click.echo(json.dumps(r, indent=2))
+        return
+    idf = r["identifiability"]
+    click.echo(f"fitted {r['n_free']} parameters ({', '.join(r['groups'])}) to {r['records']['records']} records; "
+               f"Jacobian rank {idf['rank']}, condition {idf['condition_number']:.3g}")
+    click.echo("  residual rms     before      after")
+    for row in r["residual_rms_before"]:
+        u = "N" if row.startswith("F") else "N m"
+        click.echo(f"    {row:<4}     {r['residual_rms_before'][row]:>9.4g}  {r['residual_rms_after'][row]:>9.4g} {u}")
+    if r["not_fitted"]:
+        names = ", ".join(q["name"] for q in r["not_fitted"][:6]) + (" ..." if len(r["not_fitted"]) > 6 else "")
+        click.echo(f"  not fitted (the records do not determine them; held at their starting values): {names}")
+    for grp in r["groups"]:
+        ps = [p for p in r["parameters"] if p["group"] == grp]
+        if not ps:
+            continue
+        big = max(ps, key=lambda p: abs(p["value"]))
+        k, u = (1e3, "mm") if big["units"] == "m" else (100.0, "%")
+        click.echo(f"  {grp}: {len(ps)} parameters, largest {big['name']} = {big['value'] * k:+.3f} "
+                   f"+- {big['std_error'] * k:.3f} {u}")
+    for f in files.values():
+        click.echo(f"  wrote {f}")
 
 
 @main.command()

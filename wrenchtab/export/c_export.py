@@ -64,7 +64,7 @@ def table_image_parts(table, dtype):
     packed = table.packed
     ti = packed.ints[:packed.n_header_ints].copy()
     ti[L.I_KOFF] = 0  # the file's K follows the floats
-    ti[L.I_DISABLED] = 0  # disabled coils are the controller's runtime setting (wt_set_coil_disabled)
+    ti[L.I_COIL_SCALE] = 0  # disabled coils and gains are the controller's runtime settings (wt_set_coil_disabled, wt_set_coil_gain)
     if np.abs(ti).max() >= 2 ** 31:
         raise TableError(f"{table.path!r} is too large for the C export (an index exceeds 2^31)")
     ints = ti.astype("<i4")
@@ -218,15 +218,17 @@ def compile_check_tool(export_dir, cc="gcc", flags=("-std=c99", "-O2", "-Wall", 
     return exe
 
 
-def run_check_tool(exe, binary, poses, clamp=False, disabled=()):
-    """Run the C decoupler on ``poses`` (P, 6), with the stator coils ``disabled`` dropped: dict of
-    ``status`` (P,), ``coils`` (P, n), ``K`` (P, 6, n), ``K_pinv`` (P, n, 6)."""
+def run_check_tool(exe, binary, poses, clamp=False, disabled=(), gains=None):
+    """Run the C decoupler on ``poses`` (P, 6), with the stator coils ``disabled`` dropped and the
+    coils' ``gains`` ((stator coils,) or None) set: dict of ``status`` (P,), ``coils`` (P, n), ``K``
+    (P, 6, n), ``K_pinv`` (P, n, 6)."""
     P = np.ascontiguousarray(poses, dtype="<f8")
     d = Path(exe).parent  # the check tool's own folder
     pin, pout = d / "poses.f64", d / "out.bin"
     pin.write_bytes(P.tobytes())
+    g = "" if gains is None else ",".join(f"{c}:{float(v)!r}" for c, v in enumerate(gains) if v != 1.0)
     subprocess.run([str(exe), "run", str(binary), str(pin), str(pout), "1" if clamp else "0",
-                    ",".join(str(int(c)) for c in disabled)], check=True, capture_output=True, text=True)
+                    ",".join(str(int(c)) for c in disabled), g], check=True, capture_output=True, text=True)
     n = _n_coils_of(binary)
     rec = np.dtype([("status", "<i4"), ("coils", "<i4", n), ("K", "<f8", (6, n)), ("K_pinv", "<f8", (n, 6))])
     r = np.fromfile(pout, dtype=rec)
@@ -306,7 +308,8 @@ def _check_export(table, export_dir, n, seed, cc, dtype, sample_poses, work):
     binary = Path(export_dir) / TABLE_FILE
     P = sample_poses(table, n, seed=seed)
     off = tuple(table.disabled_coils)
-    c = run_check_tool(exe, binary, P, disabled=off)
+    gains = table.coil_gains
+    c = run_check_tool(exe, binary, P, disabled=off, gains=gains)
     py = packed.decouple_many(P)
     rows = [ROW_NAMES.index(r) for r in table.controlled_rows]
     res = {"poses": int(len(P)), "status_mismatch": int((c["status"] != py["status"]).sum()),
@@ -318,7 +321,7 @@ def _check_export(table, export_dir, n, seed, cc, dtype, sample_poses, work):
     res["refused_by_python"] = 0
     res["clamp_mismatch"] = 0
     for clamp in (False, True):
-        cb = run_check_tool(exe, binary, bad, clamp=clamp, disabled=off)
+        cb = run_check_tool(exe, binary, bad, clamp=clamp, disabled=off, gains=gains)
         pb = packed.decouple_many(bad, clamp=clamp)
         st_c = cb["status"] & 0xFF
         res["status_mismatch"] += int((st_c != pb["status"]).sum())

@@ -167,6 +167,11 @@ def stator_from_dict(d, where="stator"):
                                   f"({st.n_coils}, 3) for {st.n_columns} x {st.n_rows} coils")
             if not np.allclose(given, st.ideal_coil_centers(), rtol=0, atol=1e-12):
                 st = st.with_coil_positions(given)
+        if "coil_gains" in d:  # calibrated per-coil gains (A carried per A commanded)
+            g = np.asarray(d["coil_gains"], dtype=float)
+            if g.shape != (st.n_coils,):
+                raise PresetError(f"{where}.coil_gains has shape {g.shape}; expected ({st.n_coils},), one per coil")
+            st = st.with_coil_gains(g)
         return st
     except PresetError:
         raise

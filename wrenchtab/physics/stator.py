@@ -43,6 +43,9 @@ class Stator:
         Side (m) of the rotating activation square; None = the nearest ``array_size`` array.
     activation_slots : int
         Most coils the rotating square can hold (the K columns of a coil table).
+    coil_gains : ndarray (n_coils,) or None
+        Current each coil carries per ampere commanded (turns, amplifier gain: a calibrated
+        machine); None = 1 for every coil. ``wrench_matrix`` scales each coil's column by it.
     """
 
     name: str
@@ -54,6 +57,7 @@ class Stator:
     measured_centers: object = None
     activation_side: Optional[float] = None
     activation_slots: int = 36
+    coil_gains: object = None
 
     def __post_init__(self):
         for k in ("n_columns", "n_rows", "array_size"):
@@ -85,6 +89,13 @@ class Stator:
                                     "finite positions (m), one per coil in stator index order")
             c.setflags(write=False)
             object.__setattr__(self, "measured_centers", c)
+        if self.coil_gains is not None:
+            g = np.array(self.coil_gains, dtype=float)
+            if g.shape != (self.n_coils,) or not np.all(np.isfinite(g)) or np.any(g <= 0):
+                raise GeometryError(f"coil gains have shape {g.shape}; expected ({self.n_coils},) finite numbers > 0 "
+                                    "(A carried per A commanded), one per coil in stator index order")
+            g.setflags(write=False)
+            object.__setattr__(self, "coil_gains", g)
 
     @property
     def n_coils(self):
@@ -122,6 +133,16 @@ class Stator:
                 c[i] = v
             positions = c
         return replace(self, measured_centers=positions)
+
+    def gains(self):
+        """(n_coils,) current each coil carries per ampere commanded: the calibrated gains, else ones."""
+        return np.ones(self.n_coils) if self.coil_gains is None else self.coil_gains.copy()
+
+    def with_coil_gains(self, gains):
+        """This stator with per-coil gains ((n_coils,) array, A carried per A commanded); None = 1."""
+        if gains is not None and np.allclose(gains, 1.0, rtol=0, atol=0):
+            gains = None
+        return replace(self, coil_gains=gains)
 
     def ideal_coil_centers(self):
         """(n_coils, 3) coil top-centre positions (m) of the ideal grid."""
@@ -219,5 +240,6 @@ class Stator:
             "array_size": self.array_size,
             "activation": self.activation,
             "coil_centers_m": self.coil_centers().tolist(),
+            **({} if self.coil_gains is None else {"coil_gains": self.coil_gains.tolist()}),
             "coil": self.coil.describe(),
         }

@@ -86,13 +86,17 @@ def get_tolerances(spec):
 
 @dataclass(frozen=True)
 class BuiltMachine:
-    """One machine drawn from tolerances: its mover and stator, and each coil's gain."""
+    """One machine drawn from tolerances: its mover and stator (which carries each coil's gain)."""
 
     mover: Mover
     stator: object
-    coil_gain: np.ndarray       # (n_coils,) A carried per A commanded
     tolerances: Tolerances
     seed: int
+
+    @property
+    def coil_gain(self):
+        """(n_coils,) A carried per A commanded."""
+        return self.stator.gains()
 
 
 def perturb(mover, stator, tolerances, seed=0):
@@ -114,4 +118,7 @@ def perturb(mover, stator, tolerances, seed=0):
     c[:, 2] += tol.coil_z * rng.standard_normal(n) + tol.coil_z_uniform * rng.uniform(-1.0, 1.0, n)
     st = stator.with_coil_positions(c) if (tol.coil_xy or tol.coil_z or tol.coil_z_uniform) else stator
     gain = 1.0 + tol.coil_gain * rng.standard_normal(n)
-    return BuiltMachine(mv, st, gain, tol, int(seed))
+    if np.any(gain <= 0):
+        raise InputError(f"coil gain tolerance {tol.coil_gain} drew a non-positive gain; expected a relative spread "
+                         "well below 1")
+    return BuiltMachine(mv, st.with_coil_gains(gain), tol, int(seed))

@@ -250,13 +250,15 @@ class WrenchModel:
                 p = poses[int(np.flatnonzero((idx < 0).all(axis=1))[0])]
                 raise PoseError(f"no coil of stator {self.stator.name!r} is active at pose ({p[0]:.6g}, {p[1]:.6g}, "
                                 f"{p[2]:.6g}) m")
-            xyz = centers[np.maximum(idx, 0)]
+            xyz = centers[np.where(idx >= 0, idx, idx[:, :1])]   # an empty slot repeats the pose's first coil
             K = self.compute(poses, xyz)
             K[np.broadcast_to((idx < 0)[:, None, :], K.shape)] = 0.0  # empty slots: zero columns
         else:
             idx = self.stator.check_coils(coils)
             K = self.compute(poses, centers[idx][None])
             idx = np.broadcast_to(idx, (len(poses), len(idx)))
+        if self.stator.coil_gains is not None:  # per ampere commanded: each column times its coil's gain
+            K *= np.where(idx >= 0, self.stator.coil_gains[np.maximum(idx, 0)], 0.0)[:, None, :]
         if np.ndim(pose) == 1:
             K, idx = K[0], idx[0]
         return (K, np.array(idx)) if return_coils else K

@@ -214,14 +214,15 @@ def with_coil_offsets(packed, offsets):
     return replace(packed, floats=np.concatenate([head, off.ravel()]), ints=ints, coeffs=coeffs, coil_major=True)
 
 
-def with_disabled(packed, mask):
-    """``packed`` with the disabled-coil ``mask`` (stator coils,) bool appended to its floats
-    (``I_DISABLED``), or as it is when no coil is disabled. ``packed`` must carry no mask yet."""
-    if mask is None or not np.any(mask):
+def with_coil_scale(packed, scale):
+    """``packed`` with a factor per stator coil on its column of K (``scale`` (stator coils,): 0 for a
+    disabled coil, else its gain) appended to its floats (``I_COIL_SCALE``), or as it is when every
+    factor is 1 (or ``scale`` is None). ``packed`` must carry no factors yet."""
+    if scale is None or np.all(np.asarray(scale) == 1.0):
         return packed
     ints = packed.ints.copy()
-    ints[L.I_DISABLED] = len(packed.floats)
-    return replace(packed, floats=np.concatenate([packed.floats, np.asarray(mask, dtype=np.float64)]), ints=ints)
+    ints[L.I_COIL_SCALE] = len(packed.floats)
+    return replace(packed, floats=np.concatenate([packed.floats, np.asarray(scale, dtype=np.float64)]), ints=ints)
 
 
 def rounded(packed, dtype):

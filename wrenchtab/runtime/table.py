@@ -19,7 +19,7 @@ from wrenchtab.tables.spec import shipped_spec_dirs
 from wrenchtab.tables.tablefile import read_K, read_table
 
 from .kernels import layout as L, lookup as _fast
-from .packed_table import pack, with_coil_offsets, with_disabled, with_stator_positions
+from .packed_table import pack, with_coil_offsets, with_coil_scale, with_stator_positions
 
 
 DEFAULT_TABLE_ENV = "WRENCHTAB_TABLE"
@@ -175,6 +175,7 @@ class Table:
         self.grid_shape = data.K.shape[:-2]
         self._ideal = pack(data, data.K.dtype)
         self._disabled_mask = None
+        self._coil_gains = None
         self._use(self._ideal)
         self._nodes = None  # node values of a table with cubic axes, read on demand (``K``)
         lay = self._ideal.layout
@@ -280,8 +281,13 @@ class Table:
         self.stator = st
 
     def _use(self, packed):
-        self._base = packed  # the ideal or measured-coil table; the disabled-coil mask goes on top
-        self._packed = with_disabled(packed, self._disabled_mask)
+        self._base = packed  # the ideal or measured-coil table; the coils' factors (gains, disabled) go on top
+        scale = None
+        if self._coil_gains is not None or self._disabled_mask is not None:
+            scale = np.ones(self.stator.n_coils) if self._coil_gains is None else self._coil_gains.copy()
+            if self._disabled_mask is not None:
+                scale[self._disabled_mask] = 0.0
+        self._packed = with_coil_scale(packed, scale)
         self._arrays = self._packed.arrays  # the hot path's (floats, ints, coeffs)
 
     @property
@@ -290,6 +296,44 @@ class Table:
         if self.kind == "coil":
             return self._base is not self._ideal
         return self._base.coil_major
+
+    # ---- coil gains ------------------------------------------------------------------------------
+
+    @property
+    def coil_gains(self):
+        """(stator coils,) current each coil carries per ampere commanded (``set_coil_gains``), or None (all 1)."""
+        return None if self._coil_gains is None else self._coil_gains.copy()
+
+    def set_coil_gains(self, gains):
+        """Decouple for coils whose current per ampere commanded is not 1 (turns, amplifier gain: a
+        calibrated stator, ``wrenchtab calibrate``). ``gains``: an (n_coils,) array, a Stator (its
+        ``coil_gains``), or None for all 1. K's columns are then per ampere commanded, so K+ and the
+        allocation give the amplifier commands and the current limits apply to them."""
+        from wrenchtab.physics.stator import Stator
+        if isinstance(gains, Stator):
+            gains = gains.coil_gains
+        if gains is not None:
+            g = np.array(gains, dtype=float)
+            n = self.stator.n_coils
+            if g.shape != (n,) or not np.all(np.isfinite(g)) or np.any(g <= 0):
+                raise GeometryError(f"coil gains have shape {g.shape}; expected ({n},) finite numbers > 0 (A carried "
+                                    "per A commanded), one per stator coil")
+            gains = None if np.all(g == 1.0) else g
+        self._coil_gains = gains
+        self.stator = self.stator.with_coil_gains(gains)
+        self._use(self._base)
+
+    def set_machine(self, stator):
+        """Decouple for a calibrated stator (a Stator or a TOML/JSON description): its coil positions
+        (``set_coil_positions``) and gains (``set_coil_gains``)."""
+        from wrenchtab.physics.presets import get_stator
+        st = get_stator(stator)
+        if (st.n_columns, st.n_rows, st.pitch) != (self.stator.n_columns, self.stator.n_rows, self.stator.pitch):
+            raise GeometryError(f"stator {st.name!r} ({st.n_columns} x {st.n_rows} coils at {st.pitch * 1e3:g} mm) is "
+                                f"not this table's {self.stator.name!r} ({self.stator.n_columns} x {self.stator.n_rows} "
+                                f"at {self.stator.pitch * 1e3:g} mm)")
+        self.set_coil_positions(st)
+        self.set_coil_gains(st)
 
     # ---- failed coils -------------------------------------------------------------------------
 

@@ -47,6 +47,14 @@ second): without a Halbach table they stop before the run with a message saying 
 ``thesis-yaw``
     yaw 0 -> 360 deg at 75 deg/s with 100 deg/s^2 (Section 6.4, Fig. 6.18) at (0, 38.1, 19.2) mm,
     between two coils. 6.05 s.
+
+Calibration flights (what ``wrenchtab calibrate --flight-log`` fits to: hover at a grid of
+positions plus slow moves; ``docs/calibration.md``):
+
+``calibration-four``
+    four_disc on ``proto64``: a serpentine over a 4 x 4 grid of stops (x, y in {-100, -33, +33,
+    +100} mm, z = 20 mm) at 80 mm/s; at each stop a hold, a 30 deg yaw turn (so the discs sit
+    at other places over the coils), a 5 mm rise and a +-4 deg roll. Paper plant (9 A). 59.9 s.
 """
 from dataclasses import dataclass, field
 import math
@@ -202,6 +210,25 @@ def _thesis_yaw(z):
             .build("Halbach: yaw 0 -> 360 deg at 75 deg/s, 100 deg/s^2"))
 
 
+CALIBRATION_SPEED, CALIBRATION_ACCEL = 0.08, 0.5          # m/s, m/s^2: slow moves
+CALIBRATION_TURN, CALIBRATION_TURN_ACCEL = 60 * DEG, 240 * DEG
+
+
+def _calibration_four():
+    grid = (-0.1, -0.1 / 3, 0.1 / 3, 0.1)
+    v, a, w, aw = CALIBRATION_SPEED, CALIBRATION_ACCEL, CALIBRATION_TURN, CALIBRATION_TURN_ACCEL
+    b = TrajectoryBuilder([grid[0], grid[0], 0.020, 0, 0, 0]).hold(START_HOLD)
+    yaw = 0.0
+    for row, y in enumerate(grid):
+        for x in (grid if row % 2 == 0 else grid[::-1]):
+            b.move(v, a, x=x, y=y).hold(0.25)
+            yaw += 30 * DEG
+            b.move(w, aw, yaw=yaw).hold(0.2)
+            b.move(v, a, z=0.025).hold(0.2).move(v, a, z=0.020)
+            b.move(w, aw, roll=4 * DEG).move(w, aw, roll=-4 * DEG).move(w, aw, roll=0.0).hold(0.1)
+    return b.hold(END_HOLD).build("four disc calibration flight: 4 x 4 stops over +-100 mm, yaw, z and roll at each")
+
+
 _PAPER = dict(stator="proto64", amplifier_limit=9.0, controller_limit=9.0)
 _THESIS = dict(mover="halbach", stator="magfloor", amplifier_limit=10.0, controller_limit=9.0,
                damping=THESIS_DAMPING, delay=THESIS_DELAY, noise="magfloor-cameras", needs_table=True)
@@ -216,6 +243,7 @@ EXPERIMENTS = {e.name: e for e in (
     Experiment("paper-four-rollpitch", "four_disc", source="paper 5.3.2",
                build=lambda: _tilts(0.0, 0.0, 0.030, "four disc"), **_PAPER),
     Experiment("paper-four-yaw", "four_disc", source="paper 5.3.3", build=_four_yaw, **_PAPER),
+    Experiment("calibration-four", "four_disc", source="calibration flight", build=_calibration_four, **_PAPER),
     Experiment("thesis-step-x", source="thesis 6.3", build=_thesis_step, params={"z": HALBACH_Z}, **_THESIS),
     Experiment("thesis-step-z", source="thesis 6.3", build=_thesis_step_z, params={"z": HALBACH_Z}, **_THESIS),
     Experiment("thesis-step-yaw", source="thesis 6.3", build=_thesis_step_yaw, params={"z": HALBACH_Z}, **_THESIS),

@@ -235,9 +235,6 @@ class Plant:
         (N s/m, N m s/rad); default none.
     model : FieldModel, optional
         Field model of K_true; default the library's default (exact discs, (6, 4, 6) quadrature).
-    coil_gain : ndarray, shape (n_coils,), optional
-        Current each coil carries per ampere of its amplifier's current (a machine as built,
-        ``physics.tolerances``); default 1.
     """
 
     mover: object
@@ -246,7 +243,6 @@ class Plant:
     damping: object = field(default_factory=lambda: np.zeros(6))
     model: object = None
     gravity: float = G
-    coil_gain: object = None
 
     def __post_init__(self):
         self.wm = WrenchModel(self.mover, self.stator, self.model)
@@ -255,13 +251,15 @@ class Plant:
         self.body = RigidBody(self.mover.mass, self.mover.inertia, self.gravity, self.damping)
         self.damping = self.body.damping
         self.centers = np.ascontiguousarray(self.wm.stator.coil_centers())
+        self.gains = self.wm.stator.gains()   # current each winding carries per ampere of its amplifier
         self.k_evaluations = 0
 
     def K(self, pose, coils):
-        """K_true (6, n) at ``pose`` (6,) for stator coil indices ``coils`` (n,), direct model."""
+        """K_true (6, n) at ``pose`` (6,) for stator coil indices ``coils`` (n,), direct model, per ampere
+        commanded (the stator's coil gains included)."""
         self.k_evaluations += 1
         return self.wm.compute(np.asarray(pose, dtype=float)[None], self.centers[coils][None], serial=True,
-                               strict=False)[0]
+                               strict=False)[0] * self.gains[coils]
 
     def advance(self, y, i0, command, coils, period, substeps):
         """Advance the plant by one control period under a held current command.
@@ -289,7 +287,7 @@ class Plant:
         offsets = np.arange(2 * substeps + 1) * (0.5 * h)
         cur = self.amplifier.currents(i0, command, offsets)   # (2 substeps + 1, n)
         xyz = self.centers[coils][None]
-        carried = cur if self.coil_gain is None else cur * self.coil_gain[coils]   # what the windings carry
+        carried = cur * self.gains[coils]   # what the windings carry
         states = np.empty((substeps, _fast.STATE_SIZE))
         y0 = y
         wm = self.wm

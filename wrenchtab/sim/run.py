@@ -118,6 +118,27 @@ def _noise_vector(noise):
     return v, "user"
 
 
+def _calibration(calibration, mover):
+    """(mover, stator) the controller believes (``simulate(calibration=...)``), or (None, None)."""
+    if calibration is None:
+        return None, None
+    if isinstance(calibration, (tuple, list)) and len(calibration) == 2:
+        mv, st = get_mover(calibration[0]), get_stator(calibration[1])
+    elif isinstance(calibration, (str, Path)) and Path(calibration).is_dir():
+        d = Path(calibration)
+        missing = [f for f in ("mover.toml", "stator.toml") if not (d / f).is_file()]
+        if missing:
+            raise InputError(f"calibration folder {str(d)!r} lacks {', '.join(missing)}; expected the output of "
+                             "wrenchtab calibrate --out DIR")
+        mv, st = get_mover(d / "mover.toml"), get_stator(d / "stator.toml")
+    else:
+        raise InputError(f"calibration = {calibration!r}; expected a folder written by wrenchtab calibrate or a "
+                         "(mover, stator) pair")
+    if mv.name != mover.name:
+        raise InputError(f"the calibration is of the mover {mv.name!r}; the run flies {mover.name!r}")
+    return mv, st
+
+
 def _load_table(table):
     if table is None:
         return None
@@ -188,7 +209,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
              derivative_time_constant=None, kick_threshold=KICK_THRESHOLD, gravity_feedforward=1.0,
              delay=None, sample_rate=None, noise=None, seed=0, damping=None, substeps=DEFAULT_SUBSTEPS,
              table_edge="clamp", limits=None, model=None, faults=None, fault_aware=True, plant_tolerances=None,
-             tolerance_seed=0, progress=True):
+             tolerance_seed=0, calibration=None, progress=True):
     """Fly an experiment (or a user trajectory) in closed loop against the exact physics.
 
     Parameters
@@ -261,6 +282,13 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         coil gains drawn from these tolerances (``wrenchtab.physics.tolerances``: presets
         "typical", "thesis-coil-heights", "typical+thesis"; seeded by ``tolerance_seed``), while the
         controller keeps the nominal table (and, with ``decoupling="exact"``, the nominal model).
+    calibration : path or (mover, stator), optional
+        What the controller knows of the machine when it is not the nominal description: a folder
+        holding the ``mover.toml`` and ``stator.toml`` that ``wrenchtab calibrate`` wrote, or the
+        two descriptions. The table must then be built from that mover (``calibrate
+        --table-spec``), and gets that stator's coil positions and gains (``Table.set_machine``,
+        handed back as it came when the run ends); exact decoupling uses that model. The plant
+        stays ``mover`` (perturbed by ``plant_tolerances``).
     faults : iterable of (coil, time), optional
         Coils that fail mid-flight: from ``time`` (s) on, stator coil ``coil`` carries no current
         (an open amplifier or winding). Default none.
@@ -320,11 +348,15 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     if decoupling == "table" and table is None:
         raise TableError("decoupling = 'table' needs a table (--table PATH); or use decoupling = 'exact'")
     tbl = _load_table(table)
+    cal_mv, cal_st = _calibration(calibration, mv)
     if tbl is not None:
-        if tbl.mover.describe() != mv.describe():
+        known = cal_mv if cal_mv is not None else mv      # the mover the controller's table must describe
+        if tbl.mover.describe() != known.describe():
             raise TableError(f"table {tbl.path!r} is for the mover {tbl.mover.name!r}"
                              + (" (with other parameters)" if tbl.mover.name == mv.name else "")
-                             + f"; {name} flies {mv.name!r}: expected a table built for {mv.name!r}")
+                             + f"; {name} flies {mv.name!r}: expected a table built for "
+                             + (f"the calibrated {mv.name!r} (calibrate --table-spec)" if cal_mv is not None
+                                else f"{mv.name!r}"))
         st = tbl.stator
         if exp is not None and st.name != exp.stator:
             raise TableError(f"table {tbl.path!r} is for the stator {st.name!r}; {name} runs on {exp.stator!r}")
@@ -386,11 +418,14 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     if plant_tolerances is not None:
         from wrenchtab.physics.tolerances import perturb
         built = perturb(mv, st, plant_tolerances, tolerance_seed)
-        plant = Plant(built.mover, built.stator, amplifier, damp, model, coil_gain=built.coil_gain)
-        # what an exact-decoupling controller knows: the nominal machine
-        nominal = Plant(mv, st, amplifier, damp, model) if decoupling == "exact" else None
+        plant = Plant(built.mover, built.stator, amplifier, damp, model)
+        nominal = None
     else:
         plant = nominal = Plant(mv, st, amplifier, damp, model)
+    if decoupling == "exact" and (nominal is None or cal_mv is not None):
+        # what an exact-decoupling controller knows: the nominal machine, or the calibrated one
+        nominal = Plant(cal_mv if cal_mv is not None else mv, cal_st if cal_st is not None else st, amplifier, damp,
+                        model)
     ff = np.zeros(6)
     ff[2] = ff_frac * mv.mass * G
     pid = PIDController(g, Ts, T_d, kick_threshold, ff)
@@ -426,6 +461,9 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     for coil, tf in fault_list:  # a fault acts from the first control instant at or after its time
         fault_tick.setdefault(int(math.ceil(tf / Ts - 1e-9)), []).append(coil)
     disabled_before = tbl.disabled_coils if tbl is not None else ()
+    stator_before = tbl.stator if tbl is not None else None
+    if tbl is not None and cal_st is not None:
+        tbl.set_machine(cal_st)
     try:
         for k in range(N):
             if k in fault_tick:  # coils fail: no current from now on; the controller is told (or not)
@@ -532,6 +570,8 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
     finally:
         if tbl is not None and fault_list and fault_aware:
             tbl.set_disabled_coils(disabled_before)
+        if tbl is not None and cal_st is not None:
+            tbl.set_machine(stator_before)
     bar.update(n - bar.n if bar.n is not None else 0)
     bar.close()
 
@@ -563,7 +603,9 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                   "delay_s": dsteps * h, "requested_delay_s": delay, "sample_rate_Hz": 1.0 / (hold * h), "noise": noise_name,
                   "noise_std": sigma.tolist(), "noise_seed": seed, "gravity_m_s2": G,
                   "field_model": plant.wm.model.describe()},
-        "controller": {"gains": g.describe(), "derivative_time_constant_s": T_d,
+        "controller": {"calibration": None if cal_mv is None else {"mover": cal_mv.name, "source": str(calibration)
+                                                                   if not isinstance(calibration, tuple) else "given"},
+                       "gains": g.describe(), "derivative_time_constant_s": T_d,
                        "kick_threshold": list(map(float, kick_threshold)), "gravity_feedforward_N": float(ff[2]),
                        "table_edge": table_edge, "derivative_kicks_removed": pid.kicks},
         "loss_limits": lim,

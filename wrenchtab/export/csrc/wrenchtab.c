@@ -62,6 +62,7 @@ struct wt_table {
     int n_stator;        /* stator coils (the disabled mask's length) */
     int n_disabled;      /* coils disabled by wt_set_coil_disabled */
     unsigned char *disabled; /* per stator coil: 1 = its column of K is zero */
+    double *gain;        /* per stator coil: A carried per A commanded (NULL: all 1), wt_set_coil_gain */
 };
 
 /* ---- little-endian reading and CRC-32 (IEEE 802.3, as zlib.crc32) ----------------------- */
@@ -160,7 +161,7 @@ static int check_coil_params(const int32_t *ip, const double *fp, const layout *
         return WT_ERR_FORMAT;
     if (ip[I_NCOIL] > WT_MAX_COILS)
         return WT_ERR_UNSUPPORTED;
-    if (L->n_int != (uint32_t)I_HEADER || ip[I_MAGS] != F_HEADER || ip[I_KOFF] != 0 || ip[I_CAL] != 0 || ip[I_DISABLED] != 0 ||
+    if (L->n_int != (uint32_t)I_HEADER || ip[I_MAGS] != F_HEADER || ip[I_KOFF] != 0 || ip[I_CAL] != 0 || ip[I_COIL_SCALE] != 0 ||
         ip[I_STATOR] != F_HEADER + MAG_STRIDE * ip[I_NMAG] ||
         L->n_flt != (uint32_t)(ip[I_STATOR] + 3 * ip[I_NSTATOR]))
         return WT_ERR_FORMAT;
@@ -235,7 +236,7 @@ static int check_params(const int32_t *ip, const double *fp, const layout *L)
     if (nc > WT_MAX_COILS)
         return WT_ERR_UNSUPPORTED;
     if (L->n_int != (uint32_t)(I_HEADER + 5 * nc) || ip[I_PERM] != I_HEADER || ip[I_COILOFF] != I_HEADER + 4 * nc ||
-        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 || ip[I_DISABLED] != 0 ||
+        ip[I_GRIDS] != F_HEADER || ip[I_MAGS] != F_HEADER + ip[I_NXG] + ip[I_NYG] || ip[I_KOFF] != 0 || ip[I_CAL] != 0 || ip[I_COIL_SCALE] != 0 ||
         L->n_flt != (uint32_t)(ip[I_MAGS] + MAG_STRIDE * ip[I_NMAG]))
         return WT_ERR_FORMAT;
     st = check_axes(ip, fp, &ncorner, &nangle, &nodes);
@@ -323,6 +324,7 @@ static int finish_load(wt_table *t, const unsigned char *img, const layout *L)
     t->n_stator = t->ip[I_KIND] == 1 ? t->ip[I_NSTATOR]
                                      : t->ip[I_NCOLUMNS] * (t->ip[I_NYG] + t->ip[I_ARRAY] - 1);
     t->n_disabled = 0;
+    t->gain = NULL;
     t->disabled = (unsigned char *)calloc((size_t)(t->n_stator > 0 ? t->n_stator : 1), 1);
     if (t->disabled == NULL) {
         free(t->fp_own);
@@ -417,6 +419,7 @@ void wt_free(wt_table *t)
 {
     if (t != NULL) {
         free(t->disabled);
+        free(t->gain);
         free(t->fp_own);
     }
     free(t);
@@ -441,16 +444,51 @@ int wt_coil_disabled(const wt_table *t, int coil)
     return (t != NULL && coil >= 0 && coil < t->n_stator) ? t->disabled[coil] : 0;
 }
 
-/* the columns of disabled coils zeroed (as the Python runtime's pinv.drop_disabled) */
+int wt_set_coil_gain(wt_table *t, int coil, double gain)
+{
+    int j;
+    if (t == NULL || coil < 0 || coil >= t->n_stator || !(gain > 0.0) || gain > 1e300)
+        return WT_ERR_ARGUMENT;
+    if (t->gain == NULL) {
+        if (gain == 1.0)
+            return WT_OK;
+        t->gain = (double *)malloc((size_t)t->n_stator * sizeof(double));
+        if (t->gain == NULL)
+            return WT_ERR_NOMEM;
+        for (j = 0; j < t->n_stator; j++)
+            t->gain[j] = 1.0;
+    }
+    t->gain[coil] = gain;
+    return WT_OK;
+}
+
+double wt_coil_gain(const wt_table *t, int coil)
+{
+    if (t == NULL || coil < 0 || coil >= t->n_stator)
+        return 0.0;
+    return t->gain != NULL ? t->gain[coil] : 1.0;
+}
+
+/* each column times its coil's factor: zero for a disabled coil, else its gain (as the Python
+   runtime's pinv.scale_columns) */
 static void drop_disabled(const wt_table *t, const int *coils, wt_real *K, int nc)
 {
     int m, r;
-    if (t->n_disabled == 0)
+    if (t->n_disabled == 0 && t->gain == NULL)
         return;
-    for (m = 0; m < nc; m++)
-        if (coils[m] >= 0 && t->disabled[coils[m]])
+    for (m = 0; m < nc; m++) {
+        int c = coils[m];
+        if (c < 0)
+            continue;
+        if (t->disabled[c]) {
             for (r = 0; r < 6; r++)
                 K[r * nc + m] = WT_C(0.0);
+        } else if (t->gain != NULL && t->gain[c] != 1.0) {
+            wt_real s = (wt_real)t->gain[c];
+            for (r = 0; r < 6; r++)
+                K[r * nc + m] *= s;
+        }
+    }
 }
 
 const char *wt_strerror(int status)

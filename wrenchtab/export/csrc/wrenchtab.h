@@ -97,6 +97,10 @@ double wt_yaw_period(const wt_table *t);    /* the mover's yaw period (rad); 0 w
  * produce every controlled row returns WT_ERR_SINGULAR. Returns WT_OK or WT_ERR_ARGUMENT. */
 int wt_set_coil_disabled(wt_table *t, int coil, int disabled);
 int wt_coil_disabled(const wt_table *t, int coil);  /* 1 when disabled */
+/* A coil's gain, the current it carries per ampere commanded (a calibrated stator; default 1):
+   K's column is scaled by it, so K+ gives amplifier commands. gain > 0; call between cycles. */
+int wt_set_coil_gain(wt_table *t, int coil, double gain);
+double wt_coil_gain(const wt_table *t, int coil);  /* 0 for a coil outside the stator */
 int wt_n_stator_coils(const wt_table *t);           /* coils of the stator (valid indices 0 .. n - 1) */
 
 /* Several movers on one stator, all decoupled by table t (wrenchtab.Fleet with one table; the

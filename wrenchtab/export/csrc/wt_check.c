@@ -2,11 +2,11 @@
  *
  *   wt_check load TABLE            print the load status code and message
  *   wt_check loadmem TABLE         the same through wt_load_memory
- *   wt_check run TABLE POSES OUT CLAMP [DISABLED]
+ *   wt_check run TABLE POSES OUT CLAMP [DISABLED [GAINS]]
  *        POSES: float64 (P, 6); OUT: per pose int32 status, int32 coils[n],
  *        float64 K[6 * n], float64 K_pinv[n * 6] (packed, little-endian), n = wt_n_coils (also
  *        from the single-precision build, -DWT_SINGLE: its float results widened);
- *        DISABLED: comma-separated stator coils to disable first
+ *        DISABLED: comma-separated stator coils to disable first; GAINS: coil:gain,... to set first
  *   wt_check fleet TABLE POSES OUT CLAMP NMOVERS XMIN,XMAX,YMIN,YMAX CLEARANCE
  *        POSES: float64 (P, NMOVERS, 6); OUT per case: int32 status, which, m, coils[M], groups[N],
  *        float64 K[6 N * M], K_pinv[M * 6 N] (M = N * wt_n_coils)
@@ -113,6 +113,20 @@ int main(int argc, char **argv)
                 if (end == p || wt_set_coil_disabled(t, (int)c, 1) != WT_OK)
                     return 2;
                 p = *end == ',' ? end + 1 : end;
+            }
+        }
+        if (argc >= 8 && argv[7][0] != '\0') {
+            char *p = argv[7];
+            while (*p) {
+                char *end, *end2;
+                long c = strtol(p, &end, 10);
+                double g;
+                if (end == p || *end != ':')
+                    return 2;
+                g = strtod(end + 1, &end2);
+                if (end2 == end + 1 || wt_set_coil_gain(t, (int)c, g) != WT_OK)
+                    return 2;
+                p = *end2 == ',' ? end2 + 1 : end2;
             }
         }
         for (i = 0; i < n; i++) {

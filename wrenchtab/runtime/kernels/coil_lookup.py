@@ -32,7 +32,7 @@ from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_
                      F_STATOR_X0, F_STATOR_Y0, F_YAW_PERIOD, I_B_COILS, I_B_CORNERS, I_B_K, I_B_KPT, I_B_MEASURED,
                      I_B_PINV, I_B_TAPS, I_KOFF, I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NROWS_ST, I_QSIGN, I_STATOR, M_ANG,
                      M_HAVE, M_NANG, M_POS, M_STATUS, OK, TAPS_SIZE)
-from .pinv import drop_disabled, pinv_rows
+from .pinv import scale_columns, pinv_rows
 from .quadrant import mover_clearance, pose_is_finite
 
 
@@ -146,5 +146,5 @@ def decouple_coil_buf(floats, ints, coeffs, buf, clamp):
     status = coil_columns(floats, ints, coeffs, pose, clamp, coils, Kout, taps, buf[ints[I_B_MEASURED]:])
     if status != OK:
         return status
-    drop_disabled(floats, ints, coils, Kout, slots)
+    scale_columns(floats, ints, coils, Kout, slots)
     return pinv_rows(Kout, slots, ints, Kp, buf[ints[I_B_PINV]:ints[I_B_CORNERS]])

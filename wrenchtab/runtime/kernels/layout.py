@@ -100,8 +100,9 @@ I_QSIGN = INTS.add("QSIGN", 1, "coil table: s with W(Rz90 c, Rz90 Q) = s Rz90 W(
 I_NSTATOR = INTS.add("NSTATOR", 1, "coil table: stator coils")
 I_NROWS_ST = INTS.add("NROWS_ST", 1, "coil table: stator rows (coil index = row * NCOLUMNS + column)")
 I_STATOR = INTS.add("STATOR", 1, "coil table: offset in floats of the stator coil top centres (NSTATOR, 3), m")
-I_DISABLED = INTS.add("DISABLED", 1, "offset in floats of the disabled-coil mask (one value per stator coil, 1 = "
-                      "disabled: its column of K is zero), 0 = none (a runtime setting: 0 in an exported table)")
+I_COIL_SCALE = INTS.add("COIL_SCALE", 1, "offset in floats of a factor per stator coil on its column of K (0: the coil is "
+                        "disabled; else its gain, A carried per A commanded), 0 = none (a runtime setting: 0 in an "
+                        "exported table)")
 I_HEADER = INTS.size
 
 # ---- float parameters (floats) ---------------------------------------------------------------------

@@ -16,7 +16,7 @@ from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_X_RANGE, ERR_Y_R
                      I_B_K, I_B_KPT, I_B_MEASURED, I_B_PINV, I_B_SCRATCH, I_B_TAPS, I_CAL, I_COILOFF, I_KIND, I_KOFF,
                      I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NCORNER, I_NXG, I_PERM, IB_CLAMP, IB_CLAMPED, IB_COILS, IB_STATUS, M_ANG,
                      M_HAVE, M_NANG, M_POS, M_STATUS, OK, S_INFO, S_Q, TAP_CLAMPED, TAPS_SIZE)
-from .pinv import drop_disabled, pinv_rows
+from .pinv import scale_columns, pinv_rows
 from .quadrant import (active_array, array_center, boundary_alternative, boundary_eps, mover_clearance, pose_is_finite,
                        q1_angles, q1_pose, q1_pose_at, xy_reach)
 
@@ -79,7 +79,7 @@ def decouple_buf(floats, ints, coeffs, buf, clamp):
         status = _measured_columns(floats, ints, coeffs, pose, clamp, ix, iy, coils, Kout, taps, scratch)
         if status != OK:
             return status
-        drop_disabled(floats, ints, coils, Kout, nc)
+        scale_columns(floats, ints, coils, Kout, nc)
         return pinv_rows(Kout, nc, ints, Kp, g)
     status = q1_pose(pose, floats, ints, clamp, q, info)
     if status != OK:
@@ -103,7 +103,7 @@ def decouple_buf(floats, ints, coeffs, buf, clamp):
         coils[m] = first + ints[ints[I_COILOFF] + m]
         column_back(Kout, nc, m, c_, s_, acc[j], acc[nc + j], acc[2 * nc + j], acc[3 * nc + j],
                     acc[4 * nc + j], acc[5 * nc + j])
-    drop_disabled(floats, ints, coils, Kout, nc)
+    scale_columns(floats, ints, coils, Kout, nc)
     return pinv_rows(Kout, nc, ints, Kp, g)
 
 

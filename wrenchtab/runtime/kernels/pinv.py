@@ -5,7 +5,7 @@ import math
 
 from wrenchtab.base.jit import realtime_kernel
 
-from .layout import ERR_SINGULAR, I_DISABLED, I_NROWS, I_ROWS, OK
+from .layout import ERR_SINGULAR, I_COIL_SCALE, I_NROWS, I_ROWS, OK
 
 
 PIVOT_RTOL = 1e-12
@@ -79,18 +79,24 @@ def gram6(K, nc, ints, G):
 
 
 @realtime_kernel
-def drop_disabled(floats, ints, coils, K, nc):
-    """Zero the columns of K (6, n row-major) whose coil (``coils``, stator indices as floats, -1
-    for an empty slot) is disabled in the mask at floats[ints[I_DISABLED]:] (none when 0): K+ then
-    spreads the wrench over the other coils and gives the disabled ones zero current."""
-    o = ints[I_DISABLED]
+def scale_columns(floats, ints, coils, K, nc):
+    """Multiply each column of K (6, n row-major) by its coil's factor at floats[ints[I_COIL_SCALE]:]
+    (``coils``: stator indices as floats, -1 for an empty slot; no factors when the offset is 0).
+    A factor 0 disables the coil (its column zero: K+ spreads the wrench over the others and gives
+    it no current); any other is the coil's gain, so that K is per ampere commanded."""
+    o = ints[I_COIL_SCALE]
     if o == 0:
         return
     for m in range(nc):
         c = int(coils[m])
-        if c >= 0 and floats[o + c] != 0.0:
-            for r in range(6):
-                K[r * nc + m] = 0.0
+        if c >= 0:
+            s = floats[o + c]
+            if s == 0.0:
+                for r in range(6):
+                    K[r * nc + m] = 0.0
+            elif s != 1.0:
+                for r in range(6):
+                    K[r * nc + m] *= s
 
 
 @realtime_kernel

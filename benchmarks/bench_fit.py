@@ -1,0 +1,225 @@
+"""Calibration (``wrenchtab calibrate``) on machines as built: how much closer to the machine the
+fitted description is than the nominal one, and what the closed loop gains from it.
+
+Truth: ``perturb(four_disc, proto64, "typical+thesis", seed)`` (magnets: remanence 1 %, centre
+0.1 mm; coils: x, y 0.2 mm, height 0.5 mm plus the thesis' uniform +-2 mm, gain 1 %). The fits
+start from the nominal description and fit every default group (remanence, magnet offset, coil
+position, coil gain) of the coils the records drive.
+
+Metric: per random pose of the operating range (x, y in +-0.12 m, z 18-28 mm, roll and pitch
++-0.08 rad, yaw any), ||K_description - K_machine||_F / ||K_machine||_F over the active coils,
+K per ampere commanded (coil gains included); median over 200 poses, for the nominal and the
+calibrated description, and their ratio.
+
+1. Load cell: N records (random pose, one random active coil, a random current in +-6 A), noise
+   0.01 N on each force and 0.5 mN m on each torque (Gaussian, seeded); N = 600 for seeds 0-2 and
+   N = 150 / 300 / 1000 for seed 0. The rms error of the driven coils' heights is shown before and
+   after. The Halbach mover on the MagFloor the same way, 1500 records over x, y in +-0.2 m at
+   18.5-20 mm, fitting the coil groups only (coil position and gain) on a machine with coil
+   tolerances only (x, y 0.2 mm, height 0.5 mm plus the thesis' +-2 mm, gain 1 %): a Halbach array
+   with perturbed magnets needs field maps over its whole extent (an hour's build here), so its
+   magnets stay nominal; K is compared at poses within +-0.1 m, whose active coils the records drove.
+2. Flight log: ``calibration-four`` (60 s: hover at a 4 x 4 grid of stops, a yaw turn, a 5 mm
+   rise and a +-4 deg roll at each, slow moves between) flown on the seed's machine with the
+   nominal table, its log fitted (100 ms smoothing, a record every 50 ms). The flights are cached
+   in out/calibration/ (each takes ~15 min here).
+3. Closed loop: ``paper-four-translation`` on the seed's machine with the controller's table (a)
+   nominal, (b) rebuilt from the flight-log calibration (its mover; its coil positions and gains
+   applied), (c) perfect knowledge (a table of the machine's own mover, its coil positions and
+   gains applied): max tracking error per axis and mean |current| per active coil in the start hold.
+"""
+from pathlib import Path
+import sys
+import tempfile
+
+import numpy as np
+
+from wrenchtab.physics.presets import get_mover, get_stator
+from wrenchtab.physics.tolerances import perturb
+from wrenchtab.physics.wrench_model import WrenchModel
+
+REPO = Path(__file__).resolve().parent.parent
+FLIGHTS = REPO / "out" / "calibration"
+PRESET = "typical+thesis"
+NOISE = np.array([0.01] * 3 + [5e-4] * 3)
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def _log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _poses(rng, n, half=0.12):
+    return np.column_stack([rng.uniform(-half, half, n), rng.uniform(-half, half, n), rng.uniform(0.018, 0.028, n),
+                            rng.uniform(-0.08, 0.08, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+
+
+def k_errors(truth, descriptions, poses):
+    """Median relative Frobenius error of each (mover, stator) in ``descriptions`` against ``truth``."""
+    wt = WrenchModel(truth.mover, truth.stator)
+    models = [WrenchModel(m, s) for m, s in descriptions]
+    err = np.zeros((len(poses), len(models)))
+    for k, p in enumerate(poses):
+        Kt, c = wt.wrench_matrix(p, return_coils=True)
+        for j, wm in enumerate(models):
+            err[k, j] = np.linalg.norm(wm.wrench_matrix(p, coils=c) - Kt) / np.linalg.norm(Kt)
+    return np.median(err, axis=0)
+
+
+def load_cell_records(truth, n, seed):
+    from wrenchtab.calibrate import Observations
+    rng = np.random.default_rng(1000 + seed)
+    wm = WrenchModel(truth.mover, truth.stator)
+    poses = _poses(rng, n)
+    coils, W, cur = np.empty(n, dtype=np.int64), np.empty((n, 6)), rng.uniform(-6, 6, n)
+    for k in range(n):
+        K, c = wm.wrench_matrix(poses[k], return_coils=True)
+        j = rng.integers(len(c))
+        coils[k], W[k] = c[j], K[:, j] * cur[k]
+    W += rng.standard_normal(W.shape) * NOISE
+    return Observations(poses, coils[:, None], cur[:, None], W, np.full(n, "load-cell", dtype=object),
+                        np.full(n, "synthetic", dtype=object))
+
+
+HALBACH_TOLERANCES = dict(coil_xy=2e-4, coil_z=5e-4, coil_z_uniform=2e-3, coil_gain=0.01)
+
+
+def halbach_case(n, seed, n_poses, half=0.3):
+    """Load-cell fit of the coil groups for the Halbach mover on the MagFloor (the field maps serve
+    the fit; the magnets stay nominal: a perturbed Halbach array would need maps over its whole
+    extent). Returns a result row."""
+    from wrenchtab.calibrate import Observations, calibrate
+    from wrenchtab.physics.tolerances import Tolerances
+    mv, st = get_mover("halbach"), get_stator("magfloor")
+    truth = perturb(mv, st, Tolerances(**HALBACH_TOLERANCES), seed)
+    rng = np.random.default_rng(2000 + seed)
+    wt = WrenchModel(truth.mover, truth.stator)
+
+    def poses(k, h):
+        return np.column_stack([rng.uniform(-h, h, k), rng.uniform(-h, h, k), rng.uniform(0.0185, 0.0200, k),
+                                rng.uniform(-0.002, 0.002, (k, 2)), rng.uniform(-np.pi, np.pi, k)])
+    P = poses(n, half)
+    Ks, sets = wt.wrench_matrix(P, return_coils=True)
+    pick = np.array([rng.choice(np.flatnonzero(c >= 0)) for c in sets])
+    coils = sets[np.arange(n), pick]
+    cur = rng.uniform(-6, 6, n)
+    W = Ks[np.arange(n), :, pick] * cur[:, None] + rng.standard_normal((n, 6)) * NOISE
+    obs = Observations(P, coils[:, None], cur[:, None], W, np.full(n, "load-cell", dtype=object),
+                       np.full(n, "synthetic", dtype=object))
+    cal = calibrate(mv, st, obs, ("coil-position", "coil-gain"))
+    test = poses(n_poses, half - 0.1)            # poses whose active coils the records drove
+    wn, wc = WrenchModel(mv, st), WrenchModel(cal.mover, cal.stator)
+    Kt, c = wt.wrench_matrix(test, return_coils=True)
+    e = []
+    for k in range(n_poses):
+        use = c[k] >= 0
+        kt = Kt[k][:, use]
+        e.append([np.linalg.norm(wm.wrench_matrix(test[k], coils=c[k][use]) - kt) / np.linalg.norm(kt)
+                  for wm in (wn, wc)])
+    e_nom, e_cal = np.median(np.array(e), axis=0)
+    used = obs.used_coils
+    return [f"Halbach on MagFloor, load cell, {n} records", seed, cal.report["n_free"], f"{e_nom:.3g}", f"{e_cal:.3g}",
+            f"{e_nom / e_cal:.1f}", f"{_height_rms(st, truth, used) * 1e3:.3f} -> "
+            f"{_height_rms(cal.stator, truth, used) * 1e3:.3f}", f"{cal.report['elapsed_s']:.0f}"]
+
+
+def _height_rms(stator, truth, coils):
+    return float(np.sqrt(np.mean((stator.coil_centers()[coils, 2] - truth.stator.coil_centers()[coils, 2]) ** 2)))
+
+
+def flight_log(seed, table):
+    """The calibration-four log of the seed's machine (flown once, then cached)."""
+    from wrenchtab.sim import simulate
+    FLIGHTS.mkdir(parents=True, exist_ok=True)
+    path = FLIGHTS / f"calibration-four_{PRESET}_seed{seed}.csv"
+    if not path.exists():
+        _log(f"calibrate: flying calibration-four on machine seed {seed} (~15 min) ...")
+        r = simulate("calibration-four", table=table, plant_tolerances=PRESET, tolerance_seed=seed, progress=False)
+        if r.lost:
+            raise SystemExit(f"the calibration flight of seed {seed} lost the mover: {r.lost}")
+        r.write_csv(str(path) + ".partial")
+        Path(str(path) + ".partial").rename(path)
+    return path
+
+
+def _fly(table, seed, calibration=None):
+    from wrenchtab.sim import simulate
+    r = simulate("paper-four-translation", table=table, plant_tolerances=PRESET, tolerance_seed=seed,
+                 calibration=calibration, progress=False)
+    s = r.summary
+    hold = r.currents[75:150]
+    hover = float(np.abs(hold).sum(axis=1).mean() / max(1, np.count_nonzero(hold[0])))
+    err = [f"{s['tracking_error'][a]['max'] * (1e3 if a in ('x', 'y', 'z') else 180 / np.pi):.3g}" for a in AXES]
+    return ["lost at %.3f s" % s["lost"]["time_s"] if s["lost"] else "no"] + err + [f"{hover:.4f}"]
+
+
+def _table_of(mover, workdir, name, jobs=2):
+    """A four_disc table (the shipped spec's grid) built for ``mover`` in ``workdir``."""
+    from wrenchtab.base.toml_text import dumps
+    from wrenchtab.calibrate.rebuild import rebuild_table
+    d = Path(workdir) / name
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "mover.toml").write_text(dumps(mover.describe()))
+    return rebuild_table("four_disc", d / "mover.toml", d, jobs=jobs, progress=False)["table"]
+
+
+def run(quick=False):
+    from wrenchtab.calibrate import CalibrationError, calibrate, read_flight_log
+    from .tables import get_table
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    rng = np.random.default_rng(0)
+    poses = _poses(rng, 20 if quick else 200)
+    rows = []
+    cases = [(0, 300)] if quick else [(0, 150), (0, 300), (0, 600), (0, 1000), (1, 600), (2, 600)]
+    for seed, n in cases:
+        truth = perturb(mv, st, PRESET, seed)
+        _log(f"calibrate: load cell, seed {seed}, {n} records ...")
+        obs = load_cell_records(truth, n, seed)
+        try:
+            cal = calibrate(mv, st, obs, progress=None)
+        except CalibrationError as exc:
+            rows.append([f"load cell, {n} records", seed, "refused", "", "", "", "", str(exc)[:120]])
+            continue
+        e_nom, e_cal = k_errors(truth, [(mv, st), (cal.mover, cal.stator)], poses)
+        c = obs.used_coils
+        rows.append([f"load cell, {n} records", seed, cal.report["n_free"], f"{e_nom:.3g}", f"{e_cal:.3g}",
+                     f"{e_nom / e_cal:.1f}", f"{_height_rms(st, truth, c) * 1e3:.3f} -> "
+                     f"{_height_rms(cal.stator, truth, c) * 1e3:.3f}", f"{cal.report['elapsed_s']:.0f}"])
+    if not quick:
+        for seed in (0, 1):
+            _log(f"calibrate: Halbach on the MagFloor, load cell, seed {seed} ...")
+            rows.append(halbach_case(1500, seed, 100))
+    notes = ""
+    if not quick:
+        table, _ = get_table("four_disc", quick)
+        fly_rows = []
+        for seed in (1, 2):
+            log = flight_log(seed, table)
+            truth = perturb(mv, st, PRESET, seed)
+            obs = read_flight_log(log, mv, st)
+            _log(f"calibrate: flight log, seed {seed}, {len(obs)} records ...")
+            cal = calibrate(mv, st, obs)
+            e_nom, e_cal = k_errors(truth, [(mv, st), (cal.mover, cal.stator)], poses)
+            c = obs.used_coils
+            rows.append([f"flight log, 60 s ({len(obs)} records)", seed, cal.report["n_free"], f"{e_nom:.3g}",
+                         f"{e_cal:.3g}", f"{e_nom / e_cal:.1f}", f"{_height_rms(st, truth, c) * 1e3:.3f} -> "
+                         f"{_height_rms(cal.stator, truth, c) * 1e3:.3f}", f"{cal.report['elapsed_s']:.0f}"])
+            if seed != 1:
+                continue
+            with tempfile.TemporaryDirectory(prefix="wrenchtab-fit-") as work:
+                _log("calibrate: tables of the calibrated and of the true mover ...")
+                t_cal = _table_of(cal.mover, work, "calibrated")
+                t_true = _table_of(truth.mover, work, "truth")
+                for what, tbl, known in (("nominal table", table, None),
+                                         ("calibrated (flight log)", t_cal, (cal.mover, cal.stator)),
+                                         ("perfect knowledge", t_true, (truth.mover, truth.stator))):
+                    _log(f"calibrate: paper-four-translation, {what} ...")
+                    fly_rows.append([what] + _fly(tbl, seed, known))
+        from .common import table as md
+        notes = ("Closed loop, paper-four-translation on machine seed 1 (max |tracking error| in mm and deg; hover: "
+                 "mean |current| per active coil over 75-150 ms, A):\n\n"
+                 + md(fly_rows, ["controller's table", "lost"] + [f"{a} max" for a in AXES] + ["hover A/coil"]))
+    return {"title": "calibrate: fitted descriptions against machines as built (four_disc on proto64, typical+thesis)",
+            "header": ["records", "machine seed", "parameters", "nominal K error (median)",
+                       "calibrated K error (median)", "ratio", "coil height rms error (mm)", "fit s"],
+            "rows": rows, "notes": notes}

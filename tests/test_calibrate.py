@@ -1,0 +1,288 @@
+"""Calibration (``wrenchtab.calibrate``): the fit recovers a machine's tolerances from wrench
+records, says what it cannot identify, and refuses bad records."""
+import csv
+import json
+
+from click.testing import CliRunner
+import numpy as np
+import pytest
+
+from wrenchtab.calibrate import (CalibrationError, Observations, RecordError, calibrate, read_flight_log,
+                                 read_load_cell, write_load_cell)
+from wrenchtab.calibrate.fit import Problem
+from wrenchtab.cli.main import main
+from wrenchtab.errors import PoseError
+from wrenchtab.physics.presets import get_mover, get_stator
+from wrenchtab.physics.tolerances import Tolerances, perturb
+from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
+
+MODEL = FieldModel(field="exact", quadrature_order=(3, 2, 3))   # the tests check the fit, not the quadrature
+NOISE = np.array([0.005] * 3 + [2.5e-4] * 3)                     # N, N m: load-cell noise of the noisy cases
+
+
+def _poses(rng, n, half=0.03):
+    return np.column_stack([rng.uniform(-half, half, n), rng.uniform(-half, half, n), rng.uniform(0.018, 0.030, n),
+                            rng.uniform(-0.08, 0.08, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+
+
+def _load_cell(machine, n, seed, noise=None):
+    """Records of ``machine`` (mover, stator): one random active coil per random pose."""
+    rng = np.random.default_rng(seed)
+    wm = WrenchModel(machine.mover, machine.stator, MODEL)
+    poses = _poses(rng, n)
+    coils, W, cur = np.empty(n, dtype=np.int64), np.empty((n, 6)), rng.uniform(-6, 6, n)
+    for k in range(n):
+        K, c = wm.wrench_matrix(poses[k], return_coils=True)
+        j = rng.integers(len(c))
+        coils[k], W[k] = c[j], K[:, j] * cur[k]
+    if noise is not None:
+        W += rng.standard_normal(W.shape) * noise
+    return Observations(poses, coils[:, None], cur[:, None], W, np.full(n, "load-cell", dtype=object),
+                        np.full(n, "synthetic", dtype=object))
+
+
+def _truth_values(params, truth, nominal_mover, nominal_stator):
+    """The machine's true deviation of each reported parameter (group, index, axis)."""
+    out = []
+    for p in params:
+        a = "xyz".index(p["axis"]) if p["axis"] else -1
+        if p["group"] == "remanence":
+            out.append(truth.mover.magnets[p["index"]].remanence / nominal_mover.magnets[p["index"]].remanence - 1)
+        elif p["group"] == "magnet-offset":
+            out.append(truth.mover.magnets[p["index"]].center[a] - nominal_mover.magnets[p["index"]].center[a])
+        else:
+            out.append(truth.stator.coil_centers()[p["index"], a] - nominal_stator.coil_centers()[p["index"], a])
+    return np.array(out)
+
+
+def test_the_jacobian_is_the_derivative_of_the_residuals():
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    truth = perturb(mv, st, "typical", seed=2)
+    prob = Problem(mv, st, _load_cell(truth, 30, seed=1), model=MODEL)
+    x = np.random.default_rng(0).normal(0, 1, prob.n_free)
+    J = prob.jacobian(x)
+    h = 1e-3
+    fd = np.column_stack([(prob.residuals(x + h * e) - prob.residuals(x - h * e)) / (2 * h) for e in np.eye(prob.n_free)])
+    assert np.abs(J - fd).max() < 1e-5 * np.abs(fd).max()
+    assert prob.gauge and prob.n_free == prob.n - 1
+
+
+def test_load_cell_fit_recovers_the_parameters_within_their_standard_errors():
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    truth = perturb(mv, st, Tolerances(remanence=0.01, magnet_offset=1e-4, coil_xy=2e-4, coil_z=5e-4), seed=7)
+    obs = _load_cell(truth, 400, seed=3, noise=NOISE)
+    groups = ("remanence", "magnet-offset", "coil-position")
+    cal = calibrate(mv, st, obs, groups, model=MODEL)
+    ps = cal.report["parameters"]
+    value = np.array([p["value"] for p in ps])
+    sd = np.array([p["std_error"] for p in ps])
+    true = _truth_values(ps, truth, mv, st)
+    z = (value - true) / sd
+    assert len(ps) + len(cal.report["not_fitted"]) == 4 + 12 + 3 * obs.used_coils.size
+    assert len(cal.report["not_fitted"]) <= 4                  # (a corner coil's x, y: driven weakly)
+    assert np.mean(np.abs(z) < 3.5) > 0.97 and 0.5 < np.sqrt(np.mean(z * z)) < 2.0
+    scale = np.array([{"remanence": 0.01, "magnet-offset": 1e-4, "coil-position": 2e-4}[p["group"]] for p in ps])
+    assert np.median(sd / scale) < 0.3             # the errors are small against the tolerances: the test can fail
+    noise = cal.report["noise_estimate"]
+    assert noise["Fx"] == pytest.approx(NOISE[0], rel=0.25) and noise["Tz"] == pytest.approx(NOISE[5], rel=0.25)
+
+
+def test_calibrated_description_reproduces_the_machine_through_the_cli(tmp_path):
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    truth = perturb(mv, st, "typical+thesis", seed=11)
+    wm = WrenchModel(truth.mover, truth.stator)          # the CLI fits with the default model
+    rng = np.random.default_rng(4)
+    n = 240
+    poses = _poses(rng, n)
+    coils, W, cur = np.empty(n, dtype=np.int64), np.empty((n, 6)), rng.uniform(-6, 6, n)
+    for k in range(n):
+        K, c = wm.wrench_matrix(poses[k], return_coils=True)
+        j = k % len(c)
+        coils[k], W[k] = c[j], K[:, j] * cur[k]
+    rec = write_load_cell(tmp_path / "rec.csv", poses, coils, cur, W)
+    out = tmp_path / "cal"
+    r = CliRunner().invoke(main, ["calibrate", "--mover", "four_disc", "--stator", "proto64", "--load-cell", rec,
+                                  "--out", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    assert "Jacobian rank 79" in r.output
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["gauge"] and rep["residual_rms_after"]["Fz"] < 1e-6 * rep["residual_rms_before"]["Fz"]
+    # the written descriptions load anywhere a preset does and give the machine's K
+    pose = [0.012, -0.02, 0.022, 0.05, -0.03, 0.4]
+    K_true, c = wm.wrench_matrix(pose, return_coils=True)
+    K_cal = WrenchModel(str(out / "mover.toml"), str(out / "stator.toml")).wrench_matrix(pose, coils=c)
+    K_nom = WrenchModel(mv, st).wrench_matrix(pose, coils=c)
+    assert np.abs(K_cal - K_true).max() < 1e-6 * np.abs(K_true).max()
+    assert np.abs(K_nom - K_true).max() > 1e-3 * np.abs(K_true).max()
+    r = CliRunner().invoke(main, ["wrench", "--mover", str(out / "mover.toml"), "--stator", str(out / "stator.toml"),
+                                  "--pose", ",".join(map(str, pose)), "--json"])
+    assert r.exit_code == 0, r.output
+
+
+def test_what_the_records_cannot_identify_is_refused():
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    one = _load_cell(perturb(mv, st, "typical", seed=1), 1, seed=5)
+    n = 12   # the same pose and coil twelve times: 72 equations, rank 6 at most
+    rep = Observations(np.repeat(one.poses, n, 0), np.repeat(one.coils, n, 0), np.linspace(1, 6, n)[:, None],
+                       np.linspace(1, 6, n)[:, None] * one.wrench / one.currents, np.full(n, "load-cell", dtype=object),
+                       np.full(n, "x", dtype=object))
+    with pytest.raises(CalibrationError, match=r"the records identify \d+ of the 16 parameters .* not determined: "
+                                               r"magnet \d"):
+        calibrate(mv, st, rep, ("remanence", "magnet-offset"), model=MODEL)
+    with pytest.raises(CalibrationError, match="6 equations for 16 parameters"):
+        calibrate(mv, st, one, ("remanence", "magnet-offset"), model=MODEL)
+    with pytest.raises(CalibrationError, match="coil-position already fits each coil's height"):
+        calibrate(mv, st, one, ("coil-position", "coil-height"), model=MODEL)
+    with pytest.raises(CalibrationError, match=r"parameter groups \['turns'\]"):
+        calibrate(mv, st, one, "turns", model=MODEL)
+
+
+def _write(path, header, rows):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+    return str(path)
+
+
+def test_bad_load_cell_records_are_refused_by_name(tmp_path):
+    st = get_stator("proto64")
+    head = "x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad,coil,current_A,Fx_N,Fy_N,Fz_N,Tx_Nm,Ty_Nm,Tz_Nm".split(",")
+    good = [0.0, 0.0, 0.02, 0, 0, 0, 27, 1.0, 0, 0, 1.0, 0, 0, 0]
+    with pytest.raises(RecordError, match="lacks the column.* Tz_Nm"):
+        read_load_cell(_write(tmp_path / "a.csv", head[:-1], [good[:-1]]), st)
+    with pytest.raises(RecordError, match="row 1, column Fz_N is nan"):
+        read_load_cell(_write(tmp_path / "b.csv", head, [good[:10] + ["nan"] + good[11:]]), st)
+    with pytest.raises(RecordError, match="names coil 64, which stator 'proto64' does not have"):
+        read_load_cell(_write(tmp_path / "c.csv", head, [good[:6] + [64] + good[7:]]), st)
+    with pytest.raises(RecordError, match="current_A = 0"):
+        read_load_cell(_write(tmp_path / "d.csv", head, [good[:7] + [0.0] + good[8:]]), st)
+    with pytest.raises(RecordError, match="column x_m = 'abc'"):
+        read_load_cell(_write(tmp_path / "e.csv", head, [["abc"] + good[1:]]), st)
+    with pytest.raises(RecordError, match="does not exist"):
+        read_load_cell(tmp_path / "none.csv", st)
+    obs = read_load_cell(_write(tmp_path / "f.csv", head, [good[:2] + [0.001] + good[3:]]), st)  # magnets in the coils
+    with pytest.raises(PoseError, match="below the coil top"):
+        calibrate("four_disc", st, obs, "remanence")
+    obs = read_load_cell(_write(tmp_path / "g.csv", head, [[0.5] + good[1:]]), st)
+    with pytest.raises(PoseError, match="is off stator 'proto64'"):
+        calibrate("four_disc", st, obs, "remanence")
+
+
+def _log(path, t, pose, coils, cur):
+    head = ["t_s"] + [f"meas_{c}" for c in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")] + \
+        [f"i{c}_A" for c in coils]
+    return _write(path, head, [[a] + list(p) + list(i) for a, p, i in zip(t, pose, cur)])
+
+
+def test_bad_flight_logs_are_refused_by_name(tmp_path):
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    n = 400
+    t = np.arange(n) * 1e-3
+    pose = np.tile([0.0, 0.0, 0.02, 0, 0, 0], (n, 1))
+    active = st.active_coils_at(pose[0])
+    cur = np.ones((n, 16))
+    ok = read_flight_log(_log(tmp_path / "ok.csv", t, pose, active, cur), mv, st, smoothing=0.05, stride=0.01)
+    assert len(ok) > 20 and np.allclose(ok.wrench[:, 2], mv.mass * 9.80665) and np.allclose(ok.wrench[:, [0, 1, 3, 4, 5]], 0)
+    t2 = t.copy()
+    t2[100] = t2[99]
+    with pytest.raises(RecordError, match="time goes from 0.099 s to 0.099 s at row 101"):
+        read_flight_log(_log(tmp_path / "a.csv", t2, pose, active, cur), mv, st)
+    p2 = pose.astype(object)
+    p2[5, 2] = "nan"
+    with pytest.raises(RecordError, match="row 6, column meas_z_m is nan"):
+        read_flight_log(_log(tmp_path / "b.csv", t, p2, active, cur), mv, st)
+    with pytest.raises(RecordError, match="no coil current columns"):
+        read_flight_log(_write(tmp_path / "c.csv", ["t_s"] + [f"meas_{c}" for c in ("x_m", "y_m", "z_m", "roll_rad",
+                                                                                  "pitch_rad", "yaw_rad")],
+                               [[a] + list(p) for a, p in zip(t, pose)]), mv, st)
+    with pytest.raises(RecordError, match="lacks the column.* meas_yaw_rad"):
+        read_flight_log(_write(tmp_path / "d.csv", ["t_s", "meas_x_m", "i3_A"], [[a, 0, 1] for a in t]), mv, st)
+    cur2 = np.column_stack([cur, np.ones(n)])
+    with pytest.raises(RecordError, match="coil 0 carries 1 A but is not active"):
+        read_flight_log(_log(tmp_path / "e.csv", t, pose, list(active) + [0], cur2), mv, st)
+    with pytest.raises(RecordError, match="expected at least"):
+        read_flight_log(_log(tmp_path / "f.csv", t[:50], pose[:50], active, cur[:50]), mv, st)
+
+
+def test_the_flight_log_wrench_balance_is_what_the_plant_applied(tables, tmp_path):
+    """The wrench a log's pose history implies (m a + m g, dL/dt) against the perturbed plant's own
+    K at those poses times the currents its coils carried: the two sides of the balance computed
+    independently."""
+    from wrenchtab.sim import TrajectoryBuilder, simulate
+    t = tables["four_disc"]
+    tr = (TrajectoryBuilder([0.0, 0.0, 0.022, 0, 0, 0]).hold(0.3).move(0.08, 0.5, x=0.02)
+          .move(0.5, 2.0, yaw=0.15).hold(0.2).build())
+    r = simulate(trajectory=tr, mover="four_disc", table=t, plant_tolerances="typical", tolerance_seed=4,
+                 progress=False)
+    assert not r.lost
+    log = r.write_csv(tmp_path / "log.csv")
+    obs = read_flight_log(log, t.mover, t.stator, smoothing=0.06, stride=0.02)
+    truth = perturb(t.mover, t.stator, "typical", 4)
+    wm = WrenchModel(truth.mover, truth.stator)
+    xyz = truth.stator.coil_centers()[np.maximum(obs.coils, 0)]
+    K = wm.compute(obs.poses, xyz)                                      # (P, 6, S) per ampere carried
+    carried = obs.currents * np.where(obs.coils >= 0, truth.stator.gains()[np.maximum(obs.coils, 0)], 0.0)
+    w = np.einsum("prs,ps->pr", K, carried)
+    weight = t.mover.mass * 9.80665
+    assert len(obs) >= 40
+    assert np.abs(w[:, :3] - obs.wrench[:, :3]).max() < 0.01 * weight
+    assert np.abs(w[:, 3:] - obs.wrench[:, 3:]).max() < 0.01 * weight * 0.04
+    assert np.abs(obs.wrench[:, 5]).max() > 0.002     # the yaw turn's torque is in the records
+
+
+def test_a_parameter_the_records_do_not_determine_is_held_and_reported():
+    """A coil driven only from far away (its wrench ~1e-4 of the others') cannot be placed: it is
+    held at its starting value, listed in the report, and the rest is fitted as without it."""
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    truth = perturb(mv, st, Tolerances(remanence=0.01, coil_z=5e-4), seed=8)
+    base = _load_cell(truth, 150, seed=9, noise=NOISE)
+    wm = WrenchModel(truth.mover, truth.stator, MODEL)
+    far = np.array([[0.0, 0.0, 0.022, 0, 0, 0], [0.01, 0.0, 0.022, 0, 0, 0.3]])
+    W = np.array([wm.wrench_matrix(p, coils=[0])[:, 0] * 5.0 for p in far])
+    obs = Observations(np.vstack([base.poses, far]), np.vstack([base.coils, [[0], [0]]]),
+                       np.vstack([base.currents, [[5.0], [5.0]]]), np.vstack([base.wrench, W]),
+                       np.concatenate([base.kind, ["load-cell"] * 2]), np.concatenate([base.source, ["x"] * 2]))
+    cal = calibrate(mv, st, obs, ("remanence", "coil-height"), model=MODEL)
+    held = [q["name"] for q in cal.report["not_fitted"]]
+    assert held == ["coil 0 z offset"]
+    assert cal.report["not_fitted"][0]["std_error_when_fitted"] > 5e-4
+    assert cal.stator.coil_centers()[0, 2] == st.coil_centers()[0, 2]
+    ref = calibrate(mv, st, base, ("remanence", "coil-height"), model=MODEL)
+    a = {p["name"]: p["value"] for p in cal.report["parameters"]}
+    b = {p["name"]: (p["value"], p["std_error"]) for p in ref.report["parameters"]}
+    assert set(a) == set(b)
+    assert all(abs(a[k] - v) < 0.2 * e for k, (v, e) in b.items())
+
+
+def test_calibrate_cli_errors_are_one_clean_line(tmp_path):
+    runner = CliRunner()
+    r = runner.invoke(main, ["calibrate", "--mover", "four_disc", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "give at least one --flight-log" in r.output
+    rec = write_load_cell(tmp_path / "r.csv", [[0.0, 0.0, 0.02, 0, 0, 0]], [27], [1.0], [[0, 0, 0.3, 0, 0, 0]])
+    r = runner.invoke(main, ["calibrate", "--mover", "four_disc", "--load-cell", rec, "--fit", "turns",
+                             "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and r.output.startswith("Error: parameter groups ['turns']") and "Traceback" not in r.output
+    r = runner.invoke(main, ["calibrate", "--help"])
+    assert "Fx_N" in r.output and "(z only)" in r.output
+
+
+def test_the_controller_flies_a_calibrated_stator_and_hands_the_table_back(tables):
+    from wrenchtab.errors import TableError
+    from wrenchtab.sim import TrajectoryBuilder, simulate
+    t = tables["four_disc"]
+    truth = perturb(t.mover, t.stator, Tolerances(coil_z=5e-4, coil_gain=0.05), seed=3)
+    tr = TrajectoryBuilder([0.0, 0.0, 0.022, 0, 0, 0]).hold(0.12).build()
+    kw = dict(trajectory=tr, mover="four_disc", table=t, plant_tolerances=Tolerances(coil_z=5e-4, coil_gain=0.05),
+              tolerance_seed=3, progress=False)
+    blind = simulate(**kw)
+    known = simulate(**kw, calibration=(t.mover, truth.stator))
+    assert known.summary["controller"]["calibration"]["mover"] == "four_disc"
+    assert t.coil_gains is None and not t.measured                       # handed back as it came
+    # knowing the gains, the controller's first command already carries the weight (the integrator's
+    # share at the end of the hold is smaller)
+    w = lambda r: np.abs(r.error[-20:, 2]).max()
+    assert w(known) < w(blind)
+    other = perturb(t.mover, t.stator, "typical", seed=1).mover
+    with pytest.raises(TableError, match="expected a table built for the calibrated 'four_disc'"):
+        simulate(**kw, calibration=(other, truth.stator))
