@@ -286,3 +286,54 @@ def test_the_controller_flies_a_calibrated_stator_and_hands_the_table_back(table
     other = perturb(t.mover, t.stator, "typical", seed=1).mover
     with pytest.raises(TableError, match="expected a table built for the calibrated 'four_disc'"):
         simulate(**kw, calibration=(other, truth.stator))
+
+
+def test_the_temperature_coefficient_is_fitted_from_records_at_several_temperatures(tmp_path):
+    from dataclasses import replace
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    hot = replace(perturb(mv, st, Tolerances(remanence=0.01), seed=2).mover, temperature_coefficient=-1.1e-3)
+    rng = np.random.default_rng(6)
+    n = 120
+    poses = _poses(rng, n)
+    temps = rng.uniform(283.0, 318.0, n)
+    coils, W, cur = np.empty(n, dtype=np.int64), np.empty((n, 6)), rng.uniform(-6, 6, n)
+    for k in range(n):   # the machine's magnets at each record's temperature
+        K, c = WrenchModel(hot.at_temperature(temps[k]), st, MODEL).wrench_matrix(poses[k], return_coils=True)
+        coils[k], W[k] = c[k % len(c)], K[:, k % len(c)] * cur[k]
+    W += rng.standard_normal(W.shape) * NOISE
+    obs = read_load_cell(write_load_cell(tmp_path / "t.csv", poses, coils, cur, W, temps), st)
+    assert np.allclose(obs.temperature, temps)
+    cal = calibrate(mv, st, obs, ("remanence", "temperature-coefficient"), model=MODEL)
+    p = {q["name"]: q for q in cal.report["parameters"]}["temperature coefficient"]
+    assert abs(p["value"] + 1.1e-3) < 3.5 * p["std_error"] and p["std_error"] < 5e-5     # 1.1e-3 to a few %
+    assert cal.mover.temperature_coefficient == pytest.approx(p["value"])
+    assert get_mover(cal.write(tmp_path / "cal")["mover"]).temperature_coefficient == cal.mover.temperature_coefficient
+    same = Observations(obs.poses, obs.coils, obs.currents, obs.wrench, obs.kind, obs.source, np.full(n, 300.0))
+    with pytest.raises(CalibrationError, match="not determined: .*temperature coefficient"):
+        calibrate(mv, st, same, ("remanence", "temperature-coefficient"), model=MODEL)
+    with pytest.raises(CalibrationError, match="needs a temperature for every record"):
+        calibrate(mv, st, _load_cell(perturb(mv, st, "typical", 1), 20, 1), ("temperature-coefficient",), model=MODEL)
+
+
+def test_a_table_decouples_at_another_magnet_temperature(tables):
+    from dataclasses import replace
+    from wrenchtab.errors import GeometryError
+    t = tables["four_disc"]
+    pose = [0.0381, 0.0, 0.025, 0.0, 0.0, 0.1]
+    d0 = t.decouple(pose)
+    with pytest.raises(GeometryError, match="has no temperature_coefficient"):
+        t.set_magnet_temperature(310.0)
+    mover = t.mover
+    try:
+        t.mover = replace(mover, temperature_coefficient=-1e-3)
+        t.set_magnet_temperature(313.15)                   # 20 K above the reference: 2 % less remanence
+        d = t.decouple(pose)
+        np.testing.assert_allclose(d.K, 0.98 * d0.K, rtol=1e-15, atol=0)
+        K_hot = WrenchModel(t.mover.at_temperature(313.15), t.stator).wrench_matrix(pose, coils=d.coils)
+        K_ref = WrenchModel(mover, t.stator).wrench_matrix(pose, coils=d.coils)
+        np.testing.assert_allclose(K_hot, 0.98 * K_ref, rtol=1e-12, atol=1e-15)   # the model says the same
+        assert t.magnet_temperature == 313.15
+    finally:
+        t.set_magnet_temperature(None)
+        t.mover = mover
+    np.testing.assert_array_equal(t.decouple(pose).K, d0.K)

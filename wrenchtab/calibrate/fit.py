@@ -7,7 +7,9 @@ The parameters (groups, ``GROUPS``) are deviations from the description the fit 
 ``coil-position``   per coil driven in the records, its top centre's x, y, z offset (m);
 ``coil-height``     the same, z only (m);
 ``coil-gain``       per coil driven, the relative change of the current it carries per ampere
-                    commanded (linear).
+                    commanded (linear);
+``temperature-coefficient``  the magnets' relative change of B_r per kelvin (1/K), from records
+                    with a temperature (``temperature_K``): K scales by 1 + a (T - T_ref).
 
 The model is the direct one (exact magnet fields, the description's coil quadrature): a
 mover's K is the sum of its magnets' (superposition), so each magnet's columns are computed on
@@ -45,10 +47,12 @@ from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
 
 from .records import Observations
 
-GROUPS = ("remanence", "magnet-offset", "coil-position", "coil-height", "coil-gain")
+GROUPS = ("remanence", "magnet-offset", "coil-position", "coil-height", "coil-gain", "temperature-coefficient")
 DEFAULT_GROUPS = ("remanence", "magnet-offset", "coil-position", "coil-gain")
-SCALES = {"remanence": 0.01, "magnet-offset": 1e-4, "coil-position": 2e-4, "coil-height": 5e-4, "coil-gain": 0.01}
-UNITS = {"remanence": "1", "magnet-offset": "m", "coil-position": "m", "coil-height": "m", "coil-gain": "1"}
+SCALES = {"remanence": 0.01, "magnet-offset": 1e-4, "coil-position": 2e-4, "coil-height": 5e-4, "coil-gain": 0.01,
+          "temperature-coefficient": 2e-4}
+UNITS = {"remanence": "1", "magnet-offset": "m", "coil-position": "m", "coil-height": "m", "coil-gain": "1",
+         "temperature-coefficient": "1/K"}
 RCOND = 1e-7          # singular values below RCOND x the largest: not identified by the records
 STEP = 1e-5           # m: central-difference step of the offsets
 TORQUE_ARM = 0.05     # m: first-pass weight of a torque row against a force row
@@ -73,6 +77,8 @@ class Parameter:
 
     @property
     def name(self):
+        if self.group == "temperature-coefficient":
+            return "temperature coefficient"
         what = "magnet" if self.group in ("remanence", "magnet-offset") else "coil"
         if self.axis < 0:
             return f"{what} {self.index} {'remanence' if self.group == 'remanence' else 'gain'}"
@@ -123,8 +129,13 @@ class Problem:
                                 for c in self.coils for a in range(3)]
             elif g == "coil-height":
                 self.params += [Parameter(g, int(c), 2, SCALES[g]) for c in self.coils]
-            else:
+            elif g == "coil-gain":
                 self.params += [Parameter(g, int(c), -1, SCALES[g]) for c in self.coils]
+            else:
+                if obs.temperature is None or np.isnan(obs.temperature).any():
+                    raise CalibrationError("fitting temperature-coefficient needs a temperature for every record "
+                                           "(a temperature_K column in the load-cell records and flight logs)")
+                self.params.append(Parameter(g, 0, -1, SCALES[g]))
         fixed = set(fixed)   # (group, index, axis) of parameters held at their starting values
         self.params = [p for p in self.params if p.key not in fixed]
         self.n = len(self.params)
@@ -137,6 +148,12 @@ class Problem:
             q, _ = np.linalg.qr(np.column_stack([np.ones(ng), np.eye(ng)[:, :ng - 1]]))
             self._gain_basis = q[:, 1:]            # orthonormal, orthogonal to the common gain
         self.n_free = self.n - 1 if self.gauge else self.n    # the gauge takes one gain combination
+        # the magnets' temperature: K scales by 1 + a (T - T_ref) where the records have T and a is known or fitted
+        self.alpha0 = self.mover.temperature_coefficient
+        self.fit_alpha = any(p.group == "temperature-coefficient" for p in self.params)
+        self._dT = None
+        if obs.temperature is not None and (self.alpha0 is not None or self.fit_alpha):
+            self._dT = np.nan_to_num(obs.temperature - self.mover.reference_temperature)
         self.centers0 = self.stator.coil_centers()
         self.gains0 = self.stator.gains()
         self.sigma = np.array([1.0] * 3 + [TORQUE_ARM] * 3)
@@ -177,16 +194,33 @@ class Problem:
                 cen[p.index, p.axis] += d
             elif p.group in ("coil-position", "coil-height"):
                 cc[p.index, p.axis] += d
-            else:
+            elif p.group == "coil-gain":
                 g[p.index] *= 1.0 + d
         return rem, cen, cc, g
+
+    def alpha(self, x):
+        """The temperature coefficient (1/K) at ``x``, or None when neither known nor fitted."""
+        a = self.alpha0
+        for p, u in zip(self.params, self.expand(x)):
+            if p.group == "temperature-coefficient":
+                a = (a or 0.0) + u * p.scale
+        return a
+
+    def _factor(self, x):
+        """(P,) 1 + a (T - T_ref) of each record (ones without temperatures or a coefficient)."""
+        if self._dT is None:
+            return np.ones(len(self.obs))
+        return 1.0 + self.alpha(x) * self._dT
 
     def described(self, x):
         """The calibrated (Mover, Stator)."""
         rem, cen, cc, g = self.machine(x)
         mags = tuple(replace(m, remanence=float(m.remanence * r), center=c) for m, r, c in zip(self.mover.magnets, rem, cen))
         st = self.stator.with_coil_positions(cc).with_coil_gains(g)
-        return replace(self.mover, magnets=mags), st
+        mv = replace(self.mover, magnets=mags)
+        if self.fit_alpha:
+            mv = replace(mv, temperature_coefficient=float(self.alpha(x)))
+        return mv, st
 
     # ---- model -------------------------------------------------------------------------------
 
@@ -214,7 +248,7 @@ class Problem:
         out = np.zeros((len(self.obs), 6))
         for j in range(self.n_parts):
             out += rem[j] * np.einsum("ps,psr->pr", w, self._magnet_columns(j, cen[j], cc))
-        return out
+        return out * self._factor(x)[:, None]
 
     def residuals(self, x):
         try:
@@ -275,6 +309,10 @@ class Problem:
                     continue
                 scale = self.params[kk[fit][0]].scale
                 np.add.at(J, (pid[fit], kk[fit]), (w[..., None] * dq[a]).reshape(P * S, 6)[on][fit] * scale)
+        J *= self._factor(x)[:, None, None]
+        k = cols.get(("temperature-coefficient", 0, -1))
+        if k is not None:
+            J[:, k] = np.einsum("ps,psr->pr", w, total) * self._dT[:, None] * SCALES["temperature-coefficient"]
         J = np.transpose(J, (0, 2, 1)) / self.sigma[None, :, None]     # (P, 6, n)
         J = J.reshape(P * 6, self.n)
         return self._reduce(J)

@@ -18,6 +18,9 @@ coils produced follows from the rigid body: F = m (a + g e_z) and T = dL/dt abou
 differentiated by a Savitzky-Golay filter. The currents pass through the same filter (the balance
 is linear in them, so filtering both sides keeps it), and the records are taken every ``stride``
 seconds.
+
+Either kind may carry a ``temperature_K`` column, the magnets' temperature (K) at each record: a
+fit of the ``temperature-coefficient`` needs it (K scales by 1 + a (T - T_ref)).
 """
 import csv
 from dataclasses import dataclass
@@ -45,7 +48,8 @@ class Observations:
 
     poses : (P, 6) m, rad; coils : (P, S) int stator indices (-1: no coil in that slot);
     currents : (P, S) A commanded; wrench : (P, 6) N, N m, what the currents produced;
-    kind : "load-cell" or "flight-log" per record (P,); source : the file of each record (P,).
+    kind : "load-cell" or "flight-log" per record (P,); source : the file of each record (P,);
+    temperature : (P,) K of the magnets per record (NaN where not recorded), or None.
     """
 
     poses: np.ndarray
@@ -54,6 +58,7 @@ class Observations:
     wrench: np.ndarray
     kind: np.ndarray
     source: np.ndarray
+    temperature: object = None
 
     def __len__(self):
         return len(self.poses)
@@ -78,11 +83,14 @@ def combine(parts):
 
     def pad(a, fill):
         return np.concatenate([a, np.full((len(a), S - a.shape[1]), fill, dtype=a.dtype)], axis=1)
+    temps = None
+    if any(p.temperature is not None for p in parts):
+        temps = np.concatenate([p.temperature if p.temperature is not None else np.full(len(p), np.nan) for p in parts])
     return Observations(np.concatenate([p.poses for p in parts]),
                         np.concatenate([pad(p.coils, -1) for p in parts]),
                         np.concatenate([pad(p.currents, 0.0) for p in parts]),
                         np.concatenate([p.wrench for p in parts]),
-                        np.concatenate([p.kind for p in parts]), np.concatenate([p.source for p in parts]))
+                        np.concatenate([p.kind for p in parts]), np.concatenate([p.source for p in parts]), temps)
 
 
 def _read_csv(path, what):
@@ -121,6 +129,21 @@ def _numbers(p, head, rows, names, what):
     return out
 
 
+TEMPERATURE_COLUMN = "temperature_K"
+
+
+def _temperature(p, head, rows, what):
+    """The optional magnet temperature column (K) of a record file, or None."""
+    if TEMPERATURE_COLUMN not in head:
+        return None
+    T = _numbers(p, head, rows, (TEMPERATURE_COLUMN,), what)[:, 0]
+    if np.any(T <= 0):
+        k = int(np.flatnonzero(T <= 0)[0])
+        raise RecordError(f"{what} {str(p)!r} row {k + 1}: {TEMPERATURE_COLUMN} = {T[k]}; expected an absolute "
+                          "temperature in kelvin (> 0)")
+    return T
+
+
 def _check_coils(coils, stator, p, what):
     bad = np.flatnonzero((coils < 0) | (coils >= stator.n_coils))
     if bad.size:
@@ -143,19 +166,23 @@ def read_load_cell(path, stator):
         raise RecordError(f"load-cell record file {str(p)!r} row {k + 1}: current_A = 0; a record needs a driven "
                           "coil (the cell is tared with all coils off)")
     n = len(a)
+    temps = _temperature(p, head, rows, "load-cell record file")
     return Observations(a[:, :6].copy(), coil[:, None], a[:, 7:8].copy(), a[:, 8:14].copy(),
-                        np.full(n, "load-cell", dtype=object), np.full(n, str(p), dtype=object))
+                        np.full(n, "load-cell", dtype=object), np.full(n, str(p), dtype=object), temps)
 
 
-def write_load_cell(path, poses, coils, currents, wrench):
-    """Write load-cell records (the format ``read_load_cell`` reads); returns the path."""
+def write_load_cell(path, poses, coils, currents, wrench, temperature=None):
+    """Write load-cell records (the format ``read_load_cell`` reads; ``temperature`` (P,) K adds the
+    ``temperature_K`` column); returns the path."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    temps = [None] * len(poses) if temperature is None else list(temperature)
     with open(p, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(LOAD_CELL_COLUMNS)
-        for q, c, i, wr in zip(poses, coils, currents, wrench):
-            w.writerow([f"{v:.12g}" for v in q] + [int(c), f"{i:.12g}"] + [f"{v:.12g}" for v in wr])
+        w.writerow(LOAD_CELL_COLUMNS + (() if temperature is None else (TEMPERATURE_COLUMN,)))
+        for q, c, i, wr, T in zip(poses, coils, currents, wrench, temps):
+            w.writerow([f"{v:.12g}" for v in q] + [int(c), f"{i:.12g}"] + [f"{v:.12g}" for v in wr]
+                       + ([] if T is None else [f"{T:.12g}"]))
     return str(p)
 
 
@@ -236,5 +263,6 @@ def read_flight_log(path, mover, stator, smoothing=SMOOTHING, stride=STRIDE, gra
     for k in range(n):
         j = np.flatnonzero(on[k])
         rc[k, :j.size], ri[k, :j.size] = coils[j], i_s[keep[k], j]
+    temps = _temperature(p, head, rows, "flight log")
     return Observations(q[keep], rc, ri, np.column_stack([F, T])[keep], np.full(n, "flight-log", dtype=object),
-                        np.full(n, str(p), dtype=object))
+                        np.full(n, str(p), dtype=object), None if temps is None else temps[keep])

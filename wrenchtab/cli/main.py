@@ -709,7 +709,8 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
 @click.option("--fit", "groups", default="remanence,magnet-offset,coil-position,coil-gain", show_default=True,
               metavar="GROUPS",
               help="Parameter groups to fit, comma-separated: remanence, magnet-offset, coil-position, coil-height "
-                   "(z only), coil-gain. Coil parameters are fitted for the coils the records drive.")
+                   "(z only), coil-gain, temperature-coefficient (needs a temperature_K column). Coil parameters are "
+                   "fitted for the coils the records drive.")
 @click.option("--smoothing-ms", default=100.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
               help="Savitzky-Golay window of the flight logs' pose and currents.")
 @click.option("--stride-ms", default=50.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
@@ -767,7 +768,7 @@ def calibrate(mover, stator, flight_logs, load_cells, out_dir, groups, smoothing
         if not ps:
             continue
         big = max(ps, key=lambda p: abs(p["value"]))
-        k, u = (1e3, "mm") if big["units"] == "m" else (100.0, "%")
+        k, u = {"m": (1e3, "mm"), "1/K": (100.0, "%/K")}.get(big["units"], (100.0, "%"))
         click.echo(f"  {grp}: {len(ps)} parameters, largest {big['name']} = {big['value'] * k:+.3f} "
                    f"+- {big['std_error'] * k:.3f} {u}")
     for f in files.values():

@@ -4,7 +4,7 @@ field kernels take.
 The mover frame {m} has its origin at the mover's reference point (the pose position p); a
 mover point a_m sits at ``R a_m + p`` in the system frame, ``R = Rx(roll) Ry(pitch) Rz(yaw)``.
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from typing import NamedTuple, Optional, Tuple
 
@@ -142,6 +142,11 @@ class Mover:
     yaw_period : float or None
         Smallest yaw rotation (rad) mapping the magnet layout onto itself; None when the mover has
         no yaw axis (axisymmetric, yaw not controlled).
+    temperature_coefficient : float or None
+        Relative change of every magnet's B_r per kelvin (1/K; NdFeB about -1e-3), the remanences
+        holding at ``reference_temperature``; None when unknown (``at_temperature`` then refuses).
+    reference_temperature : float
+        K, the temperature of the magnets' remanence values (default 293.15 K).
     """
 
     name: str
@@ -150,6 +155,8 @@ class Mover:
     inertia: np.ndarray
     controlled_rows: Tuple[str, ...] = ROW_NAMES
     yaw_period: Optional[float] = None
+    temperature_coefficient: Optional[float] = None
+    reference_temperature: float = 293.15
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -169,6 +176,34 @@ class Mover:
                 isinstance(self.yaw_period, (int, float)) and 0 < self.yaw_period <= 2 * math.pi + 1e-12):
             raise GeometryError(
                 f"yaw_period = {self.yaw_period!r} rad; expected a number in (0, 2 pi] or null")
+        a = self.temperature_coefficient
+        if a is not None and not (isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
+                                  and abs(a) < 0.05):
+            raise GeometryError(f"temperature_coefficient = {a!r} 1/K; expected a relative change of remanence per "
+                                "kelvin, |a| < 0.05 (NdFeB: about -0.001), or null")
+        T = self.reference_temperature
+        if not (isinstance(T, (int, float)) and not isinstance(T, bool) and math.isfinite(T) and T > 0):
+            raise GeometryError(f"reference_temperature = {T!r} K; expected an absolute temperature > 0 K")
+
+    def remanence_factor(self, temperature):
+        """B_r(T) / B_r(reference) = 1 + a (T - T_ref) at ``temperature`` (K): the factor on every K."""
+        if self.temperature_coefficient is None:
+            raise GeometryError(f"mover {self.name!r} has no temperature_coefficient; expected one (1/K) in its "
+                                "description (NdFeB: about -0.001), or fitted by wrenchtab calibrate")
+        if not (isinstance(temperature, (int, float)) and math.isfinite(temperature) and temperature > 0):
+            raise GeometryError(f"magnet temperature = {temperature!r} K; expected an absolute temperature > 0 K")
+        f = 1.0 + self.temperature_coefficient * (temperature - self.reference_temperature)
+        if f <= 0:
+            raise GeometryError(f"magnet temperature {temperature:g} K leaves no remanence with the coefficient "
+                                f"{self.temperature_coefficient:g} 1/K; expected a temperature near {self.reference_temperature:g} K")
+        return f
+
+    def at_temperature(self, temperature):
+        """This mover with its magnets at ``temperature`` (K): every remanence times
+        ``remanence_factor`` and the reference moved there."""
+        f = self.remanence_factor(temperature)
+        return replace(self, magnets=tuple(replace(m, remanence=m.remanence * f) for m in self.magnets),
+                       reference_temperature=float(temperature))
 
     def xy_bounds(self):
         """(x_min, x_max, y_min, y_max) (m) of the magnets in the mover's own x-y plane: the
@@ -193,6 +228,9 @@ class Mover:
             "inertia_kg_m2": self.inertia.tolist(),
             "controlled_rows": list(self.controlled_rows),
             "yaw_period_rad": self.yaw_period,
+            **({} if self.temperature_coefficient is None else {
+                "temperature_coefficient_per_K": self.temperature_coefficient,
+                "reference_temperature_K": self.reference_temperature}),
             "magnets": [m.describe() for m in self.magnets],
         }
 

@@ -131,7 +131,9 @@ def mover_from_dict(d, where="mover"):
         return Mover(str(_field(d, "name", where)), tuple(magnets), _field(d, "mass_kg", where),
                      _field(d, "inertia_kg_m2", where),
                      controlled_rows=tuple(d.get("controlled_rows", ROW_NAMES)),
-                     yaw_period=d.get("yaw_period_rad"))
+                     yaw_period=d.get("yaw_period_rad"),
+                     temperature_coefficient=d.get("temperature_coefficient_per_K"),
+                     reference_temperature=d.get("reference_temperature_K", 293.15))
     except PresetError:
         raise
     except (WrenchtabError, TypeError, AttributeError) as exc:

@@ -176,6 +176,8 @@ class Table:
         self._ideal = pack(data, data.K.dtype)
         self._disabled_mask = None
         self._coil_gains = None
+        self._temperature = None      # K, the magnets' temperature (set_magnet_temperature); None: the table's
+        self._temperature_factor = 1.0
         self._use(self._ideal)
         self._nodes = None  # node values of a table with cubic axes, read on demand (``K``)
         lay = self._ideal.layout
@@ -283,8 +285,9 @@ class Table:
     def _use(self, packed):
         self._base = packed  # the ideal or measured-coil table; the coils' factors (gains, disabled) go on top
         scale = None
-        if self._coil_gains is not None or self._disabled_mask is not None:
+        if self._coil_gains is not None or self._disabled_mask is not None or self._temperature_factor != 1.0:
             scale = np.ones(self.stator.n_coils) if self._coil_gains is None else self._coil_gains.copy()
+            scale *= self._temperature_factor
             if self._disabled_mask is not None:
                 scale[self._disabled_mask] = 0.0
         self._packed = with_coil_scale(packed, scale)
@@ -321,6 +324,24 @@ class Table:
             gains = None if np.all(g == 1.0) else g
         self._coil_gains = gains
         self.stator = self.stator.with_coil_gains(gains)
+        self._use(self._base)
+
+    @property
+    def magnet_temperature(self):
+        """K: the magnets' temperature ``set_magnet_temperature`` set, or None (the table's own)."""
+        return self._temperature
+
+    def set_magnet_temperature(self, temperature):
+        """Decouple with the magnets at ``temperature`` (K; None: the temperature the table was built
+        for): K scales by B_r(T) / B_r(T_ref) = 1 + a (T - T_ref) with the mover's
+        ``temperature_coefficient`` a (refused when the description has none). The factor goes on
+        every column, as the coil gains do (the C decoupler: ``wt_set_coil_gain`` with each coil's
+        gain times it)."""
+        if temperature is None:
+            self._temperature, self._temperature_factor = None, 1.0
+        else:
+            self._temperature_factor = self.mover.remanence_factor(temperature)
+            self._temperature = float(temperature)
         self._use(self._base)
 
     def set_machine(self, stator):
