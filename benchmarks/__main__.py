@@ -22,7 +22,8 @@ SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run, "decouple": be
             "coil-vs-array": bench_coil_table.run, "faults": bench_faults.run,
             "c-floor": bench_c_floor.run, "c-single": bench_c_single.run, "linear": bench_linear.run,
             "twin": bench_twin.run, "fleet": bench_fleet.run,
-            "tolerances": bench_tolerances.run, "calibrate": bench_fit.run}
+            "tolerances": bench_tolerances.run, "calibrate": bench_fit.run,
+            "calibrate-halbach": bench_fit.run_halbach}
 
 
 def main(argv=None):

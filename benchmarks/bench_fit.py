@@ -84,10 +84,10 @@ def load_cell_records(truth, n, seed):
 HALBACH_TOLERANCES = dict(coil_xy=2e-4, coil_z=5e-4, coil_z_uniform=2e-3, coil_gain=0.01)
 
 
-def halbach_case(n, seed, n_poses, half=0.3):
+def halbach_case(n, seed, n_poses, half=0.2, with_fit=False):
     """Load-cell fit of the coil groups for the Halbach mover on the MagFloor (the field maps serve
     the fit; the magnets stay nominal: a perturbed Halbach array would need maps over its whole
-    extent). Returns a result row."""
+    extent). Returns a result row (and, ``with_fit``, the Calibration and the machine)."""
     from wrenchtab.calibrate import Observations, calibrate
     from wrenchtab.physics.tolerances import Tolerances
     mv, st = get_mover("halbach"), get_stator("magfloor")
@@ -118,9 +118,44 @@ def halbach_case(n, seed, n_poses, half=0.3):
                   for wm in (wn, wc)])
     e_nom, e_cal = np.median(np.array(e), axis=0)
     used = obs.used_coils
-    return [f"Halbach on MagFloor, load cell, {n} records", seed, cal.report["n_free"], f"{e_nom:.3g}", f"{e_cal:.3g}",
-            f"{e_nom / e_cal:.1f}", f"{_height_rms(st, truth, used) * 1e3:.3f} -> "
-            f"{_height_rms(cal.stator, truth, used) * 1e3:.3f}", f"{cal.report['elapsed_s']:.0f}"]
+    row = [f"Halbach on MagFloor, load cell, {n} records", seed, cal.report["n_free"], f"{e_nom:.3g}", f"{e_cal:.3g}",
+           f"{e_nom / e_cal:.1f}", f"{_height_rms(st, truth, used) * 1e3:.3f} -> "
+           f"{_height_rms(cal.stator, truth, used) * 1e3:.3f}", f"{cal.report['elapsed_s']:.0f}"]
+    return (row, cal, truth) if with_fit else row
+
+
+def run_halbach(quick=False):
+    """The Halbach mover's closed loop on a machine as built (coil tolerances, seed 0): thesis-step-x
+    with the controller's table (tables/halbach.h5) (a) as built for the nominal stator, (b) with the
+    load-cell calibration's coil positions and gains applied, (c) with the machine's own."""
+    from wrenchtab.physics.tolerances import Tolerances
+    from wrenchtab.sim import simulate
+    hb = REPO / "tables" / "halbach.h5"
+    if quick or not hb.exists():
+        return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor", "header": ["note"],
+                "rows": [["skipped: needs tables/halbach.h5 (wrenchtab build --mover halbach) and a full run"]]}
+    row, cal, truth = halbach_case(1500, 0, 40, with_fit=True)
+    mv = get_mover("halbach")
+    rows = []
+    for what, known in (("nominal stator", None), ("calibrated (load cell)", (mv, cal.stator)),
+                        ("perfect knowledge", (mv, truth.stator))):
+        _log(f"calibrate-halbach: thesis-step-x, {what} ...")
+        r = simulate("thesis-step-x", table=str(hb), plant_tolerances=Tolerances(**HALBACH_TOLERANCES),
+                     tolerance_seed=0, calibration=known, noise="none", progress=False)
+        s = r.summary
+        hold = r.currents[100:200]
+        hover = float(np.abs(hold).sum(axis=1).mean() / max(1, np.count_nonzero(hold[0])))
+        tail = r.error[600:]       # the step's last 0.4 s, settled
+        rows.append([what, "lost at %.3f s" % s["lost"]["time_s"] if s["lost"] else "no"]
+                    + [f"{s['tracking_error'][a]['max'] * (1e3 if a in ('x', 'y', 'z') else 180 / np.pi):.3g}"
+                       for a in AXES]
+                    + [f"{np.abs(tail[:, 2]).max() * 1e3:.3g}", f"{hover:.4f}"])
+    return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor (thesis-step-x, coil tolerances "
+                     "x, y 0.2 mm, height 0.5 mm + thesis +-2 mm, gain 1 %, seed 0; no camera noise)",
+            "header": ["controller's stator", "lost"] + [f"{a} max" for a in AXES] + ["z max after 0.6 s (mm)",
+                                                                                     "hover A/coil"],
+            "rows": rows, "notes": "The calibration: " + ", ".join(map(str, row)) + " (the row's columns as in the "
+                                   "calibrate section)."}
 
 
 def _height_rms(stator, truth, coils):

@@ -21,6 +21,8 @@ by their noise, which a first pass estimates (the rms residual of each row).
 the weighted Jacobian (parameters in units of a typical tolerance, ``SCALES``) give its rank and
 conditioning; a direction with a singular value below ``RCOND`` times the largest is a
 combination the records do not determine, and the fit stops with the parameters it involves.
+The search is bounded to ``BOUND`` typical tolerances per parameter; a determined parameter at
+that bound means the records and the description disagree by more than tolerances (an error).
 After fitting, a parameter whose standard error exceeds ``LOOSE`` times its typical tolerance
 (a coil driven in too few records or too weakly, say) is not fitted: it is held at its starting
 value, the rest is fitted again, and the report lists it under ``not_fitted``.
@@ -58,6 +60,7 @@ STEP = 1e-5           # m: central-difference step of the offsets
 TORQUE_ARM = 0.05     # m: first-pass weight of a torque row against a force row
 LOOSE = 1.0           # a standard error above LOOSE x the group's typical tolerance: not determined
 MAX_REFITS = 4
+BOUND = 10.0          # no parameter moves more than BOUND x its typical tolerance
 
 
 class CalibrationError(InputError):
@@ -393,8 +396,8 @@ def _solve(prob, x, least_squares, max_evaluations, passes, say, reweight):
     """Minimise prob's residuals from x: with ``reweight``, first with the assumed row weights, then
     again with each row weighted by its own residual scatter. Appends each pass to ``passes``."""
     for k in range(2 if reweight else 1):
-        sol = least_squares(prob.residuals, x, jac=prob.jacobian, method="trf", x_scale=1.0, max_nfev=max_evaluations,
-                            xtol=1e-8, ftol=1e-10, gtol=1e-10)
+        sol = least_squares(prob.residuals, np.clip(x, -BOUND, BOUND), jac=prob.jacobian, method="trf", x_scale=1.0,
+                            bounds=(-BOUND, BOUND), max_nfev=max_evaluations, xtol=1e-8, ftol=1e-10, gtol=1e-10)
         x = sol.x
         res = prob.predict(x) - prob.obs.wrench
         passes.append({"parameters": prob.n_free, "evaluations": int(sol.nfev), "status": int(sol.status),
@@ -462,6 +465,13 @@ def calibrate(mover, stator, observations, groups=DEFAULT_GROUPS, model=None, ma
     else:
         raise CalibrationError(f"after {MAX_REFITS} refits some parameters are still not determined by the records; give "
                                "records that drive the coils at more poses, or fit fewer groups")
+    v = prob.expand(x)
+    edge = [p for p, u in zip(prob.params, v) if abs(u) > 0.999 * BOUND]
+    if edge:
+        raise CalibrationError(
+            f"the fit puts {', '.join(p.name for p in edge[:5])} at {BOUND:g} x its typical tolerance (the limit of the "
+            "search): the records and the starting description disagree by more than a tolerance can explain; "
+            "check --mover and --stator, the records' units and frame")
     if not passes[-1]["status"] > 0:
         raise CalibrationError(f"the fit did not converge in {max_evaluations} evaluations ({passes[-1]['message']}); "
                                "give more records, or fit fewer groups")
