@@ -337,3 +337,28 @@ def test_a_table_decouples_at_another_magnet_temperature(tables):
         t.set_magnet_temperature(None)
         t.mover = mover
     np.testing.assert_array_equal(t.decouple(pose).K, d0.K)
+
+
+def test_calibrate_rebuilds_a_table_from_the_calibrated_mover(tmp_path):
+    import wrenchtab
+    from wrenchtab.base.toml_text import dumps
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    truth = perturb(mv, st, Tolerances(remanence=0.02), seed=5)
+    obs = _load_cell(truth, 60, seed=2)
+    rec = write_load_cell(tmp_path / "r.csv", obs.poses, obs.coils[:, 0], obs.currents[:, 0], obs.wrench)
+    ax = lambda a, b, s, u: dict(start=a, stop=b, step=s, units=u)
+    spec = {"name": "tiny", "mover": "four_disc", "stator": "proto64",
+            "model": {"field": "exact", "quadrature_order": [3, 2, 3]},
+            "axes": {"x": ax(0.0, 40.0, 20.0, "mm"), "y": ax(0.0, 40.0, 20.0, "mm"), "z": ax(20.0, 30.0, 10.0, "mm"),
+                     "roll": ax(-10.0, 10.0, 10.0, "deg"), "pitch": ax(-10.0, 10.0, 10.0, "deg"),
+                     "yaw": ax(0.0, 90.0, 45.0, "deg")}}
+    (tmp_path / "tiny.toml").write_text(dumps(spec))
+    out = tmp_path / "cal"
+    r = CliRunner().invoke(main, ["calibrate", "--mover", "four_disc", "--load-cell", rec, "--fit", "remanence",
+                                  "--out", str(out), "--table-spec", str(tmp_path / "tiny.toml"), "-q"])
+    assert r.exit_code == 0, r.output
+    t = wrenchtab.load(out / "table.h5")
+    assert t.mover.describe() == get_mover(out / "mover.toml").describe() != mv.describe()
+    assert [m.remanence for m in t.mover.magnets] != [m.remanence for m in mv.magnets]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["files"]["table"] == str(out / "table.h5")

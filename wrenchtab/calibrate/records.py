@@ -24,7 +24,6 @@ fit of the ``temperature-coefficient`` needs it (K scales by 1 + a (T - T_ref)).
 """
 import csv
 from dataclasses import dataclass
-import math
 from pathlib import Path
 
 import numpy as np
