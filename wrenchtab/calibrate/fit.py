@@ -145,12 +145,18 @@ class Problem:
         # the gauge: with remanence and gain both free, the gains' mean stays put (module docstring)
         gain_cols = [k for k, p in enumerate(self.params) if p.group == "coil-gain"]
         self.gauge = "remanence" in self.groups and len(gain_cols) > 0
-        self._gain_cols = np.array(gain_cols, dtype=np.int64)
+        self.n_free = self.n - 1 if self.gauge else self.n    # the gauge takes one gain combination
+        # every parameter = T @ the free variables: the other parameters one to one, then the gains from
+        # an orthonormal basis orthogonal to their common change (None: T is the identity)
+        self._other = [k for k in range(self.n) if k not in set(gain_cols)] if self.gauge else list(range(self.n))
+        self.T = None
         if self.gauge:
             ng = len(gain_cols)
             q, _ = np.linalg.qr(np.column_stack([np.ones(ng), np.eye(ng)[:, :ng - 1]]))
-            self._gain_basis = q[:, 1:]            # orthonormal, orthogonal to the common gain
-        self.n_free = self.n - 1 if self.gauge else self.n    # the gauge takes one gain combination
+            no = len(self._other)
+            self.T = np.zeros((self.n, self.n_free))
+            self.T[self._other, np.arange(no)] = 1.0
+            self.T[np.ix_(gain_cols, np.arange(no, self.n_free))] = q[:, 1:]
         # the magnets' temperature: K scales by 1 + a (T - T_ref) where the records have T and a is known or fitted
         self.alpha0 = self.mover.temperature_coefficient
         self.fit_alpha = any(p.group == "temperature-coefficient" for p in self.params)
@@ -172,15 +178,11 @@ class Problem:
 
     def expand(self, x):
         """Scaled free variables (n_free,) -> every parameter's scaled value (n,)."""
-        full = np.zeros(self.n)
-        if not self.gauge:
-            full[:] = x
-            return full
-        other = np.setdiff1d(np.arange(self.n), self._gain_cols)
-        nfree_other = other.size
-        full[other] = x[:nfree_other]
-        full[self._gain_cols] = self._gain_basis @ x[nfree_other:]
-        return full
+        return np.array(x, dtype=float) if self.T is None else self.T @ x
+
+    def contract(self, v):
+        """Every parameter's scaled value (n,) -> the free variables nearest it (least squares)."""
+        return np.array(v, dtype=float) if self.T is None else self.T.T @ v   # T has orthonormal columns
 
     def machine(self, x):
         """(remanence scale (magnets,), magnet centres (magnets, 3), coil centres (coils, 3), gains (coils,))."""
@@ -267,7 +269,7 @@ class Problem:
         P, S = obs.coils.shape
         w = self._weights(cc, g)
         J = np.zeros((P, self.n, 6))
-        cols = {(p.group, p.index, p.axis): k for k, p in enumerate(self.params)}
+        cols = {p.key: k for k, p in enumerate(self.params)}
         coil_groups = [gr for gr in ("coil-position", "coil-height") if gr in self.groups]
         offsets = "magnet-offset" in self.groups
         # the coil-position derivatives of each magnet's columns, by central differences; the magnet
@@ -322,27 +324,16 @@ class Problem:
 
     def _reduce(self, J):
         """Columns of every parameter -> columns of the free variables (the gauge)."""
-        if not self.gauge:
-            return J
-        other = np.setdiff1d(np.arange(self.n), self._gain_cols)
-        return np.column_stack([J[:, other], J[:, self._gain_cols] @ self._gain_basis])
+        return J if self.T is None else J @ self.T
 
     def _full_cov(self, cov):
         """Covariance of the free variables -> of every parameter (scaled units)."""
-        if not self.gauge:
-            return cov
-        other = np.setdiff1d(np.arange(self.n), self._gain_cols)
-        T = np.zeros((self.n, self.n_free))
-        T[other, np.arange(other.size)] = 1.0
-        T[np.ix_(self._gain_cols, np.arange(other.size, self.n_free))] = self._gain_basis
-        return T @ cov @ T.T
+        return cov if self.T is None else self.T @ cov @ self.T.T
 
     def free_names(self):
         """A name for each free variable (the gauge's gain combinations get one each)."""
-        if not self.gauge:
-            return [p.name for p in self.params]
-        other = np.setdiff1d(np.arange(self.n), self._gain_cols)
-        return [self.params[k].name for k in other] + [f"gain combination {k}" for k in range(self._gain_basis.shape[1])]
+        return [self.params[k].name for k in self._other] + [f"gain combination {k}"
+                                                             for k in range(self.n_free - len(self._other))]
 
 
 def magnet_offset_derivative(K, dq, R, a):
@@ -438,7 +429,7 @@ def calibrate(mover, stator, observations, groups=DEFAULT_GROUPS, model=None, ma
             f"{cond:.3g}); not determined: {combos}{' ...' if len(null) > 5 else ''}. Give records that drive "
             "those coils / move those magnets at more poses, or fit fewer groups (now: "
             f"{', '.join(prob.groups)})")
-    passes, not_fitted = [], []
+    passes, not_fitted, held = [], [], []
     x, res = _solve(prob, x, least_squares, max_evaluations, passes, say, reweight=True)
     for _ in range(MAX_REFITS):
         J = prob.jacobian(x)
@@ -452,15 +443,14 @@ def calibrate(mover, stator, observations, groups=DEFAULT_GROUPS, model=None, ma
         not_fitted += [{"name": p.name, "group": p.group, "index": p.index,
                         "axis": "xyz"[p.axis] if p.axis >= 0 else None, "std_error_when_fitted": float(e * p.scale),
                         "typical_tolerance": p.scale, "units": UNITS[p.group]} for p, e in loose]
+        held += [p.key for p, _ in loose]
         say(f"{len(loose)} parameters are not determined by the records (standard error above their typical tolerance); "
             "holding them at their starting values and fitting the rest")
         v = dict(zip((p.key for p in prob.params), prob.expand(x)))
         sigma = prob.sigma
-        prob = Problem(prob.mover, prob.stator, observations, prob.groups, model,
-                       fixed=[(q["group"], q["index"], "xyz".index(q["axis"]) if q["axis"] else -1) for q in not_fitted])
+        prob = Problem(prob.mover, prob.stator, observations, prob.groups, model, fixed=held)
         prob.sigma = sigma
-        E = np.column_stack([prob.expand(e) for e in np.eye(prob.n_free)]) if prob.n_free else np.zeros((prob.n, 0))
-        x = np.linalg.lstsq(E, np.array([v[p.key] for p in prob.params]), rcond=None)[0]
+        x = prob.contract(np.array([v[p.key] for p in prob.params]))
         x, res = _solve(prob, x, least_squares, max_evaluations, passes, say, reweight=False)
     else:
         raise CalibrationError(f"after {MAX_REFITS} refits some parameters are still not determined by the records; give "

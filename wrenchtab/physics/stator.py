@@ -140,7 +140,7 @@ class Stator:
 
     def with_coil_gains(self, gains):
         """This stator with per-coil gains ((n_coils,) array, A carried per A commanded); None = 1."""
-        if gains is not None and np.allclose(gains, 1.0, rtol=0, atol=0):
+        if gains is not None and np.shape(gains) == (self.n_coils,) and np.all(np.asarray(gains) == 1.0):
             gains = None
         return replace(self, coil_gains=gains)
 

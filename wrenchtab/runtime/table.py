@@ -175,7 +175,6 @@ class Table:
         self.grid_shape = data.K.shape[:-2]
         self._ideal = pack(data, data.K.dtype)
         self._disabled_mask = None
-        self._coil_gains = None
         self._temperature = None      # K, the magnets' temperature (set_magnet_temperature); None: the table's
         self._temperature_factor = 1.0
         self._use(self._ideal)
@@ -285,9 +284,9 @@ class Table:
     def _use(self, packed):
         self._base = packed  # the ideal or measured-coil table; the coils' factors (gains, disabled) go on top
         scale = None
-        if self._coil_gains is not None or self._disabled_mask is not None or self._temperature_factor != 1.0:
-            scale = np.ones(self.stator.n_coils) if self._coil_gains is None else self._coil_gains.copy()
-            scale *= self._temperature_factor
+        gains = self.stator.coil_gains
+        if gains is not None or self._disabled_mask is not None or self._temperature_factor != 1.0:
+            scale = self.stator.gains() * self._temperature_factor
             if self._disabled_mask is not None:
                 scale[self._disabled_mask] = 0.0
         self._packed = with_coil_scale(packed, scale)
@@ -305,7 +304,7 @@ class Table:
     @property
     def coil_gains(self):
         """(stator coils,) current each coil carries per ampere commanded (``set_coil_gains``), or None (all 1)."""
-        return None if self._coil_gains is None else self._coil_gains.copy()
+        return None if self.stator.coil_gains is None else self.stator.coil_gains.copy()
 
     def set_coil_gains(self, gains):
         """Decouple for coils whose current per ampere commanded is not 1 (turns, amplifier gain: a
@@ -315,15 +314,7 @@ class Table:
         from wrenchtab.physics.stator import Stator
         if isinstance(gains, Stator):
             gains = gains.coil_gains
-        if gains is not None:
-            g = np.array(gains, dtype=float)
-            n = self.stator.n_coils
-            if g.shape != (n,) or not np.all(np.isfinite(g)) or np.any(g <= 0):
-                raise GeometryError(f"coil gains have shape {g.shape}; expected ({n},) finite numbers > 0 (A carried "
-                                    "per A commanded), one per stator coil")
-            gains = None if np.all(g == 1.0) else g
-        self._coil_gains = gains
-        self.stator = self.stator.with_coil_gains(gains)
+        self.stator = self.stator.with_coil_gains(gains)    # (validated there)
         self._use(self._base)
 
     @property
