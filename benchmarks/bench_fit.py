@@ -27,7 +27,15 @@ calibrated description, and their ratio.
    nominal, (b) rebuilt from the flight-log calibration (its mover; its coil positions and gains
    applied), (c) perfect knowledge (a table of the machine's own mover, its coil positions and
    gains applied): max tracking error per axis and mean |current| per active coil in the start hold.
+
+``calibrate-halbach``: the Halbach mover on a MagFloor with coil tolerances (seeds 0 and 1): the
+flight log of ``calibration-magfloor`` (29.7 s with the thesis' cameras, latency and cover-sheet
+damping; cached in out/calibration/, ~1 h of simulation each) fitted for coil position, coil gain and
+damping, and the closed loop ``thesis-step-x`` with the nominal, load-cell-calibrated,
+flight-log-calibrated and true stator. ``calibrate-parameters``: the magnet-tilt and floor-height
+groups on load-cell records (``run_parameters``).
 """
+from dataclasses import replace
 from pathlib import Path
 import sys
 import tempfile
@@ -124,20 +132,84 @@ def halbach_case(n, seed, n_poses, half=0.2, with_fit=False):
     return (row, cal, truth) if with_fit else row
 
 
-def run_halbach(quick=False):
-    """The Halbach mover's closed loop on a machine as built (coil tolerances, seed 0): thesis-step-x
-    with the controller's table (tables/halbach.h5) (a) as built for the nominal stator, (b) with the
-    load-cell calibration's coil positions and gains applied, (c) with the machine's own."""
+def halbach_flight_log(seed, table):
+    """The calibration-magfloor log of the seed's machine (coil tolerances; flown once, then cached)."""
     from wrenchtab.physics.tolerances import Tolerances
     from wrenchtab.sim import simulate
+    FLIGHTS.mkdir(parents=True, exist_ok=True)
+    path = FLIGHTS / f"calibration-magfloor_halbach-coils_seed{seed}.csv"
+    if not path.exists():
+        _log(f"calibrate-halbach: flying calibration-magfloor on machine seed {seed} (~1 h) ...")
+        r = simulate("calibration-magfloor", table=str(table), plant_tolerances=Tolerances(**HALBACH_TOLERANCES),
+                     tolerance_seed=seed, progress=False)
+        if r.lost:
+            raise SystemExit(f"the calibration flight of seed {seed} lost the mover: {r.lost}")
+        r.write_csv(str(path) + ".partial")
+        Path(str(path) + ".partial").rename(path)
+    return path
+
+
+def halbach_flight_case(seed, table, n_poses=60):
+    """Flight-log fit (coil position, gain and the cover sheet's damping) of the Halbach mover on the
+    MagFloor; K compared at poses over the flown stops, on the active coils the flight drove."""
+    from wrenchtab.calibrate import calibrate, read_flight_log
+    from wrenchtab.physics.tolerances import Tolerances
+    mv, st = get_mover("halbach"), get_stator("magfloor")
+    truth = perturb(mv, st, Tolerances(**HALBACH_TOLERANCES), seed)
+    obs = read_flight_log(halbach_flight_log(seed, table), mv, st)
+    _log(f"calibrate-halbach: flight log, seed {seed}, {len(obs)} records ...")
+    cal = calibrate(mv, st, obs, ("coil-position", "coil-gain", "damping"))
+    rng = np.random.default_rng(3000 + seed)
+    test = np.column_stack([rng.uniform(-0.076, 0.076, (n_poses, 2)), rng.uniform(0.0185, 0.0200, n_poses),
+                            rng.uniform(-0.009, 0.009, (n_poses, 2)), rng.uniform(-np.pi, np.pi, n_poses)])
+    wt, wn, wc = WrenchModel(truth.mover, truth.stator), WrenchModel(mv, st), WrenchModel(cal.mover, cal.stator)
+    Kt, c = wt.wrench_matrix(test, return_coils=True)
+    driven = set(obs.used_coils.tolist())
+    e, share = [], []
+    for k in range(n_poses):
+        use = np.array([j >= 0 and int(j) in driven for j in c[k]])
+        share.append(use.sum() / max(1, (c[k] >= 0).sum()))
+        kt = Kt[k][:, use]
+        e.append([np.linalg.norm(wm.wrench_matrix(test[k], coils=c[k][use]) - kt) / np.linalg.norm(kt)
+                  for wm in (wn, wc)])
+    e_nom, e_cal = np.median(np.array(e), axis=0)
+    used = obs.used_coils
+    d = cal.report["damping"]
+    row = [f"Halbach on MagFloor, flight log, 29.7 s ({len(obs)} records)", seed, cal.report["n_free"],
+           f"{e_nom:.3g}", f"{e_cal:.3g}", f"{e_nom / e_cal:.1f}",
+           f"{_height_rms(st, truth, used) * 1e3:.3f} -> {_height_rms(cal.stator, truth, used) * 1e3:.3f}",
+           f"{cal.report['elapsed_s']:.0f}"]
+    note = (f"seed {seed}: {len(used)} coils driven, {np.mean(share) * 100:.0f} % of the test poses' active coils; "
+            f"damping fitted x, y, z = {d['x_N_s_per_m']:.1f}, {d['y_N_s_per_m']:.1f}, {d['z_N_s_per_m']:.1f} N s/m "
+            f"(plant: 70, 70, 140.3); not fitted: {len(cal.report['not_fitted'])}")
+    return row, note, cal, truth
+
+
+def run_halbach(quick=False):
+    """The Halbach mover on a MagFloor as built (coil tolerances): the flight-log calibration
+    (calibration-magfloor, seeds 0 and 1) against the machine, and the closed loop thesis-step-x on
+    seed 0 with the controller's table (tables/halbach.h5) (a) as built for the nominal stator,
+    (b) with the load-cell calibration's coil positions and gains applied, (c) with the flight-log
+    calibration's, (d) with the machine's own."""
+    from wrenchtab.physics.tolerances import Tolerances
+    from wrenchtab.sim import simulate
+    from .common import table as md
     hb = REPO / "tables" / "halbach.h5"
     if quick or not hb.exists():
         return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor", "header": ["note"],
                 "rows": [["skipped: needs tables/halbach.h5 (wrenchtab build --mover halbach) and a full run"]]}
+    fits, notes = [], []
+    flight = {}
+    for seed in (0, 1):
+        frow, fnote, fcal, _ = halbach_flight_case(seed, hb)
+        fits.append(frow)
+        notes.append(fnote)
+        flight[seed] = fcal
     row, cal, truth = halbach_case(1500, 0, 40, with_fit=True)
     mv = get_mover("halbach")
     rows = []
     for what, known in (("nominal stator", None), ("calibrated (load cell)", (mv, cal.stator)),
+                        ("calibrated (flight log)", (mv, flight[0].stator)),
                         ("perfect knowledge", (mv, truth.stator))):
         _log(f"calibrate-halbach: thesis-step-x, {what} ...")
         r = simulate("thesis-step-x", table=str(hb), plant_tolerances=Tolerances(**HALBACH_TOLERANCES),
@@ -150,12 +222,17 @@ def run_halbach(quick=False):
                     + [f"{s['tracking_error'][a]['max'] * (1e3 if a in ('x', 'y', 'z') else 180 / np.pi):.3g}"
                        for a in AXES]
                     + [f"{np.abs(tail[:, 2]).max() * 1e3:.3g}", f"{hover:.4f}"])
+    fit_table = md(fits, ["records", "machine seed", "parameters", "nominal K error (median)",
+                          "calibrated K error (median)", "ratio", "coil height rms error (mm)", "fit s"])
     return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor (thesis-step-x, coil tolerances "
                      "x, y 0.2 mm, height 0.5 mm + thesis +-2 mm, gain 1 %, seed 0; no camera noise)",
             "header": ["controller's stator", "lost"] + [f"{a} max" for a in AXES] + ["z max after 0.6 s (mm)",
                                                                                      "hover A/coil"],
-            "rows": rows, "notes": "The calibration: " + ", ".join(map(str, row)) + " (the row's columns as in the "
-                                   "calibrate section)."}
+            "rows": rows, "notes": "The load-cell calibration: " + ", ".join(map(str, row)) + " (the row's columns as "
+                                   "in the calibrate section). The flight-log calibrations (calibration-magfloor: "
+                                   "29.7 s with the thesis' cameras, latency and cover-sheet damping; fitted: coil "
+                                   "position, coil gain, damping; K at 60 poses over the flown stops, on the active "
+                                   "coils the flight drove):\n\n" + fit_table + "\n\n" + "; ".join(notes) + "."}
 
 
 def _height_rms(stator, truth, coils):
@@ -258,3 +335,67 @@ def run(quick=False):
             "header": ["records", "machine seed", "parameters", "nominal K error (median)",
                        "calibrated K error (median)", "ratio", "coil height rms error (mm)", "fit s"],
             "rows": rows, "notes": notes}
+
+
+def _tilt_rms_deg(a, b):
+    """rms angle (deg) between the magnetisation directions of the movers ``a`` and ``b``."""
+    ang = [np.arccos(np.clip(p.magnetization_axis @ q.magnetization_axis, -1.0, 1.0))
+           for p, q in zip(a.magnets, b.magnets)]
+    return float(np.degrees(np.sqrt(np.mean(np.square(ang)))))
+
+
+def run_parameters(quick=False):
+    """The parameter groups beyond the defaults, on load-cell records (noise as in ``calibrate``):
+
+    1. magnet tilt: four_disc on proto64 as built with typical+thesis tolerances plus each magnet's
+       magnetisation tilted by 1 deg rms; 600 records (seed 0); fitted with the default groups, and
+       with magnet-tilt added. K error as in ``calibrate`` (200 random poses), and the rms angle
+       between fitted and true magnetisation directions.
+    2. floor-height surface: proto64 with a warped floor (a 3 x 3 surface over the coil centres,
+       values uniform in +-2 mm, interpolated bilinearly) plus 0.2 mm rms per-coil height scatter;
+       300 records; fitted per coil (coil-height) and as a 3 x 3 surface on the surveyed grid
+       (floor-height, 9 parameters).
+    """
+    from wrenchtab.calibrate import calibrate
+    from wrenchtab.physics.stator import FloorHeights
+    from wrenchtab.physics.tolerances import get_tolerances
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    rng = np.random.default_rng(0)
+    poses = _poses(rng, 20 if quick else 200)
+    n = 150 if quick else 600
+    rows = []
+    tol = {**get_tolerances(PRESET).describe(), "magnet_tilt": np.radians(1.0) / np.sqrt(2.0)}
+    truth = perturb(mv, st, tol, 0)
+    obs = load_cell_records(truth, n, 0)
+    for groups in (None, ("remanence", "magnet-offset", "magnet-tilt", "coil-position", "coil-gain")):
+        what = "default groups" if groups is None else "default + magnet-tilt"
+        _log(f"calibrate-parameters: tilted magnets, {what} ...")
+        cal = calibrate(mv, st, obs, groups)
+        e_nom, e_cal = k_errors(truth, [(mv, st), (cal.mover, cal.stator)], poses)
+        rows.append([f"magnets tilted 1 deg rms (+ typical+thesis), {n} records", what, cal.report["n_free"],
+                     f"{e_nom:.3g}", f"{e_cal:.3g}", f"{e_nom / e_cal:.1f}",
+                     f"tilt rms {_tilt_rms_deg(mv, truth.mover):.2f} -> "
+                     f"{_tilt_rms_deg(cal.mover, truth.mover):.3f} deg",
+                     f"{cal.report['elapsed_s']:.0f}"])
+    xs = st.column_x()[[0, 3, 7]]
+    ys = st.row_y()[[7, 4, 0]]
+    frng = np.random.default_rng(7)
+    floor = FloorHeights(xs, ys, frng.uniform(-0.002, 0.002, (3, 3)))
+    warped = perturb(mv, st.with_floor_heights(floor), {"coil_z": 2e-4}, 0)
+    n = 100 if quick else 300
+    obs = load_cell_records(warped, n, 1)
+    surveyed = st.with_floor_heights(replace(floor, dz=np.zeros((3, 3))))
+    for what, start, groups in (("coil-height (one per coil)", st, ("coil-height",)),
+                                ("floor-height (3 x 3 surface)", surveyed, ("floor-height",))):
+        _log(f"calibrate-parameters: warped floor, {what} ...")
+        cal = calibrate(mv, start, obs, groups)
+        e_nom, e_cal = k_errors(warped, [(mv, st), (cal.mover, cal.stator)], poses)
+        c = obs.used_coils
+        rows.append([f"warped floor +-2 mm + 0.2 mm per coil, {n} records", what, cal.report["n_free"],
+                     f"{e_nom:.3g}", f"{e_cal:.3g}", f"{e_nom / e_cal:.1f}",
+                     f"coil height rms {_height_rms(st, warped, c) * 1e3:.3f} -> "
+                     f"{_height_rms(cal.stator, warped, c) * 1e3:.3f} mm", f"{cal.report['elapsed_s']:.0f}"])
+    return {"title": "calibrate-parameters: magnet tilt and a floor-height surface (four_disc on proto64, load cell)",
+            "header": ["machine, records", "fitted", "parameters", "nominal K error (median)",
+                       "calibrated K error (median)", "ratio", "parameter error", "fit s"],
+            "rows": rows}

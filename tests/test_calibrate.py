@@ -263,8 +263,11 @@ def test_calibrate_cli_errors_are_one_clean_line(tmp_path):
     r = runner.invoke(main, ["calibrate", "--mover", "four_disc", "--load-cell", rec, "--fit", "turns",
                              "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and r.output.startswith("Error: parameter groups ['turns']") and "Traceback" not in r.output
+    r = runner.invoke(main, ["calibrate", "--mover", "four_disc", "--load-cell", rec, "--floor-grid", "3",
+                             "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "--floor-grid" in r.output and "expected two counts" in r.output
     r = runner.invoke(main, ["calibrate", "--help"])
-    assert "Fx_N" in r.output and "(z only)" in r.output
+    assert "Fx_N" in r.output and "(z only)" in r.output and "floor-height" in r.output and "damping" in r.output
 
 
 def test_the_controller_flies_a_calibrated_stator_and_hands_the_table_back(tables):
@@ -362,3 +365,120 @@ def test_calibrate_rebuilds_a_table_from_the_calibrated_mover(tmp_path):
     assert [m.remanence for m in t.mover.magnets] != [m.remanence for m in mv.magnets]
     rep = json.loads((out / "report.json").read_text())
     assert rep["files"]["table"] == str(out / "table.h5")
+
+
+def test_a_flight_log_fit_finds_the_damping_the_moving_mover_felt(tables, tmp_path):
+    """A plant with eddy-current damping: the coils supply m (a + g) + D v, so a flight log fitted
+    without the damping is biased; the ``damping`` group recovers the plant's D on the axes the
+    flight moves along (and holds, reported, the ones it does not)."""
+    from wrenchtab.sim import TrajectoryBuilder, simulate
+    t = tables["four_disc"]
+    D = (40.0, 25.0, 60.0, 0.02, 0.02, 0.02)
+    tr = (TrajectoryBuilder([0.0, 0.0, 0.022, 0, 0, 0]).hold(0.2).move(0.1, 1.0, x=0.02).move(0.1, 1.0, y=0.02)
+          .move(0.05, 1.0, z=0.025).move(0.5, 2.0, yaw=0.15).move(0.1, 1.0, x=0.0).move(0.1, 1.0, y=0.0)
+          .move(0.05, 1.0, z=0.022).hold(0.2).build())
+    r = simulate(trajectory=tr, mover="four_disc", table=t, damping=D, progress=False)
+    assert not r.lost
+    obs = read_flight_log(r.write_csv(tmp_path / "log.csv"), t.mover, t.stator, smoothing=0.06, stride=0.02)
+    assert np.abs(obs.velocity[:, :3]).max() > 0.05
+    cal = calibrate(t.mover, t.stator, obs, ("coil-gain", "damping"))
+    fitted = {p["axis"]: p for p in cal.report["parameters"] if p["group"] == "damping"}
+    for k, axis in enumerate(("Fx", "Fy", "Fz")):
+        p = fitted[axis]
+        assert abs(p["value"] - D[k]) < max(4 * p["std_error"], 0.03 * D[k]), (axis, p, D[k])
+        assert p["std_error"] < 0.1 * D[k]
+    assert cal.report["damping"]["x_N_s_per_m"] == pytest.approx(fitted["Fx"]["value"])
+    held = {q["axis"] for q in cal.report["not_fitted"] if q["group"] == "damping"}
+    assert {"Fx", "Fy", "Fz"}.isdisjoint(held)
+    with pytest.raises(CalibrationError, match="needs records of a moving mover"):
+        calibrate(t.mover, t.stator, _load_cell(perturb(t.mover, t.stator, "typical", 1), 20, 1), ("damping",),
+                  model=MODEL)
+
+
+def test_magnetisation_tilts_are_recovered_within_their_standard_errors():
+    """Each magnet's magnetisation tilted by about a degree (and its remanence off by 1 %): the
+    fit's tilt components against the machine's, t_k = u_k . e / (e0 . e) for the true direction e."""
+    from wrenchtab.physics.tolerances import tilt_basis
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    truth = perturb(mv, st, {"remanence": 0.01, "magnet_tilt": np.radians(1.0) / np.sqrt(2)}, seed=8)
+    obs = _load_cell(truth, 250, seed=4, noise=NOISE)
+    cal = calibrate(mv, st, obs, ("remanence", "magnet-tilt"), model=MODEL)
+    ps = [p for p in cal.report["parameters"] if p["group"] == "magnet-tilt"]
+    assert len(ps) == 8 and not cal.report["not_fitted"]
+    z = []
+    for p in ps:
+        m0, mt = mv.magnets[p["index"]], truth.mover.magnets[p["index"]]
+        u = tilt_basis(m0.magnetization_axis)[int(p["axis"][1]) - 1]
+        true = u @ mt.magnetization_axis / (m0.magnetization_axis @ mt.magnetization_axis)
+        assert abs(true) > 3 * p["std_error"] or abs(true) < 2e-3   # the tilts are resolved, not noise
+        z.append((p["value"] - true) / p["std_error"])
+    assert np.all(np.abs(z) < 4) and np.sqrt(np.mean(np.square(z))) < 2.0
+    for a, b in zip(cal.mover.magnets, truth.mover.magnets):        # the written description is the machine's
+        assert np.degrees(np.arccos(min(1.0, a.magnetization_axis @ b.magnetization_axis))) < 0.1
+        assert a.remanence == pytest.approx(b.remanence, rel=2e-3)
+
+
+def test_a_warped_floor_is_fitted_as_a_surface_and_written_into_the_stator(tmp_path):
+    """Coil heights that follow a smooth floor (a 3 x 3 surface, +-2 mm) are recovered from a few
+    parameters; the written stator carries the surface and reloads with the same coil positions."""
+    from wrenchtab.physics.stator import FloorHeights
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    xs = np.array([-0.0762, 0.0, 0.0762])
+    true = FloorHeights(xs, xs, [[0.0015, -0.0005, 0.0020], [0.0, 0.0010, -0.0015], [-0.0020, 0.0005, 0.0010]])
+    machine = perturb(mv, st.with_floor_heights(true), {}, 0)
+    obs = _load_cell(machine, 150, seed=9, noise=NOISE)
+    flat = st.with_floor_heights(FloorHeights(xs, xs, np.zeros((3, 3))))    # the surveyed grid, heights unknown
+    assert np.array_equal(flat.coil_centers(), st.coil_centers())
+    P = Problem(mv, flat, obs, ("floor-height",), model=MODEL)
+    J = P.jacobian(np.zeros(9))
+    fd = np.column_stack([(P.residuals(1e-3 * e) - P.residuals(-1e-3 * e)) / 2e-3 for e in np.eye(9)])
+    assert np.abs(J - fd).max() < 1e-5 * np.abs(fd).max()
+    cal = calibrate(mv, flat, obs, ("floor-height",), model=MODEL)
+    ps = cal.report["parameters"]
+    assert len(ps) == 9 and not cal.report["not_fitted"]
+    f = cal.stator.floor
+    assert np.array_equal(f.x, xs) and np.abs(f.dz - true.dz).max() < 2e-4
+    err = f.at(st.ideal_coil_centers()[obs.used_coils, :2]) - true.at(st.ideal_coil_centers()[obs.used_coils, :2])
+    assert np.sqrt(np.mean(err ** 2)) < 1e-4          # 2 mm surface to 0.1 mm at the driven coils
+    used = obs.used_coils
+    dz = cal.stator.coil_centers()[used, 2] - machine.stator.coil_centers()[used, 2]
+    assert np.abs(dz).max() < 3e-4
+    back = get_stator(cal.write(tmp_path / "cal")["stator"])
+    assert np.array_equal(back.coil_centers(), cal.stator.coil_centers()) and back.floor is not None
+    # without a surveyed grid the surface's lines span the driven coils (3 x 3 by default)
+    free = calibrate(mv, st, obs, ("floor-height",), model=MODEL, floor_grid=(2, 2))
+    assert free.stator.floor.dz.shape == (2, 2) and np.ptp(free.stator.floor.x) > 0.1
+    with pytest.raises(CalibrationError, match="give floor-height or one of"):
+        calibrate(mv, st, obs, ("floor-height", "coil-height"), model=MODEL)
+
+
+def test_a_flight_log_fit_finds_the_mass_and_centre_of_mass_or_says_it_cannot(tables, tmp_path):
+    """A mover 3 % heavier than described with its centre of mass ~0.7 mm off the origin: the
+    flight log's rigid-body balance finds both (the magnets and coils known); with the remanence
+    free as well, a flight log alone cannot tell mass from field strength, and says so."""
+    from wrenchtab.sim import TrajectoryBuilder, simulate
+    t = tables["four_disc"]
+    tol = {"mass": 0.03, "center_of_mass": 7e-4}
+    truth = perturb(t.mover, t.stator, tol, 3)
+    assert abs(truth.mover.mass / t.mover.mass - 1) > 0.005 and np.abs(truth.mover.center_of_mass[:2]).max() > 4e-4
+    tr = (TrajectoryBuilder([0.0, 0.0, 0.022, 0, 0, 0]).hold(0.2).move(0.05, 1.0, x=0.02).move(0.05, 1.0, y=0.02)
+          .move(0.05, 1.0, z=0.025).move(0.3, 2.0, yaw=0.1).hold(0.2).build())
+    r = simulate(trajectory=tr, mover="four_disc", table=t, plant_tolerances=tol, tolerance_seed=3, progress=False)
+    assert not r.lost
+    obs = read_flight_log(r.write_csv(tmp_path / "log.csv"), t.mover, t.stator, smoothing=0.06, stride=0.02)
+    cal = calibrate(t.mover, t.stator, obs, ("mass", "center-of-mass"))
+    p = {q["name"]: q for q in cal.report["parameters"]}
+    m = p["mover mass"]
+    assert abs(m["value"] - (truth.mover.mass / t.mover.mass - 1)) < max(4 * m["std_error"], 1e-3)
+    for a in "xy":
+        q = p[f"centre of mass {a}"]
+        true = truth.mover.center_of_mass["xyz".index(a)]
+        assert abs(q["value"] - true) < max(4 * q["std_error"], 1e-4) and q["std_error"] < 2e-4
+    assert cal.mover.mass == pytest.approx(truth.mover.mass, rel=2e-3)
+    assert get_mover(cal.write(tmp_path / "cal")["mover"]).center_of_mass == pytest.approx(cal.mover.center_of_mass)
+    with pytest.raises(CalibrationError, match="mass and remanence / coil-gain scale it together"):
+        calibrate(t.mover, t.stator, obs, ("remanence", "mass"))
+    with pytest.raises(CalibrationError, match="centre of mass from the magnets' common offset"):
+        calibrate(t.mover, t.stator, obs, ("magnet-offset", "center-of-mass"))
+    with pytest.raises(CalibrationError, match="needs flight-log records"):
+        calibrate(t.mover, t.stator, _load_cell(truth, 20, 1), ("mass",), model=MODEL)

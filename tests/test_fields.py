@@ -148,3 +148,45 @@ def test_field_scales_with_size(rng):
     a = 3.7
     big = Mover("t", [Magnet("disc", [0, 0, 0], BR, diameter=2 * R_DISC * a, height=H_DISC * a)], 1.0, [1, 1, 1])
     np.testing.assert_allclose(_field(big, pts * a), _field(_disc_mover(), pts), rtol=1e-12)
+
+
+def test_disc_magnetised_across_its_axis_matches_magpylib(rng):
+    """The side-charge kernel (trapezoid in angle, as many angles as the distance to the rim asks):
+    near the surface, near the rim, on the axis and far away."""
+    pts = _shell_points(rng, np.array([R_DISC, R_DISC, H_DISC / 2]))
+    pts = pts[_outside_disc(pts, R_DISC, H_DISC, margin=3e-4)]
+    ref = magpy.magnet.Cylinder(polarization=(BR, 0, 0), dimension=(2 * R_DISC, H_DISC)).getB(pts)
+    ours = np.array([F.disc_field_transverse(*p, R_DISC, H_DISC / 2, BR) for p in pts])
+    assert len(pts) > 2000
+    assert _rel(ours, ref).max() < 1e-6 and np.median(_rel(ours, ref)) < 1e-8
+
+
+@pytest.mark.parametrize("shape", ["disc", "cuboid"])
+def test_a_tilted_magnetisation_is_the_field_of_its_direction(rng, shape):
+    """Any magnetisation direction (a disc's tilted off its axis, a cuboid's off its box axes), as
+    the sum of its parts, against magpylib's magnet of that polarisation vector."""
+    rot = Rotation.from_euler("xyz", [0.2, -0.4, 1.1])
+    center = np.array([0.004, -0.01, 0.002])
+    for _ in range(3):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        if shape == "disc":
+            m = Magnet("disc", center, BR, diameter=2 * R_DISC, height=H_DISC, rotation=rot.as_matrix(),
+                       magnetization_axis=axis)
+            src = magpy.magnet.Cylinder(polarization=BR * axis, dimension=(2 * R_DISC, H_DISC), position=center,
+                                        orientation=rot)
+            half = np.array([R_DISC, R_DISC, H_DISC / 2])
+        else:
+            size = np.array([0.02, 0.03, 0.025])
+            m = Magnet("cuboid", center, BR, size=size, rotation=rot.as_matrix(), magnetization_axis=axis)
+            src = magpy.magnet.Cuboid(polarization=BR * axis, dimension=size, position=center, orientation=rot)
+            half = size / 2
+        local = _shell_points(rng, half, n=1000)
+        if shape == "disc":
+            local = local[_outside_disc(local, R_DISC, H_DISC, margin=3e-4)]
+        else:
+            local = local[~np.all(np.abs(local) < half + 3e-4, axis=1)]
+        pts = rot.apply(local) + center
+        mover = Mover("t", [m], 1.0, [1, 1, 1])
+        assert len(m.magnetization_parts()) == (2 if shape == "disc" else 3)
+        assert _rel(_field(mover, pts), src.getB(pts)).max() < 1e-6

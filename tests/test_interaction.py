@@ -67,3 +67,41 @@ def test_newtons_third_law_and_face_rule_convergence(rng):
                                atol=1e-6 * np.abs(wab[3:]).max())
     w6 = interaction_wrench(a, pa, b, pb, order=6)
     assert np.abs(w6 - wab).max() <= 1e-5 * np.abs(wab).max()
+
+
+def test_tilted_magnetisations_match_magpylib():
+    """Magnets magnetised off their axes (a disc across its axis in part, cuboids off their box
+    axes): the side charges of the transverse disc part and every cuboid part against magpylib."""
+    from dataclasses import replace
+    rng = np.random.default_rng(11)
+
+    def tilt(m):
+        e = m.magnetization_axis + rng.normal(0, 0.3, 3)
+        return replace(m, magnetization_axis=e / np.linalg.norm(e))
+    a = _mover(rng, 3)
+    a = replace(a, magnets=tuple(tilt(m) for m in a.magnets))
+    e = np.array([0.5, 0.2, 0.84])
+    disc = Magnet("disc", [0.0, 0.0, 0.0], 1.3, diameter=0.03, height=0.01, magnetization_axis=e / np.linalg.norm(e))
+    b = Mover("d", (disc,), 0.2, (1e-5, 1e-5, 1e-5))
+    pa = np.array([0.0, 0.0, 0.0, 0.02, -0.01, 0.3])
+    pb = np.array([0.07, 0.01, 0.004, 0.1, 0.05, 0.4])
+
+    def coll(mover, pose):
+        R = rotation_matrix(*pose[3:6])
+        parts = []
+        for m in mover.magnets:
+            orient = Rotation.from_matrix(R @ m.rotation)
+            pol = m.remanence * m.magnetization_axis
+            pos = R @ m.center + pose[:3]
+            if m.shape == "disc":
+                parts.append(magpylib.magnet.Cylinder(dimension=(m.diameter, m.height), polarization=pol,
+                                                      position=pos, orientation=orient))
+            else:
+                parts.append(magpylib.magnet.Cuboid(dimension=m.size, polarization=pol, position=pos,
+                                                    orientation=orient))
+        return magpylib.Collection(*parts)
+    for src, ps, tgt, pt in ((a, pa, b, pb), (b, pb, a, pa)):
+        ours = interaction_wrench(src, ps, tgt, pt, order=8)
+        F, T = magpylib.getFT(coll(src, ps), coll(tgt, pt), pivot=pt[:3], meshing=4000)
+        np.testing.assert_allclose(ours[:3], F, atol=1e-3 * np.abs(F).max())
+        np.testing.assert_allclose(ours[3:], T, atol=1e-3 * np.abs(T).max())

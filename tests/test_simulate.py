@@ -373,3 +373,36 @@ def test_sensor_sample_rate_holds_the_newest_sample_and_bad_rates_are_refused():
     assert np.any(r.measured[1:, 0] == r.measured[:-1, 0]) and not np.all(r.measured[1:, 0] == r.measured[:-1, 0])
     with pytest.raises(InputError, match="sensor sample rate = 300 Hz; expected a divisor"):
         simulate(trajectory=tr, mover="single_disc", decoupling="exact", sample_rate=300.0, progress=False)
+
+
+def test_an_offset_centre_of_mass_moves_the_body_as_the_newton_euler_equations_say(rng):
+    """The body-frame kernel with a centre of mass off the origin against the 6 x 6 Newton-Euler
+    system of the origin's and the angular acceleration, written and solved here in the system
+    frame; and a free body conserves the momentum of its centre of mass."""
+    m, inertia, c = 0.99, np.array([0.0012, 0.0014, 0.0024]), np.array([0.004, -0.003, 0.002])
+    body = RigidBody(m, inertia, gravity=G, damping=(1.0, 2.0, 3.0, 0.01, 0.02, 0.03), center_of_mass=c)
+    for _ in range(5):
+        y = body.state([0.01, 0.0, 0.02, *rng.uniform(-0.3, 0.3, 2), rng.uniform(-3, 3)],
+                       velocity=rng.normal(0, 0.2, 3), angular_velocity=rng.normal(0, 3, 3))
+        wrench = rng.normal(0, [3, 3, 10, 0.05, 0.05, 0.05])
+        d = body.derivative(y, wrench)
+        R = body.rotation(y)
+        r, w = R @ c, R @ y[10:13]
+        Io = R @ np.diag(inertia) @ R.T
+        X = lambda v: np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        F = wrench[:3] - body.damping[:3] * y[3:6] - m * G * np.array([0, 0, 1.0])
+        T = wrench[3:] - body.damping[3:] * w + np.cross(r, -m * G * np.array([0, 0, 1.0]))
+        A = np.block([[m * np.eye(3), -m * X(r)], [m * X(r), Io]])
+        b = np.concatenate([F - m * np.cross(w, np.cross(w, r)), T - np.cross(w, Io @ w)])
+        acc = np.linalg.solve(A, b)
+        np.testing.assert_allclose(d[3:6], acc[:3], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(d[10:13], R.T @ acc[3:], rtol=1e-10, atol=1e-12)
+    free = RigidBody(m, inertia, gravity=0.0, center_of_mass=c)
+    y = free.state([0, 0, 0, 0.1, 0.2, 0.3], velocity=(0.1, 0, 0), angular_velocity=(1.0, -2.0, 4.0))
+    vc0 = y[3:6] + np.cross(free.rotation(y) @ y[10:13], free.rotation(y) @ c)
+    for _ in range(500):
+        y = free.rk4_step(y, 1e-3, lambda stage, pose: np.zeros(6))
+    vc = y[3:6] + np.cross(free.rotation(y) @ y[10:13], free.rotation(y) @ c)
+    np.testing.assert_allclose(vc, vc0, atol=1e-9)
+    with pytest.raises(InputError, match="leaves no positive inertia"):
+        RigidBody(m, inertia, center_of_mass=(0.1, 0.0, 0.0))

@@ -30,6 +30,18 @@ def test_which_movers_are_mirror_symmetric():
     m = fd.magnets
     assert not mover_is_mirror_symmetric(replace(fd, magnets=(m[0], flip(m[1])) + m[2:]), FieldModel())
     assert mover_is_mirror_symmetric(replace(fd, magnets=(flip(m[0]),) + m[1:]), FieldModel())
+    # a magnetisation tilted off the axis breaks both symmetries; the same tilt on every disc,
+    # turned with it, keeps the quarter turn
+    from wrenchtab.physics.symmetry import quarter_turn_sign
+    e = np.array([0.02, 0.0, 1.0]) / np.linalg.norm([0.02, 0.0, 1.0])
+    one = replace(fd, magnets=(replace(m[0], magnetization_axis=e),) + m[1:])
+    assert not mover_is_mirror_symmetric(one, FieldModel()) and quarter_turn_sign(one) == 0
+    turned = []
+    for k, mg in enumerate(m):                    # disc k sits at 45 + 90 k deg
+        c, s = np.cos(k * np.pi / 2), np.sin(k * np.pi / 2)
+        turned.append(replace(mg, magnetization_axis=[c * e[0], s * e[0], e[2]]))
+    assert quarter_turn_sign(replace(fd, magnets=tuple(turned))) == 1
+    assert not mover_is_mirror_symmetric(replace(fd, magnets=tuple(turned)), FieldModel())
 
 
 @pytest.mark.parametrize("mover", ["four_disc", "single_disc", "halbach"])

@@ -36,7 +36,24 @@ def test_tolerance_input_is_checked():
         perturb(get_mover("four_disc"), get_stator("proto64"), {"turns": 0.01})
     with pytest.raises(InputError, match="tolerance coil_z = -0.001"):
         Tolerances(coil_z=-0.001)
-    assert set(PRESETS) == {"typical", "thesis-coil-heights", "typical+thesis"}
+    assert set(PRESETS) == {"typical", "thesis-coil-heights", "typical+thesis", "magnet-tilt"}
+
+
+def test_magnet_tilts_are_drawn_on_their_own_and_leave_the_other_draws_as_they_were():
+    from wrenchtab.physics.tolerances import get_tolerances
+    mv, st = get_mover("halbach"), get_stator("magfloor")
+    base = get_tolerances("typical+thesis")
+    plain = perturb(mv, st, base, seed=5)
+    tilted = perturb(mv, st, {**base.describe(), "magnet_tilt": np.radians(1.0) / np.sqrt(2)}, seed=5)
+    assert np.array_equal(plain.stator.coil_centers(), tilted.stator.coil_centers())
+    assert np.array_equal(plain.coil_gain, tilted.coil_gain)
+    assert all(np.array_equal(a.center, b.center) and a.remanence == b.remanence
+               for a, b in zip(plain.mover.magnets, tilted.mover.magnets))
+    ang = np.array([np.arccos(np.clip(a.magnetization_axis @ b.magnetization_axis, -1, 1))
+                    for a, b in zip(mv.magnets, tilted.mover.magnets)])
+    assert 0.8 < np.degrees(np.sqrt(np.mean(ang ** 2))) < 1.2      # 120 magnets at 1 deg rms
+    assert all(np.array_equal(a.magnetization_axis, b.magnetization_axis)
+               for a, b in zip(mv.magnets, plain.mover.magnets))
 
 
 def test_the_plant_flies_the_built_machine_and_the_controller_the_nominal_table(tables, tmp_path):

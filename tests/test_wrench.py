@@ -207,3 +207,26 @@ def test_bad_presets_files_and_coils_are_refused(tmp_path):
         wrenchtab.wrench_matrix("four_disc", "proto64", [0, 0, 0.02, 0, 0, 0], coils=[0.5])
     with pytest.raises(ValueError, match="quadrature_order"):
         FieldModel(quadrature_order=(0, 4, 4))
+
+
+def test_tilted_magnetisations_match_the_reference():
+    """A four-disc mover whose magnets' magnetisation is tilted by a few degrees (the wrench
+    kernel's transverse-disc path) against the magpylib reference, and the tilt is not small
+    against the model's error."""
+    from dataclasses import replace
+    mv = wrenchtab.get_mover("four_disc")
+    rng = np.random.default_rng(5)
+    mags = []
+    for m in mv.magnets:
+        e = np.array([*rng.normal(0, 0.05, 2), 1.0])
+        mags.append(replace(m, magnetization_axis=e / np.linalg.norm(e)))
+    tilted = replace(mv, magnets=tuple(mags))
+    st = wrenchtab.get_stator("proto64")
+    desc = {"mover": tilted.describe(), "stator": st.describe()}
+    wm, w0 = WrenchModel(tilted, st), WrenchModel(mv, st)
+    for pose in POSES["four_disc"][1:]:
+        coils = st.active_coils(pose[0], pose[1])
+        ref = reference_wrench(desc, pose, coils)
+        K = wm.wrench_matrix(pose, coils)
+        assert max(_column_errors(K, ref)) < 5e-4
+        assert np.linalg.norm(w0.wrench_matrix(pose, coils) - ref) > 20 * np.linalg.norm(K - ref)

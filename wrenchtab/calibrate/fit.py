@@ -4,12 +4,31 @@ The parameters (groups, ``GROUPS``) are deviations from the description the fit 
 
 ``remanence``       per magnet, the relative change of B_r (the wrench is linear in it);
 ``magnet-offset``   per magnet, its centre's x, y, z offset in the mover frame (m);
+``magnet-tilt``     per magnet, the two components t of its magnetisation direction's tilt (rad)
+                    along ``tilt_basis`` of its starting direction e: the magnetisation becomes
+                    B_r (e + t1 u1 + t2 u2), in which the wrench is linear (each component's columns
+                    are those of the magnet magnetised along u_k);
 ``coil-position``   per coil driven in the records, its top centre's x, y, z offset (m);
 ``coil-height``     the same, z only (m);
+``floor-height``    the floor-height surface: its values (m) at the points of a coarse grid
+                    (the stator's own ``floor_heights`` grid, else ``floor_grid`` lines over the
+                    driven coils), every coil's height following it bilinearly -- a few
+                    parameters for a warped floor in place of one height per coil;
 ``coil-gain``       per coil driven, the relative change of the current it carries per ampere
                     commanded (linear);
 ``temperature-coefficient``  the magnets' relative change of B_r per kelvin (1/K), from records
                     with a temperature (``temperature_K``): K scales by 1 + a (T - T_ref).
+``mass``            the mover's relative change of mass, and ``center-of-mass`` its centre of mass's
+                    x, y, z offset (m, mover frame): flight logs only (the load cell measures the
+                    coils' wrench directly), through the rigid-body balance
+                    (``records.rigid_body_wrench``, linear in both). A flight log alone scales the
+                    wrench only against the weight, so mass and remanence (or gain) are found
+                    together only with load-cell records as well -- without them the rank check
+                    refuses; the same holds for the centre of mass against the magnets' common offset;
+``damping``         the linear damping the moving mover feels (eddy currents in a cover sheet),
+                    N s/m on x, y, z and N m s/rad on the system-frame angular velocity: in a
+                    flight log the coils supply m (a + g e_z) + D v (linear; reported, not part of
+                    a description). Fitted by default when the records include flight logs.
 
 The model is the direct one (exact magnet fields, the description's coil quadrature): a
 mover's K is the sum of its magnets' (superposition), so each magnet's columns are computed on
@@ -45,16 +64,21 @@ from wrenchtab.errors import InputError, PoseError
 from wrenchtab.physics.mover import ROW_NAMES
 from wrenchtab.physics.presets import get_mover, get_stator
 from wrenchtab.physics.rotation import rotation_matrices
+from wrenchtab.physics.tolerances import tilt_basis
 from wrenchtab.physics.wrench_model import FieldModel, WrenchModel
 
-from .records import Observations
+from .records import Observations, rigid_body_wrench
 
-GROUPS = ("remanence", "magnet-offset", "coil-position", "coil-height", "coil-gain", "temperature-coefficient")
+GROUPS = ("remanence", "magnet-offset", "magnet-tilt", "coil-position", "coil-height", "floor-height", "coil-gain",
+          "temperature-coefficient", "mass", "center-of-mass", "damping")
 DEFAULT_GROUPS = ("remanence", "magnet-offset", "coil-position", "coil-gain")
-SCALES = {"remanence": 0.01, "magnet-offset": 1e-4, "coil-position": 2e-4, "coil-height": 5e-4, "coil-gain": 0.01,
-          "temperature-coefficient": 2e-4}
-UNITS = {"remanence": "1", "magnet-offset": "m", "coil-position": "m", "coil-height": "m", "coil-gain": "1",
-         "temperature-coefficient": "1/K"}
+SCALES = {"remanence": 0.01, "magnet-offset": 1e-4, "magnet-tilt": math.radians(1.0) / math.sqrt(2.0),
+          "coil-position": 2e-4, "coil-height": 5e-4, "floor-height": 5e-4,
+          "coil-gain": 0.01, "temperature-coefficient": 2e-4, "mass": 0.01, "center-of-mass": 1e-3, "damping": 20.0}
+UNITS = {"remanence": "1", "magnet-offset": "m", "magnet-tilt": "rad", "coil-position": "m", "coil-height": "m",
+         "floor-height": "m", "coil-gain": "1", "temperature-coefficient": "1/K", "mass": "1", "center-of-mass": "m", "damping": "N s/m"}
+FLOOR_GRID = (3, 3)     # floor-height grid lines along x and y when the stator has none
+ROTARY_DAMPING_SCALE = 0.5      # N m s/rad: the damping group's unit on the three angular rows
 RCOND = 1e-7          # singular values below RCOND x the largest: not identified by the records
 STEP = 1e-5           # m: central-difference step of the offsets
 TORQUE_ARM = 0.05     # m: first-pass weight of a torque row against a force row
@@ -79,13 +103,41 @@ class Parameter:
         return (self.group, self.index, self.axis)
 
     @property
+    def axis_name(self):
+        if self.axis < 0:
+            return None
+        if self.group == "magnet-tilt":
+            return f"u{self.axis + 1}"
+        return ROW_NAMES[self.axis] if self.group == "damping" else "xyz"[self.axis]
+
+    @property
+    def units(self):
+        return "N m s/rad" if self.group == "damping" and self.axis >= 3 else UNITS[self.group]
+
+    @property
     def name(self):
         if self.group == "temperature-coefficient":
             return "temperature coefficient"
-        what = "magnet" if self.group in ("remanence", "magnet-offset") else "coil"
+        if self.group == "damping":
+            return f"damping {ROW_NAMES[self.axis]}"
+        if self.group == "floor-height":
+            return f"floor height at point {self.index}"
+        if self.group == "mass":
+            return "mover mass"
+        if self.group == "center-of-mass":
+            return f"centre of mass {'xyz'[self.axis]}"
+        what = "magnet" if self.group.startswith("magnet") or self.group == "remanence" else "coil"
+        if self.group == "magnet-tilt":
+            return f"magnet {self.index} tilt {self.axis + 1}"
         if self.axis < 0:
             return f"{what} {self.index} {'remanence' if self.group == 'remanence' else 'gain'}"
         return f"{what} {self.index} {'xyz'[self.axis]} offset"
+
+
+def default_groups(obs):
+    """The groups fitted when none are named: ``DEFAULT_GROUPS``, and ``damping`` when some records move."""
+    moving = obs.velocity is not None and np.any(obs.velocity != 0)
+    return DEFAULT_GROUPS + (("damping",) if moving else ())
 
 
 def parse_groups(groups):
@@ -97,6 +149,9 @@ def parse_groups(groups):
         raise CalibrationError(f"parameter groups {list(groups)}; expected some of {list(GROUPS)}")
     if "coil-position" in groups and "coil-height" in groups:
         raise CalibrationError("coil-position already fits each coil's height; give coil-position or coil-height")
+    if "floor-height" in groups and ("coil-position" in groups or "coil-height" in groups):
+        raise CalibrationError("floor-height sets every coil's height from the surface; give floor-height or one of "
+                               "coil-position, coil-height")
     return tuple(g for g in GROUPS if g in groups)
 
 
@@ -104,16 +159,16 @@ class Problem:
     """The weighted least-squares problem of ``calibrate``: residuals and their Jacobian in the
     scaled parameters (one unit = ``SCALES`` of the group)."""
 
-    def __init__(self, mover, stator, obs, groups=DEFAULT_GROUPS, model=None, fixed=()):
+    def __init__(self, mover, stator, obs, groups=None, model=None, fixed=(), floor_grid=FLOOR_GRID):
         if not isinstance(obs, Observations) or len(obs) == 0:
             raise CalibrationError("no records to fit; expected load-cell records or flight-log samples")
         self.mover, self.stator, self.obs = get_mover(mover), get_stator(stator), obs
         model = model if model is not None else FieldModel()
         self.model = model.resolve(self.mover)
-        self.groups = parse_groups(groups)
+        self.groups = parse_groups(default_groups(obs) if groups is None else groups)
         # with magnet parameters each magnet's columns are computed on their own, with the exact
         # fields (a field map is of the nominal magnets); without, the mover is one part, any model
-        self.per_magnet = "remanence" in self.groups or "magnet-offset" in self.groups
+        self.per_magnet = any(g in self.groups for g in ("remanence", "magnet-offset", "magnet-tilt"))
         if self.per_magnet and self.model.field == "map":
             self.model = replace(self.model, field="exact")
         self.coils = obs.used_coils
@@ -127,6 +182,8 @@ class Problem:
                 self.params += [Parameter(g, j, -1, SCALES[g]) for j in range(nm)]
             elif g == "magnet-offset":
                 self.params += [Parameter(g, j, a, SCALES[g]) for j in range(nm) for a in range(3)]
+            elif g == "magnet-tilt":
+                self.params += [Parameter(g, j, a, SCALES[g]) for j in range(nm) for a in range(2)]
             elif g == "coil-position":
                 self.params += [Parameter(g, int(c), a, SCALES[g] * (2.5 if a == 2 else 1.0))
                                 for c in self.coils for a in range(3)]
@@ -134,6 +191,20 @@ class Problem:
                 self.params += [Parameter(g, int(c), 2, SCALES[g]) for c in self.coils]
             elif g == "coil-gain":
                 self.params += [Parameter(g, int(c), -1, SCALES[g]) for c in self.coils]
+            elif g == "floor-height":
+                self.floor = self.stator.floor or _floor_grid(self.stator, self.coils, floor_grid)
+                self.params += [Parameter(g, k, 2, SCALES[g]) for k in range(self.floor.dz.size)]
+            elif g in ("mass", "center-of-mass"):
+                if obs.motion is None or not np.any(obs.motion[:, :3] != 0):
+                    raise CalibrationError(f"fitting {g} needs flight-log records (the rigid-body balance); these "
+                                           "records are load-cell ones")
+                self.params += ([Parameter(g, 0, -1, SCALES[g])] if g == "mass" else
+                                [Parameter(g, 0, a, SCALES[g]) for a in range(3)])
+            elif g == "damping":
+                if obs.velocity is None or not np.any(obs.velocity != 0):
+                    raise CalibrationError("fitting damping needs records of a moving mover (flight logs); these "
+                                           "records hold the mover still")
+                self.params += [Parameter(g, 0, a, SCALES[g] if a < 3 else ROTARY_DAMPING_SCALE) for a in range(6)]
             else:
                 if obs.temperature is None or np.isnan(obs.temperature).any():
                     raise CalibrationError("fitting temperature-coefficient needs a temperature for every record "
@@ -163,6 +234,24 @@ class Problem:
         self._dT = None
         if obs.temperature is not None and (self.alpha0 is not None or self.fit_alpha):
             self._dT = np.nan_to_num(obs.temperature - self.mover.reference_temperature)
+        self.tilt_u = [tilt_basis(m.magnetization_axis) for m in self.mover.magnets]
+        self.fit_body = any(p.group in ("mass", "center-of-mass") for p in self.params)
+        # two combinations known in advance: without load-cell records the wrench is measured only against
+        # the mover's own inertia, so its mass and the field's scale, and its centre of mass and the
+        # magnets' common offset, move together (exactly so at the solution)
+        absolute = bool(np.any(obs.kind == "load-cell"))
+        if not absolute and "mass" in self.groups and ("remanence" in self.groups or "coil-gain" in self.groups):
+            raise CalibrationError("flight logs alone measure the coils' wrench only against the mover's weight and "
+                                   "inertia: mass and remanence / coil-gain scale it together and are not determined "
+                                   "together; add load-cell records, or fit mass or the field's scale, not both")
+        if not absolute and "center-of-mass" in self.groups and "magnet-offset" in self.groups:
+            raise CalibrationError("flight logs alone cannot tell the centre of mass from the magnets' common offset "
+                                   "(both move the torque balance the same way): not determined together; add "
+                                   "load-cell records, or fit one of center-of-mass, magnet-offset")
+        self._R = rotation_matrices(obs.poses[:, 3:6]) if self.fit_body else None
+        self.floor_grid = floor_grid
+        if "floor-height" in self.groups:   # every coil's height offset = B @ the surface's values
+            self.floor_B = self.floor.weights(self.stator.ideal_coil_centers()[:, :2])
         self.centers0 = self.stator.coil_centers()
         self.gains0 = self.stator.gains()
         self.sigma = np.array([1.0] * 3 + [TORQUE_ARM] * 3)
@@ -185,10 +274,12 @@ class Problem:
         return np.array(v, dtype=float) if self.T is None else self.T.T @ v   # T has orthonormal columns
 
     def machine(self, x):
-        """(remanence scale (magnets,), magnet centres (magnets, 3), coil centres (coils, 3), gains (coils,))."""
+        """(remanence scale (magnets,), magnet centres (magnets, 3), coil centres (coils, 3), gains (coils,),
+        magnetisation vectors (magnets, 3): e + t1 u1 + t2 u2 in each magnet's frame, not normalised)."""
         v = self.expand(x)
         rem = np.ones(len(self.mover.magnets))
         cen = np.array([m.center for m in self.mover.magnets])
+        mag = np.array([m.magnetization_axis for m in self.mover.magnets])
         cc = self.centers0.copy()
         g = self.gains0.copy()
         for p, u in zip(self.params, v):
@@ -197,11 +288,15 @@ class Problem:
                 rem[p.index] += d
             elif p.group == "magnet-offset":
                 cen[p.index, p.axis] += d
+            elif p.group == "magnet-tilt":
+                mag[p.index] += d * self.tilt_u[p.index][p.axis]
             elif p.group in ("coil-position", "coil-height"):
                 cc[p.index, p.axis] += d
+            elif p.group == "floor-height":
+                cc[:, 2] += d * self.floor_B[:, p.index]
             elif p.group == "coil-gain":
                 g[p.index] *= 1.0 + d
-        return rem, cen, cc, g
+        return rem, cen, cc, g, mag
 
     def alpha(self, x):
         """The temperature coefficient (1/K) at ``x``, or None when neither known nor fitted."""
@@ -211,6 +306,41 @@ class Problem:
                 a = (a or 0.0) + u * p.scale
         return a
 
+    def damping(self, x):
+        """(6,) the damping coefficients at ``x`` (N s/m x3, N m s/rad x3; zero where not fitted)."""
+        d = np.zeros(6)
+        for p, u in zip(self.params, self.expand(x)):
+            if p.group == "damping":
+                d[p.axis] = u * p.scale
+        return d
+
+    def body(self, x):
+        """(mass (kg), centre of mass (3,) m, mover frame) at ``x``."""
+        m, c = self.mover.mass, self.mover.center_of_mass.copy()
+        for p, u in zip(self.params, self.expand(x)):
+            if p.group == "mass":
+                m = self.mover.mass * (1.0 + u * p.scale)
+            elif p.group == "center-of-mass":
+                c[p.axis] += u * p.scale
+        return m, c
+
+    def _balance(self, m, c):
+        """(P, 6) the rigid-body wrench of the records' motion for mass m and centre of mass c."""
+        mo = self.obs.motion
+        F, T = rigid_body_wrench(m, self._R @ c, mo[:, 0:3], mo[:, 3:6], mo[:, 6:9], mo[:, 9:12])
+        return np.column_stack([F, T])
+
+    def target(self, x):
+        """(P, 6) the wrench the coils must have produced: the records' (rigid body or load cell)
+        with the fitted mass and centre of mass, plus the damping's D v."""
+        t = self.obs.wrench
+        if self.fit_body:
+            m, c = self.body(x)
+            t = t + self._balance(m, c) - self._balance(self.mover.mass, self.mover.center_of_mass)
+        if self.obs.velocity is not None:
+            t = t + self.obs.velocity * self.damping(x)
+        return t
+
     def _factor(self, x):
         """(P,) 1 + a (T - T_ref) of each record (ones without temperatures or a coefficient)."""
         if self._dT is None:
@@ -219,24 +349,39 @@ class Problem:
 
     def described(self, x):
         """The calibrated (Mover, Stator)."""
-        rem, cen, cc, g = self.machine(x)
-        mags = tuple(replace(m, remanence=float(m.remanence * r), center=c) for m, r, c in zip(self.mover.magnets, rem, cen))
+        rem, cen, cc, g, mag = self.machine(x)
+        mags = tuple(replace(m, remanence=float(m.remanence * r * np.linalg.norm(e)), center=c,
+                             magnetization_axis=e / np.linalg.norm(e))
+                     for m, r, c, e in zip(self.mover.magnets, rem, cen, mag))
         st = self.stator.with_coil_positions(cc).with_coil_gains(g)
+        if "floor-height" in self.groups:    # the positions include the surface; the stator keeps its record
+            dz = np.zeros(self.floor.dz.size)
+            for p, u in zip(self.params, self.expand(x)):
+                if p.group == "floor-height":
+                    dz[p.index] = u * p.scale
+            st = replace(st, floor=self.floor.with_values(self.floor.dz.ravel() + dz))
         mv = replace(self.mover, magnets=mags)
+        if self.fit_body:
+            m, c = self.body(x)
+            mv = replace(mv, mass=float(m), center_of_mass=c)
         if self.fit_alpha:
             mv = replace(mv, temperature_coefficient=float(self.alpha(x)))
         return mv, st
 
     # ---- model -------------------------------------------------------------------------------
 
-    def _magnet_columns(self, j, center, cc):
+    def _magnet_columns(self, j, center, cc, mag=None):
         """(P, S, 6): part j's wrench per ampere carried of each record's slots (part j: magnet j, or
-        the whole mover when no magnet is fitted)."""
+        the whole mover when no magnet is fitted), magnet j magnetised along ``mag`` (its frame; the
+        columns scale with |mag|; default its own direction)."""
         wm = self._wms[j]
         m = self.mover.magnets[j]
-        if self.per_magnet and not np.array_equal(center, m.center):
-            wm = WrenchModel(replace(self.mover, magnets=(replace(m, center=center),)), self.stator, self.model,
-                             progress=False)
+        if self.per_magnet and (not np.array_equal(center, m.center) or
+                                (mag is not None and not np.array_equal(mag, m.magnetization_axis))):
+            e = m.magnetization_axis if mag is None else mag
+            size = float(np.linalg.norm(e))
+            part = replace(m, center=center, magnetization_axis=e / size, remanence=m.remanence * size)
+            wm = WrenchModel(replace(self.mover, magnets=(part,)), self.stator, self.model, progress=False)
         c = self.obs.coils
         xyz = cc[np.where(c >= 0, c, c[:, :1])]          # an empty slot repeats the record's first coil
         K = wm.compute(self.obs.poses, xyz)              # (P, 6, S)
@@ -248,11 +393,11 @@ class Problem:
 
     def predict(self, x):
         """(P, 6) the wrench the model gives every record."""
-        rem, cen, cc, g = self.machine(x)
+        rem, cen, cc, g, mag = self.machine(x)
         w = self._weights(cc, g)
         out = np.zeros((len(self.obs), 6))
         for j in range(self.n_parts):
-            out += rem[j] * np.einsum("ps,psr->pr", w, self._magnet_columns(j, cen[j], cc))
+            out += rem[j] * np.einsum("ps,psr->pr", w, self._magnet_columns(j, cen[j], cc, mag[j]))
         return out * self._factor(x)[:, None]
 
     def residuals(self, x):
@@ -260,17 +405,17 @@ class Problem:
             w = self.predict(x)
         except PoseError:   # a trial step put a coil where the model cannot serve it: the solver steps back
             return np.full(6 * len(self.obs), np.inf)
-        return ((w - self.obs.wrench) / self.sigma).ravel()
+        return ((w - self.target(x)) / self.sigma).ravel()
 
     def jacobian(self, x):
         """(P * 6, n_free) d residuals / d scaled free variables."""
-        rem, cen, cc, g = self.machine(x)
+        rem, cen, cc, g, mag = self.machine(x)
         obs = self.obs
         P, S = obs.coils.shape
         w = self._weights(cc, g)
         J = np.zeros((P, self.n, 6))
         cols = {p.key: k for k, p in enumerate(self.params)}
-        coil_groups = [gr for gr in ("coil-position", "coil-height") if gr in self.groups]
+        coil_groups = [gr for gr in ("coil-position", "coil-height", "floor-height") if gr in self.groups]
         offsets = "magnet-offset" in self.groups
         # the coil-position derivatives of each magnet's columns, by central differences; the magnet
         # offsets' follow from them (the docstring of ``magnet_offset_derivative``)
@@ -279,18 +424,23 @@ class Problem:
         total = np.zeros((P, S, 6))
         dq = {b: np.zeros((P, S, 6)) for b in axes}       # d(sum_j rem_j K_j)/d(coil position b)
         for j in range(self.n_parts):
-            Kj = self._magnet_columns(j, cen[j], cc)
+            Kj = self._magnet_columns(j, cen[j], cc, mag[j])
             total += rem[j] * Kj
             k = cols.get(("remanence", j, -1))
             if k is not None:
                 J[:, k] = np.einsum("ps,psr->pr", w, Kj) * SCALES["remanence"]
+            for a in range(2):   # linear in the tilt: the columns of the magnet magnetised along u_a
+                k = cols.get(("magnet-tilt", j, a))
+                if k is not None:
+                    Ku = self._magnet_columns(j, cen[j], cc, self.tilt_u[j][a])
+                    J[:, k] = rem[j] * np.einsum("ps,psr->pr", w, Ku) * SCALES["magnet-tilt"]
             dj = {}
             for b in axes:
                 c2 = cc.copy()
                 c2[:, b] += STEP
-                hi = self._magnet_columns(j, cen[j], c2)
+                hi = self._magnet_columns(j, cen[j], c2, mag[j])
                 c2[:, b] -= 2 * STEP
-                dj[b] = (hi - self._magnet_columns(j, cen[j], c2)) / (2 * STEP)
+                dj[b] = (hi - self._magnet_columns(j, cen[j], c2, mag[j])) / (2 * STEP)
                 dq[b] += rem[j] * dj[b]
             if offsets:
                 for a in range(3):
@@ -306,7 +456,14 @@ class Problem:
             # d/d(relative gain change): the column of the coil at its starting gain
             base = (obs.currents * np.where(obs.coils >= 0, self.gains0[np.maximum(obs.coils, 0)], 0.0))[..., None] * total
             np.add.at(J, (pid[fit], kk[fit]), base.reshape(P * S, 6)[on][fit] * SCALES["coil-gain"])
+        if "floor-height" in self.groups:   # d/d(surface value k) = sum over slots of B[coil, k] d/d(coil height)
+            B = np.where((obs.coils >= 0)[..., None], self.floor_B[np.maximum(obs.coils, 0)], 0.0)   # (P, S, k)
+            for p in self.params:
+                if p.group == "floor-height":
+                    J[:, cols[p.key]] += np.einsum("psr,ps->pr", w[..., None] * dq[2], B[..., p.index]) * p.scale
         for gr in coil_groups:
+            if gr == "floor-height":
+                continue
             for a in ((0, 1, 2) if gr == "coil-position" else (2,)):
                 kk = np.array([cols.get((gr, int(c), a), -1) for c in sc], dtype=np.int64)
                 fit = kk >= 0
@@ -318,6 +475,22 @@ class Problem:
         k = cols.get(("temperature-coefficient", 0, -1))
         if k is not None:
             J[:, k] = np.einsum("ps,psr->pr", w, total) * self._dT[:, None] * SCALES["temperature-coefficient"]
+        for a in range(6):
+            k = cols.get(("damping", 0, a))
+            if k is not None:
+                J[:, k, a] = -obs.velocity[:, a] * self.params[k].scale
+        if self.fit_body:   # the target's derivatives (linear in m and in m c), with a minus: residual = model - target
+            m, c = self.body(x)
+            k = cols.get(("mass", 0, -1))
+            if k is not None:
+                J[:, k] = -self._balance(self.mover.mass, c) * self.params[k].scale
+            mo = obs.motion
+            for a in range(3):
+                k = cols.get(("center-of-mass", 0, a))
+                if k is not None:
+                    e = self._R[:, :, a]
+                    F = m * (np.cross(mo[:, 3:6], e) + np.cross(mo[:, 6:9], np.cross(mo[:, 6:9], e)))
+                    J[:, k] = -np.column_stack([F, m * np.cross(e, mo[:, 0:3])]) * self.params[k].scale
         J = np.transpose(J, (0, 2, 1)) / self.sigma[None, :, None]     # (P, 6, n)
         J = J.reshape(P * 6, self.n)
         return self._reduce(J)
@@ -334,6 +507,16 @@ class Problem:
         """A name for each free variable (the gauge's gain combinations get one each)."""
         return [self.params[k].name for k in self._other] + [f"gain combination {k}"
                                                              for k in range(self.n_free - len(self._other))]
+
+
+def _floor_grid(stator, coils, lines):
+    """A FloorHeights of zeros with ``lines`` (nx, ny) grid lines over the ideal x, y extent of ``coils``."""
+    from wrenchtab.physics.stator import FloorHeights
+    xy = stator.ideal_coil_centers()[coils, :2]
+    nx, ny = lines
+    ax = [np.linspace(xy[:, k].min(), xy[:, k].max(), n) if n > 1 and np.ptp(xy[:, k]) > 0 else xy[:1, k]
+          for k, n in ((0, nx), (1, ny))]
+    return FloorHeights(ax[0], ax[1], np.zeros((len(ax[1]), len(ax[0]))))
 
 
 def magnet_offset_derivative(K, dq, R, a):
@@ -390,7 +573,7 @@ def _solve(prob, x, least_squares, max_evaluations, passes, say, reweight):
         sol = least_squares(prob.residuals, np.clip(x, -BOUND, BOUND), jac=prob.jacobian, method="trf", x_scale=1.0,
                             bounds=(-BOUND, BOUND), max_nfev=max_evaluations, xtol=1e-8, ftol=1e-10, gtol=1e-10)
         x = sol.x
-        res = prob.predict(x) - prob.obs.wrench
+        res = prob.predict(x) - prob.target(x)
         passes.append({"parameters": prob.n_free, "evaluations": int(sol.nfev), "status": int(sol.status),
                        "message": sol.message})
         say(f"pass {len(passes)}: rms residual {np.sqrt(np.mean(res[:, :3] ** 2)):.4g} N (forces)")
@@ -404,8 +587,10 @@ def _rms_rows(r):
     return {n: float(v) for n, v in zip(ROW_NAMES, np.sqrt(np.mean(r * r, axis=0)))}
 
 
-def calibrate(mover, stator, observations, groups=DEFAULT_GROUPS, model=None, max_evaluations=50, progress=None):
-    """Fit the parameter ``groups`` of ``mover`` and ``stator`` to ``observations``.
+def calibrate(mover, stator, observations, groups=None, model=None, max_evaluations=50, progress=None,
+              floor_grid=FLOOR_GRID):
+    """Fit the parameter ``groups`` of ``mover`` and ``stator`` to ``observations`` (None: ``default_groups``);
+    ``floor_grid`` (nx, ny): the floor-height surface's grid lines when the stator has no surface.
 
     Returns a ``Calibration``; raises ``CalibrationError`` when the records cannot identify what
     is asked (the message names the parameters) or the solver fails.
@@ -413,7 +598,7 @@ def calibrate(mover, stator, observations, groups=DEFAULT_GROUPS, model=None, ma
     from scipy.optimize import least_squares
     t0 = time.perf_counter()
     say = progress if callable(progress) else (lambda msg: None)
-    prob = Problem(mover, stator, observations, groups, model)
+    prob = Problem(mover, stator, observations, groups, model, floor_grid=floor_grid)
     x = np.zeros(prob.n_free)
     r0 = prob.predict(x) - observations.wrench
     if len(observations) * 6 < prob.n_free:
@@ -441,14 +626,14 @@ def calibrate(mover, stator, observations, groups=DEFAULT_GROUPS, model=None, ma
             break
         # the records do not determine these: hold them at their starting values, refit the rest
         not_fitted += [{"name": p.name, "group": p.group, "index": p.index,
-                        "axis": "xyz"[p.axis] if p.axis >= 0 else None, "std_error_when_fitted": float(e * p.scale),
-                        "typical_tolerance": p.scale, "units": UNITS[p.group]} for p, e in loose]
+                        "axis": p.axis_name, "std_error_when_fitted": float(e * p.scale),
+                        "typical_tolerance": p.scale, "units": p.units} for p, e in loose]
         held += [p.key for p, _ in loose]
         say(f"{len(loose)} parameters are not determined by the records (standard error above their typical tolerance); "
             "holding them at their starting values and fitting the rest")
         v = dict(zip((p.key for p in prob.params), prob.expand(x)))
         sigma = prob.sigma
-        prob = Problem(prob.mover, prob.stator, observations, prob.groups, model, fixed=held)
+        prob = Problem(prob.mover, prob.stator, observations, prob.groups, model, fixed=held, floor_grid=floor_grid)
         prob.sigma = sigma
         x = prob.contract(np.array([v[p.key] for p in prob.params]))
         x, res = _solve(prob, x, least_squares, max_evaluations, passes, say, reweight=False)
@@ -467,14 +652,17 @@ def calibrate(mover, stator, observations, groups=DEFAULT_GROUPS, model=None, ma
                                "give more records, or fit fewer groups")
     rank, cond, null = identifiability(J, prob.free_names())
     v = prob.expand(x)
-    params = [{"name": p.name, "group": p.group, "index": p.index, "axis": "xyz"[p.axis] if p.axis >= 0 else None,
-               "value": float(u * p.scale), "std_error": float(e * p.scale), "units": UNITS[p.group]}
+    params = [{"name": p.name, "group": p.group, "index": p.index, "axis": p.axis_name,
+               "value": float(u * p.scale), "std_error": float(e * p.scale), "units": p.units}
               for p, u, e in zip(prob.params, v, sd)]
     mv, st = prob.described(x)
     report = {
         "groups": list(prob.groups), "records": observations.describe(),
         "parameters": params, "n_parameters": prob.n, "n_free": prob.n_free,
         "not_fitted": not_fitted,
+        "damping": ({n: float(v) for n, v in zip(("x_N_s_per_m", "y_N_s_per_m", "z_N_s_per_m", "roll_N_m_s_per_rad",
+                                                  "pitch_N_m_s_per_rad", "yaw_N_m_s_per_rad"), prob.damping(x))}
+                    if "damping" in prob.groups else None),
         "gauge": ("the coil gains' mean over the driven coils is held at its starting value: the records scale K "
                   "only through remanence x gain") if prob.gauge else None,
         "identifiability": {"rank": rank, "condition_number": cond, "rcond": RCOND},

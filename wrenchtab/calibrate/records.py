@@ -13,11 +13,14 @@ coil off).
 
 **Flight logs** (``read_flight_log``): the simulator's ``--log`` CSV, or any CSV with ``t_s``, the
 measured pose ``meas_x_m ... meas_yaw_rad`` and one ``i<coil>_A`` column per coil. The wrench the
-coils produced follows from the rigid body: F = m (a + g e_z) and T = dL/dt about the mover origin
-(L = R I R^T w, the centre of mass at the origin), with the pose history smoothed and
-differentiated by a Savitzky-Golay filter. The currents pass through the same filter (the balance
-is linear in them, so filtering both sides keeps it), and the records are taken every ``stride``
-seconds.
+coils produced follows from the rigid body (``rigid_body_wrench``): F = m (a + g e_z) and T = dL/dt
+about the mover origin, L = R I R^T w with I about the origin -- plus, with the centre of mass at
+r = R c off the origin, m (dw/dt x r + w x (w x r)) in F and m r x (a + g e_z) in T. The pose
+history is smoothed and differentiated by a Savitzky-Golay filter; the currents pass through the
+same filter (the balance is linear in them, so filtering both sides keeps it), and the records are
+taken every ``stride`` seconds. The velocities are kept for a fit of the damping the moving mover
+feels (eddy currents in a cover sheet: the coils then supply D v more), the motion for a fit of
+the mass and centre of mass.
 
 Either kind may carry a ``temperature_K`` column, the magnets' temperature (K) at each record: a
 fit of the ``temperature-coefficient`` needs it (K scales by 1 + a (T - T_ref)).
@@ -48,7 +51,15 @@ class Observations:
     poses : (P, 6) m, rad; coils : (P, S) int stator indices (-1: no coil in that slot);
     currents : (P, S) A commanded; wrench : (P, 6) N, N m, what the currents produced;
     kind : "load-cell" or "flight-log" per record (P,); source : the file of each record (P,);
-    temperature : (P,) K of the magnets per record (NaN where not recorded), or None.
+    temperature : (P,) K of the magnets per record (NaN where not recorded), or None;
+    velocity : (P, 6) the mover's velocity (m/s) and angular velocity (rad/s), system frame, at
+    each record (zeros for a mover held still), or None (all held still): what a ``damping`` fit
+    multiplies;
+    motion : (P, 12) per record the specific force s = a + g e_z of the origin (m/s^2), the angular
+    acceleration (rad/s^2) and velocity (rad/s), and dL/dt (N m), all system frame (zeros for a
+    mover held still), or None: what a ``mass`` or ``center-of-mass`` fit needs. ``wrench`` holds
+    the balance with the description's mass and centre of mass c (r = R c):
+    F = m (s + dw/dt x r + w x (w x r)), T = dL/dt + m r x s.
     """
 
     poses: np.ndarray
@@ -58,6 +69,8 @@ class Observations:
     kind: np.ndarray
     source: np.ndarray
     temperature: object = None
+    velocity: object = None
+    motion: object = None
 
     def __len__(self):
         return len(self.poses)
@@ -85,11 +98,18 @@ def combine(parts):
     temps = None
     if any(p.temperature is not None for p in parts):
         temps = np.concatenate([p.temperature if p.temperature is not None else np.full(len(p), np.nan) for p in parts])
+    def stack(name, width):
+        if all(getattr(p, name) is None for p in parts):
+            return None
+        return np.concatenate([getattr(p, name) if getattr(p, name) is not None else np.zeros((len(p), width))
+                               for p in parts])
+    vel, motion = stack("velocity", 6), stack("motion", 12)
     return Observations(np.concatenate([p.poses for p in parts]),
                         np.concatenate([pad(p.coils, -1) for p in parts]),
                         np.concatenate([pad(p.currents, 0.0) for p in parts]),
                         np.concatenate([p.wrench for p in parts]),
-                        np.concatenate([p.kind for p in parts]), np.concatenate([p.source for p in parts]), temps)
+                        np.concatenate([p.kind for p in parts]), np.concatenate([p.source for p in parts]), temps,
+                        vel, motion)
 
 
 def _read_csv(path, what):
@@ -192,8 +212,8 @@ ACTIVE_TOLERANCE = 0.02   # a current on an inactive coil above this share of th
 
 
 def _angular_momentum(angles, rates, inertia):
-    """L (P, 3) about the mover origin in the system frame: R I R^T w, with the angular velocity w
-    of R = Rx(roll) Ry(pitch) Rz(yaw) from the Euler angles and their rates."""
+    """(L, w) (P, 3) each, system frame: the angular momentum about the mover origin R I R^T w and
+    the angular velocity w of R = Rx(roll) Ry(pitch) Rz(yaw) from the Euler angles and their rates."""
     R = rotation_matrices(angles)
     roll, pitch = angles[:, 0], angles[:, 1]
     cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
@@ -202,7 +222,16 @@ def _angular_momentum(angles, rates, inertia):
          + rates[:, 1:2] * np.column_stack([np.zeros_like(cr), cr, sr])
          + rates[:, 2:3] * np.column_stack([sp, -sr * cp, cr * cp]))
     body = np.einsum("pji,pj->pi", R, w) * inertia
-    return np.einsum("pij,pj->pi", R, body)
+    return np.einsum("pij,pj->pi", R, body), w
+
+
+def rigid_body_wrench(mass, r, sf, alpha, w, dL):
+    """(F, T) (P, 3) each: the wrench on a rigid body whose centre of mass sits at r (P, 3) from its
+    origin (system frame), from the origin's specific force ``sf``, the angular acceleration
+    ``alpha`` and velocity ``w`` and dL/dt (torque about the origin): F = m (s + dw/dt x r + w x (w x r)),
+    T = dL/dt + m r x s."""
+    F = mass * (sf + np.cross(alpha, r) + np.cross(w, np.cross(w, r)))
+    return F, dL + mass * np.cross(r, sf)
 
 
 def read_flight_log(path, mover, stator, smoothing=SMOOTHING, stride=STRIDE, gravity=STANDARD_GRAVITY):
@@ -249,9 +278,12 @@ def read_flight_log(path, mover, stator, smoothing=SMOOTHING, stride=STRIDE, gra
     q = savgol_filter(pose, **sg)
     a = savgol_filter(pose[:, :3], deriv=2, delta=h, **sg)
     rates = savgol_filter(pose[:, 3:], deriv=1, delta=h, **sg)
-    L = _angular_momentum(q[:, 3:], rates, mover.inertia)
-    T = savgol_filter(L, deriv=1, delta=h, **sg)
-    F = mover.mass * (a + np.array([0.0, 0.0, gravity]))
+    L, w = _angular_momentum(q[:, 3:], rates, mover.inertia)
+    v = savgol_filter(pose[:, :3], deriv=1, delta=h, **sg)
+    dL = savgol_filter(L, deriv=1, delta=h, **sg)
+    alpha = savgol_filter(w, deriv=1, delta=h, **sg)
+    sf = a + np.array([0.0, 0.0, gravity])
+    F, T = rigid_body_wrench(mover.mass, rotation_matrices(q[:, 3:]) @ mover.center_of_mass, sf, alpha, w, dL)
     i_s = savgol_filter(cur, **sg)
     step = max(1, int(round(stride / h)))
     keep = np.arange(win // 2, len(t) - win // 2, step)   # away from the ends, where the filter extrapolates
@@ -264,4 +296,5 @@ def read_flight_log(path, mover, stator, smoothing=SMOOTHING, stride=STRIDE, gra
         rc[k, :j.size], ri[k, :j.size] = coils[j], i_s[keep[k], j]
     temps = _temperature(p, head, rows, "flight log")
     return Observations(q[keep], rc, ri, np.column_stack([F, T])[keep], np.full(n, "flight-log", dtype=object),
-                        np.full(n, str(p), dtype=object), None if temps is None else temps[keep])
+                        np.full(n, str(p), dtype=object), None if temps is None else temps[keep],
+                        np.column_stack([v, w])[keep], np.column_stack([sf, alpha, w, dL])[keep])

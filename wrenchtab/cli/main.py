@@ -706,11 +706,17 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
                    "about the mover origin, system frame). Repeat for more.")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), metavar="DIR",
               help="Where mover.toml, stator.toml and report.json are written.")
-@click.option("--fit", "groups", default="remanence,magnet-offset,coil-position,coil-gain", show_default=True,
-              metavar="GROUPS",
+@click.option("--fit", "groups", default=None, metavar="GROUPS",
               help="Parameter groups to fit, comma-separated: remanence, magnet-offset, coil-position, coil-height "
-                   "(z only), coil-gain, temperature-coefficient (needs a temperature_K column). Coil parameters are "
-                   "fitted for the coils the records drive.")
+                   "(z only), coil-gain, temperature-coefficient (needs a temperature_K column), damping (flight "
+                   "logs: the eddy-current damping the moving mover feels), floor-height (a smooth floor-height "
+                   "surface in place of one height per coil), magnet-tilt (each magnet's magnetisation direction). "
+                   "Coil parameters are fitted for the coils "
+                   "the records drive. Default: remanence, magnet-offset, coil-position, coil-gain, and damping when "
+                   "there are flight logs.")
+@click.option("--floor-grid", default="3,3", show_default=True, metavar="NX,NY",
+              help="Grid lines of the floor-height surface (--fit floor-height) over the driven coils, when the "
+                   "stator has no floor_heights grid of its own.")
 @click.option("--smoothing-ms", default=100.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
               help="Savitzky-Golay window of the flight logs' pose and currents.")
 @click.option("--stride-ms", default=50.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
@@ -722,8 +728,8 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
               help="Parallel workers of the table rebuild.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (SI units).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
-def calibrate(mover, stator, flight_logs, load_cells, out_dir, groups, smoothing_ms, stride_ms, table_spec, jobs,
-              as_json, quiet):
+def calibrate(mover, stator, flight_logs, load_cells, out_dir, groups, floor_grid, smoothing_ms, stride_ms, table_spec,
+              jobs, as_json, quiet):
     """Fit the mover and stator description to flight logs and/or load-cell records.
 
     Estimates per-magnet remanence and offset and per-coil position (or height) and gain by least
@@ -735,14 +741,21 @@ def calibrate(mover, stator, flight_logs, load_cells, out_dir, groups, smoothing
     from wrenchtab.physics.presets import get_mover, get_stator
     if not flight_logs and not load_cells:
         raise click.UsageError("give at least one --flight-log LOG.csv or --load-cell REC.csv")
-    groups = parse_groups(groups)
+    groups = None if groups is None else parse_groups(groups)
+    try:
+        grid = tuple(int(v) for v in floor_grid.split(","))
+        if len(grid) != 2 or min(grid) < 1:
+            raise ValueError
+    except ValueError:
+        raise click.BadParameter(f"{floor_grid!r}; expected two counts of grid lines >= 1, e.g. 3,3",
+                                 param_hint="--floor-grid") from None
     mv, st = get_mover(mover), get_stator(stator)
     say = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
     parts = [read_load_cell(f, st) for f in load_cells]
     parts += [read_flight_log(f, mv, st, smoothing=smoothing_ms * 1e-3, stride=stride_ms * 1e-3) for f in flight_logs]
     obs = combine(parts)
     say(f"{len(obs)} records from {len(load_cells) + len(flight_logs)} file(s), {obs.used_coils.size} coils driven")
-    cal = _calibrate(mv, st, obs, groups, progress=say)
+    cal = _calibrate(mv, st, obs, groups, progress=say, floor_grid=grid)
     files = cal.write(out_dir)
     if table_spec is not None:
         from wrenchtab.calibrate.rebuild import rebuild_table
@@ -768,7 +781,8 @@ def calibrate(mover, stator, flight_logs, load_cells, out_dir, groups, smoothing
         if not ps:
             continue
         big = max(ps, key=lambda p: abs(p["value"]))
-        k, u = {"m": (1e3, "mm"), "1/K": (100.0, "%/K")}.get(big["units"], (100.0, "%"))
+        k, u = {"m": (1e3, "mm"), "1/K": (100.0, "%/K"), "N s/m": (1.0, "N s/m"),
+                "N m s/rad": (1.0, "N m s/rad")}.get(big["units"], (100.0, "%"))
         click.echo(f"  {grp}: {len(ps)} parameters, largest {big['name']} = {big['value'] * k:+.3f} "
                    f"+- {big['std_error'] * k:.3f} {u}")
     for f in files.values():

@@ -13,8 +13,8 @@ import numpy as np
 from wrenchtab.base.checks import vector
 from wrenchtab.errors import GeometryError
 
-from .kernels.magnet_fields import (KIND_DISC_EXACT, KIND_PRISM_NODES, MULTIPOLE_TERMS, disc_multipole_coefficients,
-                                    mover_field as _mover_field)
+from .kernels.magnet_fields import (KIND_DISC_EXACT, KIND_DISC_TRANSVERSE, KIND_PRISM_NODES, MULTIPOLE_TERMS,
+                                    disc_multipole_coefficients, mover_field as _mover_field)
 from .rotation import rotation_matrices
 
 
@@ -40,8 +40,9 @@ class Magnet:
     rotation : array-like, shape (3, 3)
         Columns are the magnet frame's axes expressed in the mover frame (proper rotation).
     magnetization_axis : array-like, shape (3,)
-        Unit magnetisation direction in the magnet frame: +-z for a disc (axial), any of +-x, +-y,
-        +-z for a cuboid.
+        Unit magnetisation direction in the magnet frame: nominally +-z for a disc (axial) and one
+        of +-x, +-y, +-z for a cuboid; any other direction (a tilted magnetisation) is the sum of
+        its components along those axes (``magnetization_parts``), each with an exact field.
     """
 
     shape: str
@@ -70,25 +71,24 @@ class Magnet:
         axis = vector(self.magnetization_axis, 3, "magnet magnetization_axis", "unit vector", error=GeometryError)
         if not np.isclose(np.linalg.norm(axis), 1.0, atol=1e-9):
             raise GeometryError(f"magnet magnetization_axis = {axis.tolist()}; expected a unit vector")
-        aligned = np.isclose(np.abs(axis), 1.0, atol=1e-9)
         if self.shape == "disc":
-            if not aligned[2]:
-                raise GeometryError(
-                    f"disc magnetization_axis = {axis.tolist()}; a disc is magnetised axially: "
-                    "expected [0, 0, 1] or [0, 0, -1]")
             for name in ("diameter", "height"):
                 v = getattr(self, name)
                 if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                     raise GeometryError(f"disc {name} = {v!r} m; expected a number > 0")
         else:
-            if not aligned.any():
-                raise GeometryError(
-                    f"cuboid magnetization_axis = {axis.tolist()}; expected one of +-x, +-y, +-z")
             size = vector(self.size, 3, "cuboid size_m", "m", error=GeometryError)
             if np.any(size <= 0):
                 raise GeometryError(f"cuboid size_m = {size.tolist()}; expected three lengths > 0")
             set_(self, "size", size)
-        set_(self, "magnetization_axis", np.round(axis) if self.shape == "cuboid" else axis)
+        # components below rounding are rounding: a nominal +-x, +-y, +-z stays exactly that
+        axis = np.where(np.abs(axis) < 1e-12, 0.0, axis)
+        set_(self, "magnetization_axis", axis / np.linalg.norm(axis))
+
+    @property
+    def magnetization(self):
+        """(3,) the unit magnetisation direction in the mover frame."""
+        return self.rotation @ self.magnetization_axis
 
     def describe(self):
         d = {"shape": self.shape, "center_m": self.center.tolist(),
@@ -103,26 +103,62 @@ class Magnet:
         return d
 
     def kernel_frame(self):
-        """Rotation and half sizes of the frame in which the magnetisation is +z.
+        """Rotation and half sizes of the magnet's principal frame: its z is the disc's axis, or
+        the cuboid axis nearest the magnetisation, signed so that the magnetisation has z > 0 there
+        (exactly +z for a nominal magnet). The frame of the geometry (bounds, contact) and of the
+        axial kernel.
 
         Returns (rotation (3, 3) in the mover frame, half sizes (3,) along its axes, m).
         """
         e = self.magnetization_axis
-        if abs(e[2]) > 0.5:
-            p = np.eye(3) if e[2] > 0 else np.diag([1.0, -1.0, -1.0])
-        elif abs(e[0]) > 0.5:  # z' = +-x, y' = y, x' = y' x z'
-            zp = np.array([e[0], 0.0, 0.0])
-            yp = np.array([0.0, 1.0, 0.0])
-            p = np.column_stack([np.cross(yp, zp), yp, zp])
-        else:  # z' = +-y, x' = x, y' = z' x x'
-            zp = np.array([0.0, e[1], 0.0])
-            xp = np.array([1.0, 0.0, 0.0])
-            p = np.column_stack([xp, np.cross(zp, xp), zp])
+        k = 2 if self.shape == "disc" else int(np.argmax(np.abs(e)))
+        sign = 1.0 if e[k] >= 0 else -1.0
+        p = _axis_frame(k, sign)
         if self.shape == "disc":
             half = np.array([0.5 * self.diameter, 0.5 * self.diameter, 0.5 * self.height])
         else:
             half = np.abs(p.T) @ (0.5 * self.size)
         return self.rotation @ p, half
+
+    def magnetization_parts(self):
+        """The magnet as kernel magnets of one magnetisation axis each (superposition).
+
+        Returns a list of (kind, rotation (3, 3) in the mover frame, half sizes (3,) m, remanence T):
+        kind "axial" (magnetised along the frame's +z: a disc's axis or a cuboid's axis) or
+        "transverse" (a disc magnetised along the frame's +x, across its axis).
+        """
+        e = self.magnetization_axis
+        parts = []
+        if self.shape == "disc":
+            r, half = self.kernel_frame()
+            if abs(e[2]) > 0.0:
+                parts.append(("axial", r, half, self.remanence * abs(e[2])))
+            t = math.hypot(e[0], e[1])
+            if t > 0.0:
+                a = math.atan2(e[1], e[0])
+                rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+                parts.append(("transverse", self.rotation @ rz, half, self.remanence * t))
+            return parts
+        for k in range(3):
+            if e[k] != 0.0:
+                sign = 1.0 if e[k] > 0 else -1.0
+                p = _axis_frame(k, sign)
+                parts.append(("axial", self.rotation @ p, np.abs(p.T) @ (0.5 * self.size), self.remanence * abs(e[k])))
+        return parts
+
+
+def _axis_frame(k, sign):
+    """Columns (x', y', z') of the right-handed frame with z' = sign e_k: for x, y' = y; for y,
+    x' = x; for z, x' = x."""
+    zp = np.zeros(3)
+    zp[k] = sign
+    if k == 2:
+        return np.diag([1.0, sign, sign])
+    if k == 0:
+        yp = np.array([0.0, 1.0, 0.0])
+        return np.column_stack([np.cross(yp, zp), yp, zp])
+    xp = np.array([1.0, 0.0, 0.0])
+    return np.column_stack([xp, np.cross(zp, xp), zp])
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,6 +183,9 @@ class Mover:
         holding at ``reference_temperature``; None when unknown (``at_temperature`` then refuses).
     reference_temperature : float
         K, the temperature of the magnets' remanence values (default 293.15 K).
+    center_of_mass : array-like, shape (3,)
+        The centre of mass in the mover frame (m); default the origin. ``inertia`` stays about
+        the origin.
     """
 
     name: str
@@ -157,9 +196,14 @@ class Mover:
     yaw_period: Optional[float] = None
     temperature_coefficient: Optional[float] = None
     reference_temperature: float = 293.15
+    center_of_mass: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self):
         set_ = object.__setattr__
+        com = vector(self.center_of_mass, 3, "mover center_of_mass_m", "m", error=GeometryError)
+        if np.abs(com).max() > 0.5:
+            raise GeometryError(f"mover center_of_mass_m = {com.tolist()}; expected a point near the mover (m)")
+        set_(self, "center_of_mass", com)
         set_(self, "magnets", tuple(self.magnets))
         if not self.magnets:
             raise GeometryError(f"mover {self.name!r} has no magnets; expected at least one")
@@ -231,6 +275,7 @@ class Mover:
             **({} if self.temperature_coefficient is None else {
                 "temperature_coefficient_per_K": self.temperature_coefficient,
                 "reference_temperature_K": self.reference_temperature}),
+            **({} if not self.center_of_mass.any() else {"center_of_mass_m": self.center_of_mass.tolist()}),
             "magnets": [m.describe() for m in self.magnets],
         }
 
@@ -319,21 +364,25 @@ class MoverArrays(NamedTuple):
 
 
 def pack_mover(mover, field="exact", nodes_per_face=None):
-    """Pack ``mover`` into kernel arrays for the chosen disc field model."""
-    n = len(mover.magnets)
+    """Pack ``mover`` into kernel arrays for the chosen disc field model: one entry per
+    magnetisation part of each magnet (``Magnet.magnetization_parts``; one for a nominal magnet)."""
+    entries = [(m, part) for m in mover.magnets for part in m.magnetization_parts()]
+    n = len(entries)
     polys = []
     kind = np.zeros(n, dtype=np.int64)
     center = np.zeros((n, 3))
     rot = np.zeros((n, 3, 3))
     dims = np.zeros((n, 2))
     rem = np.zeros(n)
-    for i, m in enumerate(mover.magnets):
-        r, half = m.kernel_frame()
+    for i, (m, (what, r, half, br)) in enumerate(entries):
         center[i] = m.center
         rot[i] = r
-        rem[i] = m.remanence
+        rem[i] = br
         dims[i] = (half[0], half[2])
-        if m.shape == "disc" and field == "exact":
+        if what == "transverse":
+            kind[i] = KIND_DISC_TRANSVERSE
+            polys.append(None)
+        elif m.shape == "disc" and field == "exact":
             kind[i] = KIND_DISC_EXACT
             polys.append(None)
         else:

@@ -20,6 +20,7 @@ ones neither gives are marked ASSUMED, and this docstring is the one place they 
 * ``proto64``: 8 x 8 coils at 76.2 mm pitch centred on the origin (paper, thesis).
 * ``magfloor``: 32 x 24 coils (8 sections of 8 x 12) at 76.2 mm, centred on the origin (thesis).
 """
+from dataclasses import replace
 import json
 import math
 from pathlib import Path
@@ -31,7 +32,7 @@ from wrenchtab.errors import PresetError, WrenchtabError
 
 from .coil import CoilGeometry
 from .mover import ROW_NAMES, Magnet, Mover
-from .stator import Stator
+from .stator import FloorHeights, Stator
 
 
 INCH = 0.0254
@@ -133,7 +134,8 @@ def mover_from_dict(d, where="mover"):
                      controlled_rows=tuple(d.get("controlled_rows", ROW_NAMES)),
                      yaw_period=d.get("yaw_period_rad"),
                      temperature_coefficient=d.get("temperature_coefficient_per_K"),
-                     reference_temperature=d.get("reference_temperature_K", 293.15))
+                     reference_temperature=d.get("reference_temperature_K", 293.15),
+                     center_of_mass=d.get("center_of_mass_m", (0.0, 0.0, 0.0)))
     except PresetError:
         raise
     except (WrenchtabError, TypeError, AttributeError) as exc:
@@ -169,6 +171,11 @@ def stator_from_dict(d, where="stator"):
                                   f"({st.n_coils}, 3) for {st.n_columns} x {st.n_rows} coils")
             if not np.allclose(given, st.ideal_coil_centers(), rtol=0, atol=1e-12):
                 st = st.with_coil_positions(given)
+        if "floor_heights" in d:  # a floor-height surface: applied to the ideal grid, or the record of
+            fd = d["floor_heights"]  # how the given coil_centers_m were obtained (they include it)
+            w = f"{where}.floor_heights"
+            floor = FloorHeights(_field(fd, "x_m", w), _field(fd, "y_m", w), _field(fd, "dz_m", w))
+            st = replace(st, floor=floor) if "coil_centers_m" in d else st.with_floor_heights(floor)
         if "coil_gains" in d:  # calibrated per-coil gains (A carried per A commanded)
             g = np.asarray(d["coil_gains"], dtype=float)
             if g.shape != (st.n_coils,):

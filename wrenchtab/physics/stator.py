@@ -23,6 +23,73 @@ from wrenchtab.errors import CoilIndexError, GeometryError
 from .coil import CoilGeometry
 
 
+def _hat_weights(nodes, v):
+    """(len(v), len(nodes)) linear-interpolation weights of the values ``v`` on 1-D ``nodes``,
+    constant beyond the outermost nodes."""
+    w = np.zeros((len(v), len(nodes)))
+    if len(nodes) == 1:
+        w[:, 0] = 1.0
+        return w
+    u = np.clip(v, nodes[0], nodes[-1])
+    k = np.clip(np.searchsorted(nodes, u, side="right") - 1, 0, len(nodes) - 2)
+    f = (u - nodes[k]) / (nodes[k + 1] - nodes[k])
+    w[np.arange(len(v)), k] = 1.0 - f
+    w[np.arange(len(v)), k + 1] = f
+    return w
+
+
+@dataclass(frozen=True, eq=False)
+class FloorHeights:
+    """A smooth floor-height surface: the coils' height offsets measured (or fitted) at a few
+    points of a rectilinear grid and interpolated bilinearly between them (thesis Section 4.4.2
+    measured the MagFloor's coil heights to vary by +-2 mm).
+
+    Parameters
+    ----------
+    x, y : array-like, shape (nx,), (ny,)
+        Strictly increasing grid lines (m, system frame); one line makes the surface constant
+        along that axis.
+    dz : array-like, shape (ny, nx)
+        Height offsets (m) at the grid points; beyond the outermost lines the edge value holds.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    dz: np.ndarray
+
+    def __post_init__(self):
+        for k in ("x", "y"):
+            a = np.array(getattr(self, k), dtype=float).reshape(-1)
+            if a.size == 0 or not np.all(np.isfinite(a)) or np.any(np.diff(a) <= 0):
+                raise GeometryError(f"floor heights {k}_m = {a.tolist()}; expected strictly increasing finite "
+                                    "grid lines (m)")
+            a.setflags(write=False)
+            object.__setattr__(self, k, a)
+        dz = np.array(self.dz, dtype=float)
+        if dz.shape != (self.y.size, self.x.size) or not np.all(np.isfinite(dz)) or np.any(np.abs(dz) > 0.05):
+            raise GeometryError(f"floor heights dz_m has shape {dz.shape}; expected ({self.y.size}, {self.x.size}) "
+                                "finite offsets (m, one per grid point, rows along y), each within +-50 mm")
+        dz.setflags(write=False)
+        object.__setattr__(self, "dz", dz)
+
+    def weights(self, xy):
+        """(n, ny * nx) bilinear weights of the points ``xy`` (n, 2) (m) on the grid points (row-major
+        along y): ``heights = weights @ dz.ravel()``."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        wx, wy = _hat_weights(self.x, xy[:, 0]), _hat_weights(self.y, xy[:, 1])
+        return (wy[:, :, None] * wx[:, None, :]).reshape(len(xy), -1)
+
+    def at(self, xy):
+        """(n,) the surface's height offset (m) at the points ``xy`` (n, 2) (m)."""
+        return self.weights(xy) @ self.dz.ravel()
+
+    def with_values(self, dz):
+        return replace(self, dz=np.asarray(dz, dtype=float).reshape(self.y.size, self.x.size))
+
+    def describe(self):
+        return {"x_m": self.x.tolist(), "y_m": self.y.tolist(), "dz_m": self.dz.tolist()}
+
+
 @dataclass(frozen=True, eq=False)
 class Stator:
     """A rectangular array of identical coils at a regular pitch, centred on the system origin.
@@ -46,6 +113,9 @@ class Stator:
     coil_gains : ndarray (n_coils,) or None
         Current each coil carries per ampere commanded (turns, amplifier gain: a calibrated
         machine); None = 1 for every coil. ``wrench_matrix`` scales each coil's column by it.
+    floor : FloorHeights or None
+        The floor-height surface the coil heights were set from (``with_floor_heights``); the
+        coil positions already include it, so it is a record of how they were obtained.
     """
 
     name: str
@@ -58,6 +128,7 @@ class Stator:
     activation_side: Optional[float] = None
     activation_slots: int = 36
     coil_gains: object = None
+    floor: object = None
 
     def __post_init__(self):
         for k in ("n_columns", "n_rows", "array_size"):
@@ -133,6 +204,20 @@ class Stator:
                 c[i] = v
             positions = c
         return replace(self, measured_centers=positions)
+
+    def with_floor_heights(self, floor):
+        """This stator with its coils raised by the surface ``floor`` (FloorHeights) at their ideal
+        x, y, in place of the surface it had: z = (z - old surface) + new surface."""
+        if floor is not None and not isinstance(floor, FloorHeights):
+            raise GeometryError(f"floor = {floor!r}; expected FloorHeights or None")
+        xy = self.ideal_coil_centers()[:, :2]
+        c = self.coil_centers()
+        if self.floor is not None:
+            c[:, 2] -= self.floor.at(xy)
+        if floor is not None:
+            c[:, 2] += floor.at(xy)
+        st = replace(self, floor=floor)
+        return st.with_coil_positions(None if np.array_equal(c, self.ideal_coil_centers()) else c)
 
     def gains(self):
         """(n_coils,) current each coil carries per ampere commanded: the calibrated gains, else ones."""
@@ -241,5 +326,6 @@ class Stator:
             "activation": self.activation,
             "coil_centers_m": self.coil_centers().tolist(),
             **({} if self.coil_gains is None else {"coil_gains": self.coil_gains.tolist()}),
+            **({} if self.floor is None else {"floor_heights": self.floor.describe()}),
             "coil": self.coil.describe(),
         }

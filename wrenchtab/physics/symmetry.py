@@ -27,13 +27,16 @@ def mover_is_mirror_symmetric(mover, model):
     for m, rot, half in frames:
         c = MIRROR @ m.center
         axes = MIRROR @ rot  # mirrored kernel-frame axes; column 2 is the partner's magnetisation
-        if not any(_same_magnet(m, c, axes, half, p, prot, phalf) for p, prot, phalf in frames):
+        mag = MIRROR @ m.magnetization
+        if not any(_same_magnet(m, c, axes, half, mag, p, prot, phalf) for p, prot, phalf in frames):
             return False
     return True
 
 
-def _same_magnet(m, c, axes, half, p, prot, phalf):
+def _same_magnet(m, c, axes, half, mag, p, prot, phalf):
     if p.shape != m.shape or abs(p.remanence - m.remanence) > _TOL * m.remanence:
+        return False
+    if np.abs(p.magnetization - mag).max() > _TOL:    # the whole direction, tilt included
         return False
     if np.abs(p.center - c).max() > _TOL or np.abs(prot[:, 2] - axes[:, 2]).max() > _TOL:
         return False
@@ -60,7 +63,8 @@ def quarter_turn_sign(mover):
         found = None
         for sign in (1.0, -1.0):
             flipped = axes * np.array([1.0, sign, sign])  # the same box, magnetised the other way when -1
-            if any(_same_magnet(m, c, flipped, half, p, prot, phalf) for p, prot, phalf in frames):
+            mag = sign * (QUARTER_TURN @ m.magnetization)
+            if any(_same_magnet(m, c, flipped, half, mag, p, prot, phalf) for p, prot, phalf in frames):
                 found = sign
                 break
         if found is None:

@@ -1,9 +1,10 @@
 """A machine as built: the nominal mover and stator perturbed by manufacturing tolerances.
 
 A real machine is not its nominal description. ``perturb`` draws one machine from a tolerance
-description (seeded, reproducible): per magnet a remanence scale and a centre offset, per coil a
-position offset (x, y, z), and per coil a gain (turns, amplifier gain: the current the coil
-carries per ampere commanded). The simulator flies such a machine as its plant while the
+description (seeded, reproducible): per magnet a remanence scale, a centre offset and a tilt of
+its magnetisation direction, per coil a position offset (x, y, z), per coil a gain (turns,
+amplifier gain: the current the coil carries per ampere commanded), and the mover's mass and
+centre of mass. The simulator flies such a machine as its plant while the
 controller keeps the nominal table (``wrenchtab.simulate(..., plant_tolerances=...)``).
 
 Presets (standard deviations unless said otherwise):
@@ -15,6 +16,13 @@ Presets (standard deviations unless said otherwise):
     [-2, +2] mm; nothing else.
 ``typical+thesis``
     both.
+``magnet-tilt``
+    each magnet's magnetisation direction tilted by about a degree (1 deg rms: 0.71 deg per
+    component); nothing else. Combine with the others through a dict or a JSON file of the fields
+    (``{"remanence": 0.01, ..., "magnet_tilt": 0.0123}``).
+
+The tilts, and the mass and centre of mass, are drawn from their own random streams, so adding
+them leaves every other draw of a seed as it was.
 """
 from dataclasses import dataclass, replace
 import json
@@ -34,7 +42,9 @@ class Tolerances:
 
     remanence : relative sd of each magnet's B_r; magnet_offset : sd (m) of each magnet's centre per
     axis; coil_xy, coil_z : sd (m) of each coil's position; coil_z_uniform : half width (m) of a
-    uniform spread of coil heights (added to ``coil_z``'s); coil_gain : relative sd of each coil's gain.
+    uniform spread of coil heights (added to ``coil_z``'s); coil_gain : relative sd of each coil's gain;
+    magnet_tilt : sd (rad) of each of the two components of a magnet's magnetisation-direction tilt;
+    mass : relative sd of the mover's mass; center_of_mass : sd (m) of its centre of mass per axis.
     """
 
     remanence: float = 0.0
@@ -43,6 +53,9 @@ class Tolerances:
     coil_z: float = 0.0
     coil_z_uniform: float = 0.0
     coil_gain: float = 0.0
+    magnet_tilt: float = 0.0
+    mass: float = 0.0
+    center_of_mass: float = 0.0
 
     def __post_init__(self):
         for k, v in self.__dict__.items():
@@ -52,12 +65,41 @@ class Tolerances:
     def describe(self):
         return dict(self.__dict__)
 
+    def magnetization_tilt_draw(self, rng):
+        """(2,) one magnet's tilt components (rad)."""
+        return self.magnet_tilt * rng.standard_normal(2)
+
+
+def tilt_basis(axis):
+    """(2, 3) two unit vectors perpendicular to the unit ``axis`` (and to each other): the
+    directions a magnetisation tilts along (for a z axis: x, y)."""
+    a = np.asarray(axis, dtype=float)
+    k = int(np.argmin(np.abs(a)))
+    u = np.zeros(3)
+    u[k] = 1.0
+    u -= a * (a @ u)
+    u /= np.linalg.norm(u)
+    return np.array([u, np.cross(a, u)])
+
+
+def tilted(axis, t):
+    """The unit ``axis`` turned by the small tilt ``t`` (2,) rad along ``tilt_basis(axis)``: a
+    rotation by |t| about axis x (t1 u1 + t2 u2) / |t|."""
+    a = np.asarray(axis, dtype=float)
+    t = np.asarray(t, dtype=float)
+    ang = float(np.hypot(t[0], t[1]))
+    if ang == 0.0:
+        return a
+    d = (tilt_basis(a).T @ t) / ang
+    return a * math.cos(ang) + d * math.sin(ang)
+
 
 _TYPICAL = Tolerances(remanence=0.01, magnet_offset=1e-4, coil_xy=2e-4, coil_z=5e-4, coil_gain=0.01)
 PRESETS = {
     "typical": _TYPICAL,
     "thesis-coil-heights": Tolerances(coil_z_uniform=0.002),
     "typical+thesis": replace(_TYPICAL, coil_z_uniform=0.002),
+    "magnet-tilt": Tolerances(magnet_tilt=math.radians(1.0) / math.sqrt(2.0)),
 }
 
 
@@ -111,7 +153,19 @@ def perturb(mover, stator, tolerances, seed=0):
                              "relative spread well below 1")
         mags.append(replace(m, remanence=m.remanence * scale,
                             center=m.center + tol.magnet_offset * rng.standard_normal(3)))
+    if tol.magnet_tilt:
+        tilt_rng = np.random.default_rng([int(seed), 1])
+        mags = [replace(m, magnetization_axis=tilted(m.magnetization_axis, tol.magnetization_tilt_draw(tilt_rng)))
+                for m in mags]
     mv = replace(mover, magnets=tuple(mags))
+    if tol.mass or tol.center_of_mass:
+        body_rng = np.random.default_rng([int(seed), 2])
+        scale = 1.0 + tol.mass * body_rng.standard_normal()
+        if scale <= 0:
+            raise InputError(f"mass tolerance {tol.mass} drew a non-positive mass; expected a relative spread well "
+                             "below 1")
+        mv = replace(mv, mass=mover.mass * scale,
+                     center_of_mass=mover.center_of_mass + tol.center_of_mass * body_rng.standard_normal(3))
     c = stator.coil_centers().copy()
     n = len(c)
     c[:, :2] += tol.coil_xy * rng.standard_normal((n, 2))

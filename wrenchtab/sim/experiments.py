@@ -55,6 +55,11 @@ positions plus slow moves; ``docs/calibration.md``):
     four_disc on ``proto64``: a serpentine over a 4 x 4 grid of stops (x, y in {-100, -33, +33,
     +100} mm, z = 20 mm) at 80 mm/s; at each stop a hold, a 30 deg yaw turn (so the discs sit
     at other places over the coils), a 5 mm rise and a +-4 deg roll. Paper plant (9 A). 59.9 s.
+``calibration-magfloor``
+    the Halbach mover on the MagFloor (thesis plant: cameras, latency, cover-sheet damping): a
+    serpentine over a 3 x 3 grid of stops (x, y in {-76.2, 0, +76.2} mm, one coil pitch apart, at
+    z = 19.2 mm) at 80 mm/s; at each stop a hold, a 30 deg yaw turn, a 3 mm descent (a 3.5 mm
+    levitation height) and back, and a +-1 deg roll. 29.7 s.
 """
 from dataclasses import dataclass, field
 import math
@@ -229,6 +234,21 @@ def _calibration_four():
     return b.hold(END_HOLD).build("four disc calibration flight: 4 x 4 stops over +-100 mm, yaw, z and roll at each")
 
 
+def _calibration_magfloor(z):
+    grid = (-0.0762, 0.0, 0.0762)
+    v, a, w, aw = CALIBRATION_SPEED, CALIBRATION_ACCEL, CALIBRATION_TURN, CALIBRATION_TURN_ACCEL
+    b = TrajectoryBuilder([grid[0], grid[0], z, 0, 0, 0]).hold(START_HOLD)
+    yaw = 0.0
+    for row, y in enumerate(grid):
+        for x in (grid if row % 2 == 0 else grid[::-1]):
+            b.move(v, a, x=x, y=y).hold(0.25)
+            yaw += 30 * DEG
+            b.move(w, aw, yaw=yaw).hold(0.2)
+            b.move(v, a, z=z - 0.003).hold(0.2).move(v, a, z=z)
+            b.move(w, aw, roll=1 * DEG).move(w, aw, roll=-1 * DEG).move(w, aw, roll=0.0).hold(0.1)
+    return b.hold(END_HOLD).build("Halbach calibration flight: 3 x 3 stops over +-76.2 mm, yaw, z and roll at each")
+
+
 _PAPER = dict(stator="proto64", amplifier_limit=9.0, controller_limit=9.0)
 _THESIS = dict(mover="halbach", stator="magfloor", amplifier_limit=10.0, controller_limit=9.0,
                damping=THESIS_DAMPING, delay=THESIS_DELAY, noise="magfloor-cameras", needs_table=True)
@@ -244,6 +264,8 @@ EXPERIMENTS = {e.name: e for e in (
                build=lambda: _tilts(0.0, 0.0, 0.030, "four disc"), **_PAPER),
     Experiment("paper-four-yaw", "four_disc", source="paper 5.3.3", build=_four_yaw, **_PAPER),
     Experiment("calibration-four", "four_disc", source="calibration flight", build=_calibration_four, **_PAPER),
+    Experiment("calibration-magfloor", source="calibration flight", build=_calibration_magfloor,
+               params={"z": HALBACH_Z}, **_THESIS),
     Experiment("thesis-step-x", source="thesis 6.3", build=_thesis_step, params={"z": HALBACH_Z}, **_THESIS),
     Experiment("thesis-step-z", source="thesis 6.3", build=_thesis_step_z, params={"z": HALBACH_Z}, **_THESIS),
     Experiment("thesis-step-yaw", source="thesis 6.3", build=_thesis_step_yaw, params={"z": HALBACH_Z}, **_THESIS),

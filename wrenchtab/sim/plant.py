@@ -129,9 +129,10 @@ class Amplifier:
 
 
 class RigidBody:
-    """Newton-Euler motion of a rigid mover (centre of mass at its origin, principal axes along
-    the mover axes) under a wrench, gravity and linear damping, by classic fourth-order
-    Runge-Kutta with the attitude as a unit quaternion.
+    """Newton-Euler motion of a rigid mover (principal axes of its inertia about the origin along
+    the mover axes; its centre of mass at the origin, or at ``center_of_mass``) under a wrench,
+    gravity and linear damping, by classic fourth-order Runge-Kutta with the attitude as a unit
+    quaternion.
 
     Parameters
     ----------
@@ -144,15 +145,27 @@ class RigidBody:
     damping : array-like, shape (6,)
         Linear damping: N s/m on the velocity (x, y, z), N m s/rad on the system-frame angular
         velocity; default none.
+    center_of_mass : array-like, shape (3,)
+        m, mover frame; default the origin.
     """
 
-    def __init__(self, mass, inertia, gravity=G, damping=(0.0,) * 6):
+    def __init__(self, mass, inertia, gravity=G, damping=(0.0,) * 6, center_of_mass=(0.0, 0.0, 0.0)):
         self.mass = number(mass, "mass", "kg", minimum=0.0, strict=True)
         self.inertia = np.ascontiguousarray(inertia, dtype=float)
         if self.inertia.shape != (3,) or not np.all(self.inertia > 0):
             raise InputError(f"inertia = {inertia!r}; expected 3 principal moments > 0 (kg m^2)")
         self.gravity = float(gravity)
         self.damping = damping_vector(damping)
+        self.com = np.ascontiguousarray(center_of_mass, dtype=float)
+        if self.com.shape != (3,) or not np.all(np.isfinite(self.com)):
+            raise InputError(f"center_of_mass = {center_of_mass!r}; expected 3 finite numbers (m, mover frame)")
+        c = self.com
+        ic = np.diag(self.inertia) - self.mass * (c @ c * np.eye(3) - np.outer(c, c))   # about the centre of mass
+        if np.any(np.linalg.eigvalsh(ic) <= 0):
+            raise InputError(f"center_of_mass = {c.tolist()} m leaves no positive inertia about it with the moments "
+                             f"{self.inertia.tolist()} kg m^2 about the origin; expected a centre of mass nearer "
+                             "the origin")
+        self._ic_inv = np.ascontiguousarray(np.linalg.inv(ic))
         self._R = np.empty((3, 3))
         self._k = np.empty((4, _fast.STATE_SIZE))
         self._ys = np.empty(_fast.STATE_SIZE)
@@ -183,8 +196,12 @@ class RigidBody:
     def derivative(self, y, wrench, out=None):
         """dy/dt (13,) under ``wrench`` (6,: N, N m about the mover origin, system frame)."""
         out = np.empty(_fast.STATE_SIZE) if out is None else out
-        _fast.rigid_body_derivative(y, np.asarray(wrench, dtype=float), self.mass, self.inertia,
-                                    self.gravity, self.damping, self._R, out)
+        if self.com.any():
+            _fast.rigid_body_derivative_com(y, np.asarray(wrench, dtype=float), self.mass, self.inertia, self.com,
+                                            self._ic_inv, self.gravity, self.damping, self._R, out)
+        else:
+            _fast.rigid_body_derivative(y, np.asarray(wrench, dtype=float), self.mass, self.inertia,
+                                        self.gravity, self.damping, self._R, out)
         return out
 
     def rk4_step(self, y, h, wrench_at, out=None):
@@ -248,7 +265,8 @@ class Plant:
         self.wm = WrenchModel(self.mover, self.stator, self.model)
         self.mover = self.wm.mover
         self.stator = self.wm.stator
-        self.body = RigidBody(self.mover.mass, self.mover.inertia, self.gravity, self.damping)
+        self.body = RigidBody(self.mover.mass, self.mover.inertia, self.gravity, self.damping,
+                              self.mover.center_of_mass)
         self.damping = self.body.damping
         self.centers = np.ascontiguousarray(self.wm.stator.coil_centers())
         self.gains = self.wm.stator.gains()   # current each winding carries per ampere of its amplifier

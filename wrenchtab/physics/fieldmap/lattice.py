@@ -61,7 +61,7 @@ def mover_layout(mover):
     arrays = pack_mover(mover)
     verts = []  # (x, y, z, orientation key, weight)
     lows, xs, ys = [], [], []
-    for m in range(len(mover.magnets)):
+    for m in range(len(arrays.kind)):      # each magnetisation part of each magnet
         r = arrays.rot[m]
         h = arrays.dims[m, 1]
         for face in range(2):

@@ -12,7 +12,8 @@ import numpy as np
 
 from wrenchtab.base.jit import kernel, parallel_kernel
 
-from .magnet_fields import DISC_SCRATCH_ROWS, KIND_DISC_EXACT, disc_field_block, prism_field_nodes
+from .magnet_fields import (DISC_SCRATCH_ROWS, KIND_DISC_EXACT, KIND_DISC_TRANSVERSE, disc_field_block,
+                            disc_field_transverse, prism_field_nodes)
 from .rotation import rotation_entries
 
 
@@ -95,6 +96,10 @@ def coil_wrench(pose, coil_xyz, rule_pts, rule_j, kind, center, rot, dims, reman
             if kind[m] == KIND_DISC_EXACT:
                 disc_field_block(lx, ly, lz, nb, dims[m, 0], dims[m, 1], remanence[m], mpole[m],
                                  gx, gy, gz, fwork, idx)
+            elif kind[m] == KIND_DISC_TRANSVERSE:
+                for i in range(nb):
+                    gx[i], gy[i], gz[i] = disc_field_transverse(lx[i], ly[i], lz[i], dims[m, 0], dims[m, 1],
+                                                                remanence[m])
             else:
                 for i in range(nb):
                     gx[i], gy[i], gz[i] = prism_field_nodes(

@@ -1,7 +1,9 @@
 """Magnetic flux density of uniformly magnetised permanent magnets, in the magnet's own frame.
 
-Every magnet is magnetised along its local +z axis (the layer above rotates cuboids magnetised
-along x or y, and flips discs magnetised along -z, so that this holds). Two kinds:
+Every kernel magnet is magnetised along one axis of its own frame: +z for the axial kinds (the
+layer above rotates cuboids magnetised along x or y, and flips discs magnetised along -z, so that
+this holds), +x for the transverse disc. A magnet magnetised in any other direction is the sum of
+such parts (superposition; ``wrenchtab.physics.mover.pack_mover``). Three kinds:
 
 * ``KIND_DISC_EXACT`` -- axially magnetised cylinder, closed form with complete elliptic
   integrals (Derby & Olbert 2010), evaluated with Bulirsch's generalised integral ``cel``.
@@ -9,8 +11,13 @@ along x or y, and flips discs magnetised along -z, so that this holds). Two kind
   the 4-vertex case, a disc approximated by a staircase the M-vertex case). The field of the
   face charges reduces to a signed sum over the polygon's vertices, the *magnetic nodes*
   (Bancel 1999; paper eq. 5).
+* ``KIND_DISC_TRANSVERSE`` -- a cylinder magnetised across its axis (along +x): its charges
+  sigma = M cos(phi) sit on the side surface only. Each vertical line of charge has a closed-form
+  field; the lines are summed by the trapezoidal rule in phi, which converges geometrically for a
+  periodic integrand, with as many angles as the point's distance from the rim asks for
+  (``transverse_angles``).
 
-Both return B = mu0 * H of the magnet's surface charges, which is the flux density everywhere
+All return B = mu0 * H of the magnet's surface charges, which is the flux density everywhere
 outside the magnet (the only place a coil can be).
 
 Two paths evaluate the exact disc: ``disc_field_exact`` point by point (the reference), and
@@ -28,6 +35,7 @@ from wrenchtab.base.jit import kernel
 
 KIND_DISC_EXACT = 0
 KIND_PRISM_NODES = 1
+KIND_DISC_TRANSVERSE = 2
 
 _CEL_TOL = 1e-8  # Bulirsch's CA: the relative error of cel is about CA**2
 _HALF_PI = 0.5 * math.pi
@@ -153,11 +161,73 @@ def prism_field_nodes(x, y, z, verts, signs, nvert, half_height, remanence):
     return bx * scale, by * scale, bz * scale
 
 
+TRANSVERSE_DIGITS = 20.0   # trapezoid error ~ exp(-angles x strip width) ~ exp(-20) ~ 2e-9 of the part
+TRANSVERSE_MIN_ANGLES = 8
+TRANSVERSE_MAX_ANGLES = 4096
+
+
+@kernel
+def transverse_angles(x, y, z, radius, half_height):
+    """Trapezoid angles for the transverse disc at (x, y, z): the line-charge integrand is analytic
+    in the strip |Im phi| < w, w = acosh((rho^2 + a^2 + u^2) / (2 a rho)) with u the height beyond
+    the nearer face (0 beside the disc), so the rule's error falls as exp(-n w)."""
+    rho = math.sqrt(x * x + y * y)
+    u = max(abs(z) - half_height, 0.0)
+    if rho < 1e-9 * radius:
+        return TRANSVERSE_MIN_ANGLES
+    arg = (rho * rho + radius * radius + u * u) / (2.0 * radius * rho)
+    w = math.acosh(max(arg, 1.0 + 1e-15))
+    n = int(TRANSVERSE_DIGITS / max(w, 1e-6)) + 1
+    n = max(TRANSVERSE_MIN_ANGLES, min(TRANSVERSE_MAX_ANGLES, n))
+    return (n + 7) // 8 * 8
+
+
+@kernel
+def disc_field_transverse(x, y, z, radius, half_height, remanence):
+    """B (T) at (x, y, z) (m) of a disc (axis z, centred at the origin) magnetised along +x.
+
+    The side-surface charge Br cos(phi) / mu0 as vertical lines: a line at angle phi contributes
+    (Br a dphi / 4 pi) cos(phi) ((dx, dy) f, 1/s1 - 1/s2) with d the horizontal distance,
+    u1,2 = z -+ h, s1,2 = sqrt(d^2 + u1,2^2) and f = (u2/s2 - u1/s1) / d^2 (written without the
+    cancellation above and below the disc).
+    """
+    n = transverse_angles(x, y, z, radius, half_height)
+    dphi = 2.0 * math.pi / n
+    cd = math.cos(dphi)
+    sd = math.sin(dphi)
+    c = math.cos(0.5 * dphi)
+    s = math.sin(0.5 * dphi)
+    u1 = z - half_height
+    u2 = z + half_height
+    bx = 0.0
+    by = 0.0
+    bz = 0.0
+    same_side = u1 * u2 > 0.0
+    for _ in range(n):
+        dx = x - radius * c
+        dy = y - radius * s
+        d2 = dx * dx + dy * dy
+        s1 = math.sqrt(d2 + u1 * u1)
+        s2 = math.sqrt(d2 + u2 * u2)
+        if same_side:
+            f = (u2 * u2 - u1 * u1) / ((u2 * s1 + u1 * s2) * s1 * s2)
+        else:
+            f = (u2 / s2 - u1 / s1) / d2
+        bx += c * f * dx
+        by += c * f * dy
+        bz += c * (1.0 / s1 - 1.0 / s2)
+        c, s = c * cd - s * sd, s * cd + c * sd
+    scale = remanence * radius * dphi * _INV_4PI
+    return bx * scale, by * scale, bz * scale
+
+
 @kernel
 def magnet_field(m, x, y, z, kind, dims, remanence, verts, signs, nvert):
     """B of magnet ``m`` at a point of its own frame, dispatching on its kind."""
     if kind[m] == KIND_DISC_EXACT:
         return disc_field_exact(x, y, z, dims[m, 0], dims[m, 1], remanence[m])
+    if kind[m] == KIND_DISC_TRANSVERSE:
+        return disc_field_transverse(x, y, z, dims[m, 0], dims[m, 1], remanence[m])
     return prism_field_nodes(x, y, z, verts[m], signs[m], nvert[m], dims[m, 1], remanence[m])
 
 

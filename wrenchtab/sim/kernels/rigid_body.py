@@ -1,4 +1,5 @@
-"""Rigid-body equations of motion of a levitated mover (Newton-Euler, centre of mass at the origin).
+"""Rigid-body equations of motion of a levitated mover (Newton-Euler about its origin; the centre
+of mass at the origin, or offset from it: ``rigid_body_derivative_com``).
 
 State vector ``y`` (13,): position p (3, m) and velocity v (3, m/s) of the mover origin in the
 system frame; attitude quaternion q = (w, x, y, z) (4) with R(q) mapping mover-frame vectors to
@@ -116,6 +117,84 @@ def rigid_body_derivative(y, wrench, mass, inertia, gravity, damping, R, out):
     out[10] = (bx - (wy * iz * wz - wz * iy * wy)) / ix
     out[11] = (by - (wz * ix * wx - wx * iz * wz)) / iy
     out[12] = (bz - (wx * iy * wy - wy * ix * wx)) / iz
+
+
+@kernel
+def rigid_body_derivative_com(y, wrench, mass, inertia, com, ic_inv, gravity, damping, R, out):
+    """``rigid_body_derivative`` for a centre of mass at ``com`` (3,: m, mover frame) off the origin.
+
+    ``inertia`` (3,) is about the origin, ``ic_inv`` (3, 3) the inverse of the inertia about the
+    centre of mass (body frame). In the body frame, with the origin's acceleration a and
+    F, T the net force and torque about the origin (gravity acting at the centre of mass):
+    m (a + dw/dt x c + w x (w x c)) = F and I_o dw/dt + w x I_o w + m c x a = T, solved as
+    I_c dw/dt = T - w x I_o w - c x F', F' = F - m w x (w x c), a = F' / m - dw/dt x c.
+    """
+    quaternion_matrix(y[6:10], R)
+    vx = y[3]
+    vy = y[4]
+    vz = y[5]
+    out[0] = vx
+    out[1] = vy
+    out[2] = vz
+    qw = y[6]
+    qx = y[7]
+    qy = y[8]
+    qz = y[9]
+    wx = y[10]
+    wy = y[11]
+    wz = y[12]
+    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[8] = 0.5 * (qw * wy + qz * wx - qx * wz)
+    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    ox = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz
+    oy = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz
+    oz = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz
+    # net force and torque about the origin, system frame (gravity -m g e_z at r = R c)
+    fx = wrench[0] - damping[0] * vx
+    fy = wrench[1] - damping[1] * vy
+    fz = wrench[2] - damping[2] * vz - mass * gravity
+    rx = R[0, 0] * com[0] + R[0, 1] * com[1] + R[0, 2] * com[2]
+    ry = R[1, 0] * com[0] + R[1, 1] * com[1] + R[1, 2] * com[2]
+    tx = wrench[3] - damping[3] * ox - ry * mass * gravity
+    ty = wrench[4] - damping[4] * oy + rx * mass * gravity
+    tz = wrench[5] - damping[5] * oz
+    # to the body frame
+    Fb0 = R[0, 0] * fx + R[1, 0] * fy + R[2, 0] * fz
+    Fb1 = R[0, 1] * fx + R[1, 1] * fy + R[2, 1] * fz
+    Fb2 = R[0, 2] * fx + R[1, 2] * fy + R[2, 2] * fz
+    Tb0 = R[0, 0] * tx + R[1, 0] * ty + R[2, 0] * tz
+    Tb1 = R[0, 1] * tx + R[1, 1] * ty + R[2, 1] * tz
+    Tb2 = R[0, 2] * tx + R[1, 2] * ty + R[2, 2] * tz
+    c0 = com[0]
+    c1 = com[1]
+    c2 = com[2]
+    # w x c, then w x (w x c)
+    u0 = wy * c2 - wz * c1
+    u1 = wz * c0 - wx * c2
+    u2 = wx * c1 - wy * c0
+    F0 = Fb0 - mass * (wy * u2 - wz * u1)
+    F1 = Fb1 - mass * (wz * u0 - wx * u2)
+    F2 = Fb2 - mass * (wx * u1 - wy * u0)
+    ix = inertia[0]
+    iy = inertia[1]
+    iz = inertia[2]
+    h0 = Tb0 - (wy * iz * wz - wz * iy * wy) - (c1 * F2 - c2 * F1)
+    h1 = Tb1 - (wz * ix * wx - wx * iz * wz) - (c2 * F0 - c0 * F2)
+    h2 = Tb2 - (wx * iy * wy - wy * ix * wx) - (c0 * F1 - c1 * F0)
+    a0 = ic_inv[0, 0] * h0 + ic_inv[0, 1] * h1 + ic_inv[0, 2] * h2
+    a1 = ic_inv[1, 0] * h0 + ic_inv[1, 1] * h1 + ic_inv[1, 2] * h2
+    a2 = ic_inv[2, 0] * h0 + ic_inv[2, 1] * h1 + ic_inv[2, 2] * h2
+    out[10] = a0
+    out[11] = a1
+    out[12] = a2
+    # the origin's acceleration: F' / m - (dw/dt) x c, back to the system frame
+    b0 = F0 / mass - (a1 * c2 - a2 * c1)
+    b1 = F1 / mass - (a2 * c0 - a0 * c2)
+    b2 = F2 / mass - (a0 * c1 - a1 * c0)
+    out[3] = R[0, 0] * b0 + R[0, 1] * b1 + R[0, 2] * b2
+    out[4] = R[1, 0] * b0 + R[1, 1] * b1 + R[1, 2] * b2
+    out[5] = R[2, 0] * b0 + R[2, 1] * b1 + R[2, 2] * b2
 
 
 @kernel
