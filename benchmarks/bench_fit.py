@@ -29,7 +29,7 @@ calibrated description, and their ratio.
    gains applied): max tracking error per axis and mean |current| per active coil in the start hold.
 
 ``calibrate-halbach``: the Halbach mover on a MagFloor with coil tolerances (seeds 0 and 1): the
-flight log of ``calibration-magfloor`` (29.7 s with the thesis' cameras, latency and cover-sheet
+flight log of ``calibration-magfloor`` (34.1 s with the thesis' cameras, latency and cover-sheet
 damping; cached in out/calibration/, ~1 h of simulation each) fitted for coil position, coil gain and
 damping, and the closed loop ``thesis-step-x`` with the nominal, load-cell-calibrated,
 flight-log-calibrated and true stator. ``calibrate-parameters``: the magnet-tilt and floor-height
@@ -175,7 +175,7 @@ def halbach_flight_case(seed, table, n_poses=60):
     e_nom, e_cal = np.median(np.array(e), axis=0)
     used = obs.used_coils
     d = cal.report["damping"]
-    row = [f"Halbach on MagFloor, flight log, 29.7 s ({len(obs)} records)", seed, cal.report["n_free"],
+    row = [f"Halbach on MagFloor, flight log, 34.1 s ({len(obs)} records)", seed, cal.report["n_free"],
            f"{e_nom:.3g}", f"{e_cal:.3g}", f"{e_nom / e_cal:.1f}",
            f"{_height_rms(st, truth, used) * 1e3:.3f} -> {_height_rms(cal.stator, truth, used) * 1e3:.3f}",
            f"{cal.report['elapsed_s']:.0f}"]
@@ -230,7 +230,7 @@ def run_halbach(quick=False):
                                                                                      "hover A/coil"],
             "rows": rows, "notes": "The load-cell calibration: " + ", ".join(map(str, row)) + " (the row's columns as "
                                    "in the calibrate section). The flight-log calibrations (calibration-magfloor: "
-                                   "29.7 s with the thesis' cameras, latency and cover-sheet damping; fitted: coil "
+                                   "34.1 s with the thesis' cameras, latency and cover-sheet damping; fitted: coil "
                                    "position, coil gain, damping; K at 60 poses over the flown stops, on the active "
                                    "coils the flight drove):\n\n" + fit_table + "\n\n" + "; ".join(notes) + "."}
 

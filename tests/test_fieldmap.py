@@ -377,6 +377,28 @@ def test_small_movers_match_the_direct_model_with_or_without_a_lattice(tmp_cache
             assert _rel(a, b) < 2e-4, (pose, _rel(a, b))
 
 
+def test_scattered_remanences_and_tilted_magnetisations_keep_the_lattice(tmp_cache):
+    """Magnets that differ in remanence, or whose magnetisation is tilted off their box axes (the
+    sum of axis parts), share the lattice groups (the remanence is in the vertex weights); their
+    maps against the direct model as above."""
+    from dataclasses import replace
+    coil = wrenchtab.get_stator("proto64").coil
+    base = _two_cubes()
+    e = np.array([0.05, -0.03, 1.0])
+    mags = (replace(base.magnets[0], remanence=1.27, magnetization_axis=e / np.linalg.norm(e)),
+            replace(base.magnets[1], remanence=1.34))
+    mover = replace(base, magnets=mags)
+    assert len(fieldmap.mover_layout(mover).groups) == len(fieldmap.mover_layout(base).groups) + 2   # x and y parts
+    mm = WrenchModel(mover, "proto64", FieldModel("map", map=SMALL))
+    ex = WrenchModel(mover, "proto64", FieldModel("exact", quadrature_order=(12, 10, 24)))
+    nominal = WrenchModel(base, "proto64", FieldModel("exact", quadrature_order=(12, 10, 24)))
+    for pose in ([0.004, -0.003, 0.011, 0.0, 0.0, 0.4], [0.004, -0.003, 0.0115, 1.5 * DEG, -1 * DEG, 0.4]):
+        xyz = np.array([[[0.0, 0.0, 0.0]]])
+        a = mm.compute(np.array([pose]), xyz)[0, :, 0]
+        b = ex.compute(np.array([pose]), xyz)[0, :, 0]
+        assert _rel(a, b) < 2e-4 and _rel(nominal.compute(np.array([pose]), xyz)[0, :, 0], b) > 0.02
+
+
 def test_maps_without_tilt_refuse_tilted_poses(tmp_cache):
     s = MapSettings(**{**SMALL.__dict__, "max_tilt": 0.0})
     m = fieldmap.MapWrenchModel(_two_cubes(), wrenchtab.get_stator("proto64").coil, s)

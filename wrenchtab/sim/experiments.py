@@ -58,8 +58,8 @@ positions plus slow moves; ``docs/calibration.md``):
 ``calibration-magfloor``
     the Halbach mover on the MagFloor (thesis plant: cameras, latency, cover-sheet damping): a
     serpentine over a 3 x 3 grid of stops (x, y in {-76.2, 0, +76.2} mm, one coil pitch apart, at
-    z = 19.2 mm) at 80 mm/s; at each stop a hold, a 30 deg yaw turn, a 3 mm descent (a 3.5 mm
-    levitation height) and back, and a +-1 deg roll. 29.7 s.
+    z = 19.2 mm) at 80 mm/s; at each stop a hold, a 25 deg yaw turn (alternately either way), a
+    1.5 mm descent (a 5 mm levitation height) and back, a +-1 deg roll, and the turn back. 34.1 s.
 """
 from dataclasses import dataclass, field
 import math
@@ -238,14 +238,17 @@ def _calibration_magfloor(z):
     grid = (-0.0762, 0.0, 0.0762)
     v, a, w, aw = CALIBRATION_SPEED, CALIBRATION_ACCEL, CALIBRATION_TURN, CALIBRATION_TURN_ACCEL
     b = TrajectoryBuilder([grid[0], grid[0], z, 0, 0, 0]).hold(START_HOLD)
-    yaw = 0.0
+    k = 0
     for row, y in enumerate(grid):
         for x in (grid if row % 2 == 0 else grid[::-1]):
             b.move(v, a, x=x, y=y).hold(0.25)
-            yaw += 30 * DEG
-            b.move(w, aw, yaw=yaw).hold(0.2)
-            b.move(v, a, z=z - 0.003).hold(0.2).move(v, a, z=z)
-            b.move(w, aw, roll=1 * DEG).move(w, aw, roll=-1 * DEG).move(w, aw, roll=0.0).hold(0.1)
+            # turns stay within 25 deg of the grid: at a coil corner near 45 deg the 36 coils cannot hold
+            # the mover within 9 A (K's condition number 31, the hover needs 10-11 A)
+            b.move(w, aw, yaw=(25 if k % 2 == 0 else -25) * DEG).hold(0.2)
+            b.move(v, a, z=z - 0.0015).hold(0.2).move(v, a, z=z)
+            b.move(w, aw, roll=1 * DEG).move(w, aw, roll=-1 * DEG).move(w, aw, roll=0.0)
+            b.move(w, aw, yaw=0.0).hold(0.1)
+            k += 1
     return b.hold(END_HOLD).build("Halbach calibration flight: 3 x 3 stops over +-76.2 mm, yaw, z and roll at each")
 
 

@@ -69,7 +69,7 @@ def mover_layout(mover):
             sig = 1.0 if face == 0 else -1.0
             for k in range(arrays.nvert[m]):
                 v = arrays.center[m] + r @ np.array([arrays.verts[m, k, 0], arrays.verts[m, k, 1], zf])
-                verts.append((v, m, sig * arrays.signs[m, k]))
+                verts.append((v, m, sig * arrays.signs[m, k] * arrays.remanence[m]))
                 xs.append(v[0])
                 ys.append(v[1])
                 lows.append(v[2])
@@ -84,8 +84,10 @@ def mover_layout(mover):
         groups = {}
         for v, m, w in verts:
             r = arrays.rot[m]
-            key = (tuple(np.round(r.ravel(), 9)), round(v[2], 12), arrays.remanence[m])
-            g = groups.setdefault(key, {"rot": r, "zv": v[2], "c": arrays.remanence[m] / (4 * math.pi), "w": {}})
+            # the field is linear in the remanence: it is in the vertex weights, so magnets that differ only
+            # in remanence (a machine's scatter, the parts of a tilted magnetisation) share a group
+            key = (tuple(np.round(r.ravel(), 9)), round(v[2], 12))
+            g = groups.setdefault(key, {"rot": r, "zv": v[2], "c": 1.0 / (4 * math.pi), "w": {}})
             ij = (int(round((v[0] - ox) / pitch)), int(round((v[1] - oy) / pitch)))
             g["w"][ij] = g["w"].get(ij, 0.0) + w
         ncx = int(round((footprint[1] - ox) / pitch))
