@@ -28,7 +28,8 @@ calibrated description, and their ratio.
    applied), (c) perfect knowledge (a table of the machine's own mover, its coil positions and
    gains applied): max tracking error per axis and mean |current| per active coil in the start hold.
 
-``calibrate-halbach``: the Halbach mover on a MagFloor with coil tolerances (seeds 0 and 1): the
+``calibrate-halbach``: the Halbach mover on a MagFloor with coil tolerances (seed 0), and with the
+magnets' remanence (1 %) and magnetisation direction (1 deg rms) scattered as well (seed 1): the
 flight log of ``calibration-magfloor`` (34.1 s with the thesis' cameras, latency and cover-sheet
 damping; cached in out/calibration/, ~1 h of simulation each) fitted for coil position, coil gain and
 damping, and the closed loop ``thesis-step-x`` with the nominal, load-cell-calibrated,
@@ -90,6 +91,9 @@ def load_cell_records(truth, n, seed):
 
 
 HALBACH_TOLERANCES = dict(coil_xy=2e-4, coil_z=5e-4, coil_z_uniform=2e-3, coil_gain=0.01)
+# with the magnets' remanence (1 %) and magnetisation direction (1 deg rms) scattered as well: their
+# field maps keep the vertex lattice (a few minutes' build); magnet offsets would break it (an hour)
+HALBACH_MAGNET_TOLERANCES = dict(HALBACH_TOLERANCES, remanence=0.01, magnet_tilt=float(np.radians(1.0) / np.sqrt(2.0)))
 
 
 def halbach_case(n, seed, n_poses, half=0.2, with_fit=False):
@@ -132,15 +136,17 @@ def halbach_case(n, seed, n_poses, half=0.2, with_fit=False):
     return (row, cal, truth) if with_fit else row
 
 
-def halbach_flight_log(seed, table):
-    """The calibration-magfloor log of the seed's machine (coil tolerances; flown once, then cached)."""
+def halbach_flight_log(seed, table, magnets=False):
+    """The calibration-magfloor log of the seed's machine (coil tolerances, and with ``magnets`` the
+    magnets' too; flown once, then cached)."""
     from wrenchtab.physics.tolerances import Tolerances
     from wrenchtab.sim import simulate
     FLIGHTS.mkdir(parents=True, exist_ok=True)
-    path = FLIGHTS / f"calibration-magfloor_halbach-coils_seed{seed}.csv"
+    path = FLIGHTS / f"calibration-magfloor_halbach-{'magnets-' if magnets else ''}coils_seed{seed}.csv"
     if not path.exists():
         _log(f"calibrate-halbach: flying calibration-magfloor on machine seed {seed} (~1 h) ...")
-        r = simulate("calibration-magfloor", table=str(table), plant_tolerances=Tolerances(**HALBACH_TOLERANCES),
+        tol = HALBACH_MAGNET_TOLERANCES if magnets else HALBACH_TOLERANCES
+        r = simulate("calibration-magfloor", table=str(table), plant_tolerances=Tolerances(**tol),
                      tolerance_seed=seed, progress=False)
         if r.lost:
             raise SystemExit(f"the calibration flight of seed {seed} lost the mover: {r.lost}")
@@ -149,14 +155,16 @@ def halbach_flight_log(seed, table):
     return path
 
 
-def halbach_flight_case(seed, table, n_poses=60):
+def halbach_flight_case(seed, table, magnets=False, n_poses=60):
     """Flight-log fit (coil position, gain and the cover sheet's damping) of the Halbach mover on the
-    MagFloor; K compared at poses over the flown stops, on the active coils the flight drove."""
+    MagFloor; K compared at poses over the flown stops, on the active coils the flight drove. With
+    ``magnets`` the machine's magnets are scattered too (not fitted: the fit serves the mover from
+    its field maps as one part)."""
     from wrenchtab.calibrate import calibrate, read_flight_log
     from wrenchtab.physics.tolerances import Tolerances
     mv, st = get_mover("halbach"), get_stator("magfloor")
-    truth = perturb(mv, st, Tolerances(**HALBACH_TOLERANCES), seed)
-    obs = read_flight_log(halbach_flight_log(seed, table), mv, st)
+    truth = perturb(mv, st, Tolerances(**(HALBACH_MAGNET_TOLERANCES if magnets else HALBACH_TOLERANCES)), seed)
+    obs = read_flight_log(halbach_flight_log(seed, table, magnets), mv, st)
     _log(f"calibrate-halbach: flight log, seed {seed}, {len(obs)} records ...")
     cal = calibrate(mv, st, obs, ("coil-position", "coil-gain", "damping"))
     rng = np.random.default_rng(3000 + seed)
@@ -175,7 +183,9 @@ def halbach_flight_case(seed, table, n_poses=60):
     e_nom, e_cal = np.median(np.array(e), axis=0)
     used = obs.used_coils
     d = cal.report["damping"]
-    row = [f"Halbach on MagFloor, flight log, 34.1 s ({len(obs)} records)", seed, cal.report["n_free"],
+    what = "coils and magnets" if magnets else "coils"
+    row = [f"Halbach on MagFloor ({what} as built), flight log, 34.1 s ({len(obs)} records)", seed,
+           cal.report["n_free"],
            f"{e_nom:.3g}", f"{e_cal:.3g}", f"{e_nom / e_cal:.1f}",
            f"{_height_rms(st, truth, used) * 1e3:.3f} -> {_height_rms(cal.stator, truth, used) * 1e3:.3f}",
            f"{cal.report['elapsed_s']:.0f}"]
@@ -185,14 +195,29 @@ def halbach_flight_case(seed, table, n_poses=60):
     return row, note, cal, truth
 
 
-def run_halbach(quick=False):
-    """The Halbach mover on a MagFloor as built (coil tolerances): the flight-log calibration
-    (calibration-magfloor, seeds 0 and 1) against the machine, and the closed loop thesis-step-x on
-    seed 0 with the controller's table (tables/halbach.h5) (a) as built for the nominal stator,
-    (b) with the load-cell calibration's coil positions and gains applied, (c) with the flight-log
-    calibration's, (d) with the machine's own."""
+def halbach_step_row(what, known, hb):
+    """thesis-step-x on machine seed 0 (coil tolerances) with the controller's table ``hb`` and the
+    stator it is told (``known``: (mover, stator), None for the nominal one): a result row."""
     from wrenchtab.physics.tolerances import Tolerances
     from wrenchtab.sim import simulate
+    _log(f"calibrate-halbach: thesis-step-x, {what} ...")
+    r = simulate("thesis-step-x", table=str(hb), plant_tolerances=Tolerances(**HALBACH_TOLERANCES),
+                 tolerance_seed=0, calibration=known, noise="none", progress=False)
+    s = r.summary
+    hold = r.currents[100:200]
+    hover = float(np.abs(hold).sum(axis=1).mean() / max(1, np.count_nonzero(hold[0])))
+    tail = r.error[600:]       # the step's last 0.4 s, settled
+    return ([what, "lost at %.3f s" % s["lost"]["time_s"] if s["lost"] else "no"]
+            + [f"{s['tracking_error'][a]['max'] * (1e3 if a in ('x', 'y', 'z') else 180 / np.pi):.3g}" for a in AXES]
+            + [f"{np.abs(tail[:, 2]).max() * 1e3:.3g}", f"{hover:.4f}"])
+
+
+def run_halbach(quick=False):
+    """The Halbach mover on a MagFloor as built: the flight-log calibration (calibration-magfloor;
+    seed 0 with coil tolerances, seed 1 with the magnets' as well) against the machine, and the
+    closed loop thesis-step-x on seed 0 with the controller's table (tables/halbach.h5) (a) as
+    built for the nominal stator, (b) with the load-cell calibration's coil positions and gains
+    applied, (c) with the flight-log calibration's, (d) with the machine's own."""
     from .common import table as md
     hb = REPO / "tables" / "halbach.h5"
     if quick or not hb.exists():
@@ -200,28 +225,17 @@ def run_halbach(quick=False):
                 "rows": [["skipped: needs tables/halbach.h5 (wrenchtab build --mover halbach) and a full run"]]}
     fits, notes = [], []
     flight = {}
-    for seed in (0, 1):
-        frow, fnote, fcal, _ = halbach_flight_case(seed, hb)
+    for seed, magnets in ((0, False), (1, True)):
+        frow, fnote, fcal, _ = halbach_flight_case(seed, hb, magnets)
         fits.append(frow)
         notes.append(fnote)
         flight[seed] = fcal
     row, cal, truth = halbach_case(1500, 0, 40, with_fit=True)
     mv = get_mover("halbach")
-    rows = []
-    for what, known in (("nominal stator", None), ("calibrated (load cell)", (mv, cal.stator)),
-                        ("calibrated (flight log)", (mv, flight[0].stator)),
-                        ("perfect knowledge", (mv, truth.stator))):
-        _log(f"calibrate-halbach: thesis-step-x, {what} ...")
-        r = simulate("thesis-step-x", table=str(hb), plant_tolerances=Tolerances(**HALBACH_TOLERANCES),
-                     tolerance_seed=0, calibration=known, noise="none", progress=False)
-        s = r.summary
-        hold = r.currents[100:200]
-        hover = float(np.abs(hold).sum(axis=1).mean() / max(1, np.count_nonzero(hold[0])))
-        tail = r.error[600:]       # the step's last 0.4 s, settled
-        rows.append([what, "lost at %.3f s" % s["lost"]["time_s"] if s["lost"] else "no"]
-                    + [f"{s['tracking_error'][a]['max'] * (1e3 if a in ('x', 'y', 'z') else 180 / np.pi):.3g}"
-                       for a in AXES]
-                    + [f"{np.abs(tail[:, 2]).max() * 1e3:.3g}", f"{hover:.4f}"])
+    rows = [halbach_step_row(what, known, hb)
+            for what, known in (("nominal stator", None), ("calibrated (load cell)", (mv, cal.stator)),
+                                ("calibrated (flight log)", (mv, flight[0].stator)),
+                                ("perfect knowledge", (mv, truth.stator)))]
     fit_table = md(fits, ["records", "machine seed", "parameters", "nominal K error (median)",
                           "calibrated K error (median)", "ratio", "coil height rms error (mm)", "fit s"])
     return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor (thesis-step-x, coil tolerances "
