@@ -28,12 +28,12 @@ calibrated description, and their ratio.
    applied), (c) perfect knowledge (a table of the machine's own mover, its coil positions and
    gains applied): max tracking error per axis and mean |current| per active coil in the start hold.
 
-``calibrate-halbach``: the Halbach mover on a MagFloor with coil tolerances (seed 0), and with the
-magnets' remanence (1 %) and magnetisation direction (1 deg rms) scattered as well (seed 1): the
-flight log of ``calibration-magfloor`` (34.1 s with the thesis' cameras, latency and cover-sheet
-damping; cached in out/calibration/, ~1 h of simulation each) fitted for coil position, coil gain and
-damping, and the closed loop ``thesis-step-x`` with the nominal, load-cell-calibrated,
-flight-log-calibrated and true stator. ``calibrate-parameters``: the magnet-tilt and floor-height
+``calibrate-halbach``: the Halbach mover on a MagFloor with coil tolerances and the magnets'
+remanence (1 %) and magnetisation direction (1 deg rms) scattered (machine seed 1): the flight log
+of ``calibration-magfloor`` (34.1 s with the thesis' cameras, latency and cover-sheet damping;
+cached in out/calibration/, ~1.5 h of simulation) fitted for coil position, coil gain and damping;
+and the closed loop ``thesis-step-x`` on a machine with coil tolerances (seed 0) with the nominal,
+load-cell-calibrated and true stator. ``calibrate-parameters``: the magnet-tilt and floor-height
 groups on load-cell records (``run_parameters``).
 """
 from dataclasses import replace
@@ -157,14 +157,15 @@ def halbach_flight_log(seed, table, magnets=False):
 
 def halbach_flight_case(seed, table, magnets=False, n_poses=60):
     """Flight-log fit (coil position, gain and the cover sheet's damping) of the Halbach mover on the
-    MagFloor; K compared at poses over the flown stops, on the active coils the flight drove. With
+    MagFloor (a record every 100 ms); K compared at poses over the flown stops, on the active coils the
+    flight drove. With
     ``magnets`` the machine's magnets are scattered too (not fitted: the fit serves the mover from
     its field maps as one part)."""
     from wrenchtab.calibrate import calibrate, read_flight_log
     from wrenchtab.physics.tolerances import Tolerances
     mv, st = get_mover("halbach"), get_stator("magfloor")
     truth = perturb(mv, st, Tolerances(**(HALBACH_MAGNET_TOLERANCES if magnets else HALBACH_TOLERANCES)), seed)
-    obs = read_flight_log(halbach_flight_log(seed, table, magnets), mv, st)
+    obs = read_flight_log(halbach_flight_log(seed, table, magnets), mv, st, stride=0.1)   # 36 coils a record
     _log(f"calibrate-halbach: flight log, seed {seed}, {len(obs)} records ...")
     cal = calibrate(mv, st, obs, ("coil-position", "coil-gain", "damping"))
     rng = np.random.default_rng(3000 + seed)
@@ -213,28 +214,23 @@ def halbach_step_row(what, known, hb):
 
 
 def run_halbach(quick=False):
-    """The Halbach mover on a MagFloor as built: the flight-log calibration (calibration-magfloor;
-    seed 0 with coil tolerances, seed 1 with the magnets' as well) against the machine, and the
-    closed loop thesis-step-x on seed 0 with the controller's table (tables/halbach.h5) (a) as
-    built for the nominal stator, (b) with the load-cell calibration's coil positions and gains
-    applied, (c) with the flight-log calibration's, (d) with the machine's own."""
+    """The Halbach mover on a MagFloor as built: the flight-log calibration (calibration-magfloor,
+    machine seed 1 with coil and magnet tolerances) against the machine, and the closed loop
+    thesis-step-x on machine seed 0 (coil tolerances) with the controller's table
+    (tables/halbach.h5) (a) as built for the nominal stator, (b) with the load-cell calibration's
+    coil positions and gains applied, (c) with the machine's own (a table of a mover with scattered
+    magnets would be a 30-minute build)."""
     from .common import table as md
     hb = REPO / "tables" / "halbach.h5"
     if quick or not hb.exists():
         return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor", "header": ["note"],
                 "rows": [["skipped: needs tables/halbach.h5 (wrenchtab build --mover halbach) and a full run"]]}
-    fits, notes = [], []
-    flight = {}
-    for seed, magnets in ((0, False), (1, True)):
-        frow, fnote, fcal, _ = halbach_flight_case(seed, hb, magnets)
-        fits.append(frow)
-        notes.append(fnote)
-        flight[seed] = fcal
+    frow, fnote, _, _ = halbach_flight_case(1, hb, magnets=True)
+    fits, notes = [frow], [fnote]
     row, cal, truth = halbach_case(1500, 0, 40, with_fit=True)
     mv = get_mover("halbach")
     rows = [halbach_step_row(what, known, hb)
             for what, known in (("nominal stator", None), ("calibrated (load cell)", (mv, cal.stator)),
-                                ("calibrated (flight log)", (mv, flight[0].stator)),
                                 ("perfect knowledge", (mv, truth.stator)))]
     fit_table = md(fits, ["records", "machine seed", "parameters", "nominal K error (median)",
                           "calibrated K error (median)", "ratio", "coil height rms error (mm)", "fit s"])
@@ -243,7 +239,7 @@ def run_halbach(quick=False):
             "header": ["controller's stator", "lost"] + [f"{a} max" for a in AXES] + ["z max after 0.6 s (mm)",
                                                                                      "hover A/coil"],
             "rows": rows, "notes": "The load-cell calibration: " + ", ".join(map(str, row)) + " (the row's columns as "
-                                   "in the calibrate section). The flight-log calibrations (calibration-magfloor: "
+                                   "in the calibrate section). The flight-log calibration (calibration-magfloor: "
                                    "34.1 s with the thesis' cameras, latency and cover-sheet damping; fitted: coil "
                                    "position, coil gain, damping; K at 60 poses over the flown stops, on the active "
                                    "coils the flight drove):\n\n" + fit_table + "\n\n" + "; ".join(notes) + "."}
