@@ -255,6 +255,13 @@ def test_a_parameter_the_records_do_not_determine_is_held_and_reported():
     assert all(abs(a[k] - v) < 0.2 * e for k, (v, e) in b.items())
 
 
+def test_records_that_determine_nothing_are_refused_not_returned_unfitted():
+    mv, st = get_mover("four_disc"), get_stator("proto64")
+    obs = _load_cell(perturb(mv, st, "typical", 1), 20, seed=2, noise=np.array([3.0] * 3 + [0.15] * 3))
+    with pytest.raises(CalibrationError, match="the records determine none of the"):
+        calibrate(mv, st, obs, ("coil-gain",), model=MODEL)
+
+
 def test_calibrate_cli_errors_are_one_clean_line(tmp_path):
     runner = CliRunner()
     r = runner.invoke(main, ["calibrate", "--mover", "four_disc", "--out", str(tmp_path / "o")])

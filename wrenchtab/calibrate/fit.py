@@ -634,6 +634,10 @@ def calibrate(mover, stator, observations, groups=None, model=None, max_evaluati
         v = dict(zip((p.key for p in prob.params), prob.expand(x)))
         sigma = prob.sigma
         prob = Problem(prob.mover, prob.stator, observations, prob.groups, model, fixed=held, floor_grid=floor_grid)
+        if prob.n_free == 0:
+            raise CalibrationError(f"the records determine none of the {len(held)} parameters asked for (each one's "
+                                   "standard error is above its typical tolerance): give records that drive the coils "
+                                   "more strongly, at more poses, or with less noise")
         prob.sigma = sigma
         x = prob.contract(np.array([v[p.key] for p in prob.params]))
         x, res = _solve(prob, x, least_squares, max_evaluations, passes, say, reweight=False)
