@@ -225,7 +225,12 @@ def run_halbach(quick=False):
     if quick or not hb.exists():
         return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor", "header": ["note"],
                 "rows": [["skipped: needs tables/halbach.h5 (wrenchtab build --mover halbach) and a full run"]]}
-    frow, fnote, _, _ = halbach_flight_case(1, hb, magnets=True)
+    from wrenchtab.errors import WrenchtabError
+    try:
+        frow, fnote, _, _ = halbach_flight_case(1, hb, magnets=True)
+    except WrenchtabError as exc:     # reported, not hidden: the fit's own refusal or the model's
+        frow, fnote = ["Halbach on MagFloor (coils and magnets as built), flight log", 1, "failed", "", "", "", "",
+                       ""], f"seed 1: {type(exc).__name__}: {str(exc)[:300]}"
     fits, notes = [frow], [fnote]
     row, cal, truth = halbach_case(1500, 0, 40, with_fit=True)
     mv = get_mover("halbach")
