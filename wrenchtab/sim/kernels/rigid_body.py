@@ -72,6 +72,25 @@ def state_pose(y, R, out):
 
 
 @kernel
+def kinematic_rates(y, out):
+    """The kinematic part of dy/dt into ``out``: dp/dt = v, and dq/dt = q * (0, w) / 2."""
+    out[0] = y[3]
+    out[1] = y[4]
+    out[2] = y[5]
+    qw = y[6]
+    qx = y[7]
+    qy = y[8]
+    qz = y[9]
+    wx = y[10]
+    wy = y[11]
+    wz = y[12]
+    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[8] = 0.5 * (qw * wy + qz * wx - qx * wz)
+    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+
+
+@kernel
 def rigid_body_derivative(y, wrench, mass, inertia, gravity, damping, R, out):
     """dy/dt (13,) into ``out`` for state ``y`` under ``wrench`` (6,: N, N m about the origin,
     system frame), gravity ``gravity`` (m/s^2, along -z), and linear damping ``damping`` (6,:
@@ -84,23 +103,13 @@ def rigid_body_derivative(y, wrench, mass, inertia, gravity, damping, R, out):
     vx = y[3]
     vy = y[4]
     vz = y[5]
-    out[0] = vx
-    out[1] = vy
-    out[2] = vz
     out[3] = (wrench[0] - damping[0] * vx) / mass
     out[4] = (wrench[1] - damping[1] * vy) / mass
     out[5] = (wrench[2] - damping[2] * vz) / mass - gravity
-    qw = y[6]
-    qx = y[7]
-    qy = y[8]
-    qz = y[9]
+    kinematic_rates(y, out)
     wx = y[10]
     wy = y[11]
     wz = y[12]
-    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    out[8] = 0.5 * (qw * wy + qz * wx - qx * wz)
-    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
     # angular velocity in the system frame, for the damping torque
     ox = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz
     oy = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz
@@ -133,20 +142,10 @@ def rigid_body_derivative_com(y, wrench, mass, inertia, com, ic_inv, gravity, da
     vx = y[3]
     vy = y[4]
     vz = y[5]
-    out[0] = vx
-    out[1] = vy
-    out[2] = vz
-    qw = y[6]
-    qx = y[7]
-    qy = y[8]
-    qz = y[9]
+    kinematic_rates(y, out)
     wx = y[10]
     wy = y[11]
     wz = y[12]
-    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    out[8] = 0.5 * (qw * wy + qz * wx - qx * wz)
-    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
     ox = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz
     oy = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz
     oz = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz
