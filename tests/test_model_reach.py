@@ -60,3 +60,28 @@ def test_refusals_name_contact_and_the_maps_smallest_distance(halbach):
     pose[2] -= 0.0005  # 0.2 mm into the coils
     with pytest.raises(wrenchtab.PoseError, match="below the coil top"):
         halbach.wrench_matrix(pose, [400])
+
+
+def test_near_exact_serves_coils_closer_than_the_maps_with_the_exact_fields(halbach):
+    """``compute(..., near_exact=True)`` (the calibration's model): the pairs of a pose and a coil
+    closer to a magnet than the maps serve take the exact fields, the others stay the maps' own."""
+    st = halbach.stator
+    pose = np.array([0.01, -0.02, 0.0, 0.4 * DEG, -0.3 * DEG, 0.3])
+    pose[2] = 0.0003 - halbach.mover.lowest_points(pose[None])[0]   # lowest magnet point 0.3 mm above z = 0
+    centers = st.coil_centers()
+    idx = active_coils(centers, 0.2032, 0, pose)[0]
+    xyz = centers[idx][None]
+    gaps = coil_face_gaps(halbach.mover, st.coil, coil_frame_nodes(pose[None], xyz)[0])
+    K = halbach.compute(pose[None], xyz, near_exact=True)[0]
+    exact = wrenchtab.WrenchModel("halbach", "magfloor", wrenchtab.FieldModel(
+        "exact", quadrature_order=halbach.model.quadrature_order)).compute(pose[None], xyz)[0]
+    maps = halbach.compute(pose[None], xyz, strict=False)[0]
+    near = np.flatnonzero(np.any(np.abs(K - maps) > 0, axis=0))
+    assert 1 <= len(near) < len(idx) // 2, (len(near), len(idx))
+    assert np.all(gaps[near] < 0.00045)               # only coils the maps do not serve changed
+    np.testing.assert_allclose(K[:, near], exact[:, near], rtol=0, atol=1e-12 * np.abs(exact).max())
+    far = np.setdiff1d(np.arange(len(idx)), near)
+    # the maps elsewhere, which agree with the exact fields to their accuracy
+    assert np.linalg.norm(K[:, far] - exact[:, far]) < 2e-3 * np.linalg.norm(exact[:, far])
+    with pytest.raises(wrenchtab.PoseError, match="comes within 0.45 mm of a magnet"):
+        halbach.compute(pose[None], xyz)               # the default still refuses

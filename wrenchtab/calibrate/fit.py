@@ -30,7 +30,10 @@ The parameters (groups, ``GROUPS``) are deviations from the description the fit 
                     flight log the coils supply m (a + g e_z) + D v (linear; reported, not part of
                     a description). Fitted by default when the records include flight logs.
 
-The model is the direct one (exact magnet fields, the description's coil quadrature): a
+The model is the description's field model (``model``): with magnet groups the direct one (exact
+magnet fields, the description's coil quadrature), else also the field maps, whose pairs of a
+record's pose and a coil closer to a magnet than the maps serve take the exact fields (a fitted
+coil height and a rolled record can bring a coil there). A
 mover's K is the sum of its magnets' (superposition), so each magnet's columns are computed on
 their own and the remanences enter linearly; the offsets enter through central differences of
 those columns. ``scipy.optimize.least_squares`` minimises the residuals weighted per wrench row
@@ -384,8 +387,26 @@ class Problem:
             wm = WrenchModel(replace(self.mover, magnets=(part,)), self.stator, self.model, progress=False)
         c = self.obs.coils
         xyz = cc[np.where(c >= 0, c, c[:, :1])]          # an empty slot repeats the record's first coil
-        K = wm.compute(self.obs.poses, xyz)              # (P, 6, S)
+        K = wm.compute(self.obs.poses, xyz, near_exact=True)   # (P, 6, S); exact fields where the maps stop
         return np.transpose(K, (0, 2, 1))
+
+    def _coil_derivative(self, j, center, cc, mag, b, Kj):
+        """d(part j's columns)/d(coil position b) by central differences; one-sided where a step would
+        put a coil into a magnet at a record (a fit pressing a coil against contact)."""
+        side = []
+        for d in (STEP, -STEP):
+            c2 = cc.copy()
+            c2[:, b] += d
+            try:
+                side.append(self._magnet_columns(j, center, c2, mag))
+            except PoseError:
+                side.append(None)
+        hi, lo = side
+        if hi is not None and lo is not None:
+            return (hi - lo) / (2 * STEP)
+        if hi is None and lo is None:
+            raise PoseError("the fit put a coil within a central-difference step of a magnet on both sides")
+        return (hi - Kj) / STEP if lo is None else (Kj - lo) / STEP
 
     def _weights(self, cc, g):
         """(P, S): gain x current carried by each slot (0 for empty slots)."""
@@ -436,11 +457,7 @@ class Problem:
                     J[:, k] = rem[j] * np.einsum("ps,psr->pr", w, Ku) * SCALES["magnet-tilt"]
             dj = {}
             for b in axes:
-                c2 = cc.copy()
-                c2[:, b] += STEP
-                hi = self._magnet_columns(j, cen[j], c2, mag[j])
-                c2[:, b] -= 2 * STEP
-                dj[b] = (hi - self._magnet_columns(j, cen[j], c2, mag[j])) / (2 * STEP)
+                dj[b] = self._coil_derivative(j, cen[j], cc, mag[j], b, Kj)
                 dq[b] += rem[j] * dj[b]
             if offsets:
                 for a in range(3):

@@ -178,22 +178,30 @@ class WrenchModel:
                                  self.model.nodes_per_face)
         self.rule = coil_quadrature_rule(self.stator.coil, self.model.quadrature_order)
 
-    def compute(self, poses, coil_xyz, serial=False, strict=True):
+    def compute(self, poses, coil_xyz, serial=False, strict=True, near_exact=False):
         """Batch: poses (P, 6), coil_xyz (P or 1, C, 3) coil top centres (m) -> K (P, 6, C).
 
         Shapes and finiteness are checked (a PoseError or InputError names what is wrong); whether
         the mover is physically possible is not (see ``wrench_matrix``): a table build evaluates
         nodes where a coil cuts the magnets too. The map model checks that its maps reach every
         coil at every pose and raises PoseError otherwise; with ``strict`` (default) also where a coil
-        comes closer to the magnets than they serve (``strict=False``: a table's nodes next to contact).
+        comes closer to the magnets than they serve (``strict=False``: a table's nodes next to contact),
+        unless ``near_exact``: then those (pose, coil) pairs are computed with the exact fields and
+        the model's coil quadrature (a coil cutting a magnet stays an error).
         ``serial=True`` runs on the calling thread only (for callers that are threads themselves); the
         result is the same bit for bit.
         """
         poses, coil_xyz = check_batch(poses, coil_xyz)
-        if self.field_map is not None:
-            return self.field_map.compute(poses, coil_xyz, serial, strict)
-        out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
         fn = _fast.wrench_batch_serial if serial else _fast.wrench_batch
+        if self.field_map is not None:
+            near = None
+            if near_exact:
+                def near(p, c):
+                    out = np.empty((p.shape[0], 6, 1))
+                    fn(p, c, self.rule[0], self.rule[1], *self.arrays, out)
+                    return out
+            return self.field_map.compute(poses, coil_xyz, serial, strict, near)
+        out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
         fn(poses, coil_xyz, self.rule[0], self.rule[1], *self.arrays, out)
         return out
 

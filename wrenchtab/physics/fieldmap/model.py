@@ -89,20 +89,25 @@ class MapWrenchModel:
                         f"map's extent |x|, |y| <= {s.extent:.4g} m; expected a coil nearer the mover, or a map "
                         "with a larger extent")
 
-    def check_near_magnets(self, poses, coil_xyz):
-        """Raise PoseError when a coil's top face comes closer to a magnet than the maps' smallest
-        depth (``min_gap``: below it, between the magnets and the maps' first level, they are not
-        accurate), or cuts one."""
+    def near_magnets(self, poses, coil_xyz):
+        """Flat indices p * C + c of the (pose, coil) pairs whose coil top face comes closer to a magnet
+        than the maps' smallest depth (``min_gap``: below it, between the magnets and the maps' first
+        level, they are not accurate), and of those the pairs whose coil cuts a magnet."""
         lo = self.settings.min_gap
         nodes = coil_frame_nodes(poses, coil_xyz).reshape(-1, 6)
         near = np.flatnonzero(coil_face_gaps_kernel(nodes, self.coil, self.meta["zb_m"]) < lo)
-        if not len(near):
-            return
-        hit = near[coil_cuts_magnets(self.mover, self.coil, nodes[near], below=lo)]
-        if not len(hit):
-            return
-        i = int(hit[0])
-        cut = bool(coil_cuts_magnets(self.mover, self.coil, nodes[i:i + 1])[0])
+        if len(near):
+            near = near[coil_cuts_magnets(self.mover, self.coil, nodes[near], below=lo)]
+        cut = near[coil_cuts_magnets(self.mover, self.coil, nodes[near])] if len(near) else near
+        return near, cut
+
+    def check_near_magnets(self, poses, coil_xyz, allow_near=False):
+        """Raise PoseError when a coil cuts a magnet or (unless ``allow_near``) comes closer to one than
+        the maps serve (``near_magnets``); returns the near pairs' flat indices."""
+        near, cut = self.near_magnets(poses, coil_xyz)
+        if not len(near) or (allow_near and not len(cut)):
+            return near
+        i = int(cut[0] if len(cut) else near[0])
         nc = np.shape(coil_xyz)[1]
         p, c = divmod(i, nc)
         q = poses[p]
@@ -110,24 +115,30 @@ class MapWrenchModel:
         where = (f"at pose {p} (x, y, z) = ({q[0]:.6g}, {q[1]:.6g}, {q[2]:.6g}) m, (roll, pitch, yaw) = "
                  f"({q[3]:.6g}, {q[4]:.6g}, {q[5]:.6g}) rad, coil of K column {c} (top centre ({cc[0]:.6g}, "
                  f"{cc[1]:.6g}, {cc[2]:.6g}) m)")
-        if cut:
+        if len(cut):
             raise PoseError(f"{where}: the coil's top face reaches into a magnet: the mover cannot be there")
+        lo = self.settings.min_gap
         raise PoseError(f"{where}: the coil's top face comes within {lo * 1e3:.4g} mm of a magnet, closer than the "
                         f"field maps serve ({lo * 1e3:.4g} mm, their smallest depth below the magnets); expected a "
                         "larger gap, or FieldModel('exact')")
 
-    def compute(self, poses, coil_xyz, serial=False, strict=True):
+    def compute(self, poses, coil_xyz, serial=False, strict=True, near=None):
         """K (P, 6, C) for poses (P, 6) and coil top centres (P or 1, C, 3), system frame. With
         ``strict`` a coil closer to the magnets than the maps serve, or cutting one, is an error;
-        without (a table's nodes next to contact) the maps' continuation there is returned."""
+        without (a table's nodes next to contact) the maps' continuation there is returned. With
+        ``near`` (a function of the near pairs' poses (n, 6) and coil top centres (n, 1, 3) giving
+        their K (n, 6, 1)) the pairs closer than the maps serve take its K; a cut is still an error."""
         poses = np.ascontiguousarray(poses, dtype=float)
         coil_xyz = np.ascontiguousarray(coil_xyz, dtype=float)
         self.check_coverage(poses, coil_xyz)
-        if strict:
-            self.check_near_magnets(poses, coil_xyz)
+        close = self.check_near_magnets(poses, coil_xyz, allow_near=near is not None) if strict else ()
         out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
         fn = _fast.map_wrench_batch_serial if serial else _fast.map_wrench_batch
         fn(poses, coil_xyz, self.geo, self.rules, *self.maps, out)
+        if len(close):
+            p, c = np.divmod(close, coil_xyz.shape[1])
+            xyz = coil_xyz[p if coil_xyz.shape[0] != 1 else np.zeros_like(p), c]
+            out[p, :, c] = near(np.ascontiguousarray(poses[p]), np.ascontiguousarray(xyz[:, None, :]))[:, :, 0]
         return out
 
 
