@@ -46,13 +46,14 @@ from .physics.stator import Stator
 from .physics.wrench_model import FieldModel, WrenchModel, describe, wrench_matrix
 from .runtime.allocation import Allocation, allocate_currents, allocate_many, allocate_stacked, met_fraction
 from .runtime.fleet import Fleet, FleetDecoupling
+from .runtime.interaction import InteractionTable
 from .runtime.table import Decoupling, Table, decouple, load
 from .runtime.yaw_unwrap import YawUnwrapper, unwrap_yaw
 from .sim import simulate
 
 
 __all__ = [
-    "Fleet", "FleetDecoupling", "allocate_stacked",
+    "Fleet", "FleetDecoupling", "InteractionTable", "allocate_stacked",
     "CoilGeometry", "coil_quadrature_rule", "CoilIndexError", "GeometryError", "InputError", "OutOfTableError",
     "PoseError", "PresetError", "TableError", "WrenchtabError", "Magnet", "Mover", "ROW_NAMES",
     "get_mover", "get_stator", "Stator", "FieldModel", "WrenchModel", "describe", "wrench_matrix",

@@ -21,10 +21,11 @@ import math
 import numpy as np
 
 from wrenchtab.errors import InputError, PoseError
+from wrenchtab.physics.footprint import edge_clearance, footprint  # noqa: F401  (footprint: part of this module's API)
 from wrenchtab.physics.mover import ROW_NAMES
 
 from .allocation import allocate_stacked
-from .kernels import fleet as _fast, layout as L
+from .kernels import fleet as _fast, interaction as _fast_inter, layout as L
 
 
 DEFAULT_CLEARANCE = 0.010   # m, edge to edge
@@ -53,6 +54,9 @@ class FleetDecoupling:
         Each mover's controlled rows.
     columns : tuple of slice
         Each group's columns of ``coils`` and ``K``.
+    interaction : ndarray (N, 6)
+        The wrench the other movers exert on each (N, N m; torque about its origin, system frame)
+        from the fleet's interaction table; zero when the fleet has none.
     """
 
     coils: np.ndarray
@@ -61,6 +65,7 @@ class FleetDecoupling:
     groups: tuple
     rows: tuple
     columns: tuple
+    interaction: np.ndarray = None
 
     @property
     def n_movers(self):
@@ -71,13 +76,15 @@ class FleetDecoupling:
         movers = range(self.n_movers) if movers is None else movers
         return np.array([6 * k + ROW_NAMES.index(r) for k in movers for r in self.rows[k]], dtype=np.int64)
 
-    def currents(self, wrenches, limit=None, method="pinv", interaction=None):
+    def currents(self, wrenches, limit=None, method="pinv", interaction=True):
         """Coil currents (m,) in A giving each mover its wrench.
 
         ``wrenches`` (N, 6): the wrench each mover must receive in total (N, N m; rows a mover
-        does not control are ignored). ``interaction`` (N, 6), e.g. ``Fleet.interaction(poses)``:
-        the wrench the other movers already exert on each, which the coils then need not supply
-        (fed forward: the coils give ``wrenches - interaction``). Without ``limit``: K_pinv @ w.
+        does not control are ignored). ``interaction``: the wrench the other movers already exert
+        on each, which the coils then need not supply (fed forward: the coils give ``wrenches -
+        interaction``): True (default) this decoupling's own (``interaction``, from the fleet's
+        interaction table; zero without one), False none, or an (N, 6) array, e.g.
+        ``Fleet.interaction(poses, model="exact")``. Without ``limit``: K_pinv @ w.
         With ``limit`` (A, a scalar or one per coil of ``coils``), each group is allocated within the limits by
         ``method`` ("pinv", "recalc", "optimal"; ``wrenchtab.allocate_currents``) on its stacked
         controlled rows.
@@ -94,7 +101,7 @@ class FleetDecoupling:
             raise InputError("wrenches are too large: their currents overflow")
         return i
 
-    def allocate(self, wrenches, limit, method="optimal", interaction=None):
+    def allocate(self, wrenches, limit, method="optimal", interaction=True):
         """(currents (m,), [Allocation per group]): each group within ``limit`` by ``method``
         (``interaction`` fed forward as in ``currents``)."""
         w = self._wrenches(wrenches, interaction)
@@ -113,7 +120,9 @@ class FleetDecoupling:
 
     def _wrenches(self, wrenches, interaction=None):
         w = self._per_mover(wrenches, "wrenches")
-        if interaction is not None:
+        if interaction is True:
+            interaction = self.interaction
+        if interaction is not None and interaction is not False:
             w = w - self._per_mover(interaction, "interaction")
         w = w.reshape(-1).copy()
         keep = np.zeros(w.size, dtype=bool)
@@ -134,22 +143,6 @@ class FleetDecoupling:
         return w
 
 
-def footprint(mover, pose):
-    """Corners (4, 2) of ``mover``'s magnet footprint (its magnets' x-y bounding box) at ``pose``
-    (m, rad), system frame, counter-clockwise (tilt ignored: the movers fly level)."""
-    out = np.empty((4, 2))
-    _fast.corners(np.array([mover.xy_bounds()]), np.array([pose], dtype=float), 0, out)
-    return out
-
-
-def edge_clearance(a, b):
-    """Smallest distance (m) between two footprints a, b (4, 2 corners, counter-clockwise); 0 when
-    they overlap."""
-    a = np.ascontiguousarray(a, dtype=float)
-    b = np.ascontiguousarray(b, dtype=float)
-    return float(_fast.gap(a, b)) if _fast.separated(a, b) else 0.0
-
-
 class Fleet:
     """N movers on one stator, each with its table (the same table may serve several).
 
@@ -160,13 +153,17 @@ class Fleet:
     clearance : float
         Smallest edge-to-edge distance (m) between two movers' magnet footprints that
         ``decouple`` accepts (default 10 mm); closer or overlapping poses are refused.
+    interaction : InteractionTable, path, or sequence of them, optional
+        The mover-mover wrench at run time (``wrenchtab build-interaction``): one table for every
+        ordered pair of the fleet's movers (one table serves all pairs of movers of one kind).
+        ``decouple`` then gives each decoupling its ``interaction``, which ``currents`` feeds forward.
 
     Examples
     --------
     ``fleet = wrenchtab.Fleet([table, table]); d = fleet.decouple(poses); i = d.currents(w)``
     """
 
-    def __init__(self, tables, clearance=DEFAULT_CLEARANCE):
+    def __init__(self, tables, clearance=DEFAULT_CLEARANCE, interaction=None):
         from .table import Table
         tables = list(tables)
         if not tables or not all(isinstance(t, Table) for t in tables):
@@ -215,6 +212,40 @@ class Fleet:
         self._radius = np.hypot(np.abs(self._bounds[:, :2]).max(axis=1), np.abs(self._bounds[:, 2:]).max(axis=1))
         self._corners = np.zeros((2, 4, 2))
         self._found = np.zeros(3)
+        self._inter = np.zeros((N, 6))
+        self._setup_interaction(interaction)
+
+    def _setup_interaction(self, interaction):
+        """The interaction table of each ordered pair (source a, target b), or none at all."""
+        from .interaction import InteractionTable
+        self._pair_tables = None
+        self._inter_one = None
+        if interaction is None:
+            return
+        its = [interaction] if isinstance(interaction, (InteractionTable, str)) or hasattr(interaction, "__fspath__") \
+            else list(interaction)
+        its = [it if isinstance(it, InteractionTable) else InteractionTable.load(it) for it in its]
+        N = self.n_movers
+        pairs = [[None] * N for _ in range(N)]
+        for a in range(N):
+            for b in range(N):
+                if a == b:
+                    continue
+                found = [it for it in its if it.serves(self.tables[a].mover, self.tables[b].mover)]
+                if not found:
+                    raise InputError(f"no interaction table serves mover {a} ({self.tables[a].mover.name}) acting on "
+                                     f"mover {b} ({self.tables[b].mover.name}); expected one for every pair of the "
+                                     "fleet's movers (wrenchtab build-interaction)")
+                it = found[0]
+                if it.c_min > self.clearance:
+                    raise InputError(f"clearance = {self.clearance * 1e3:g} mm is below the smallest clearance of the "
+                                     f"interaction table ({it.c_min * 1e3:g} mm{', ' + it.path if it.path else ''}); "
+                                     "expected a fleet clearance the table serves")
+                pairs[a][b] = it
+        self._pair_tables = pairs
+        used = {id(it) for row in pairs for it in row if it is not None}
+        self._inter_one = pairs[0][1] if N > 1 and len(used) == 1 else None
+        self._pair = np.zeros(6)
 
     @property
     def n_movers(self):
@@ -248,13 +279,23 @@ class Fleet:
         return PoseError(f"movers {a} and {b} are {d * 1e3:.1f} mm apart edge to edge; expected at least "
                          f"{self.clearance * 1e3:g} mm (the fleet's clearance)")
 
-    def interaction(self, poses, cutoff=INTERACTION_CUTOFF, order=6):
+    def interaction(self, poses, model=None, cutoff=INTERACTION_CUTOFF, order=6):
         """(N, 6) the magnetic wrench of all other movers on each (N, N m; torque about its origin,
-        system frame), from the exact fields (``wrenchtab.physics.interaction``; about a second per
-        pair of Halbach movers: offline speed). Pairs whose footprints are more than ``cutoff`` m
-        apart (default 0.2 m: two Halbach movers pull with 0.02 N there) count as zero."""
+        system frame). ``model``: "table" (the fleet's interaction table, the default when it has
+        one; the separation is checked first) or "exact" (``wrenchtab.physics.interaction``, about
+        a second per pair of Halbach movers: offline speed; pairs whose footprints are more than
+        ``cutoff`` m apart, default 0.2 m where two Halbach movers pull with 0.02 N, count as zero)."""
         from wrenchtab.physics.interaction import interaction_wrench
         P = self._poses(poses)
+        model = ("table" if self._pair_tables is not None else "exact") if model is None else model
+        if model == "table":
+            if self._pair_tables is None:
+                raise InputError("this fleet has no interaction table; expected Fleet(..., interaction=...) "
+                                 "or model='exact'")
+            self.check_separation(P)
+            return self._table_interaction(P).copy()
+        if model != "exact":
+            raise InputError(f"model = {model!r}; expected 'table' or 'exact'")
         out = np.zeros((self.n_movers, 6))
         fp = [np.empty((4, 2)) for _ in range(self.n_movers)]
         for k in range(self.n_movers):
@@ -307,12 +348,37 @@ class Fleet:
         if m < 0:
             raise PoseError(f"movers at {np.round(P[:, :3], 4).tolist()} m: a joint group's wrench matrix is singular "
                             "(the shared coils cannot give every mover every controlled row)")
+        if self._pair_tables is not None:
+            self._table_interaction(P)
         return m
 
+    def _table_interaction(self, P):
+        """The interaction tables' wrenches on each mover into the fleet's buffer (poses checked)."""
+        if self._inter_one is not None:
+            it = self._inter_one
+            code = _fast_inter.all_pairs(it.W, it.c_min, it.c_max, it.period, it.signs[0], it.signs[1],
+                                         self._bounds, P, it._scratch, it._weights, it._index, it._acc, self._pair,
+                                         self._inter)
+            if code >= 0:
+                raise PoseError(f"movers {code // self.n_movers} and {code % self.n_movers}: closer than the "
+                                "interaction table serves")
+            return self._inter
+        self._inter[:] = 0.0
+        for a, row in enumerate(self._pair_tables):
+            for b, it in enumerate(row):
+                if it is not None:
+                    c = it.into(self._bounds, P, a, b, self._pair)
+                    it.check(c, a, b)
+                    if c < it.c_max:
+                        self._inter[b] += self._pair
+        return self._inter
+
     def buffers(self):
-        """The arrays ``decouple_into`` writes: dict of coils (M,), K (6 N, M), K_pinv (M, 6 N) and
-        groups (N,); the first m columns are the last decoupling's."""
-        return {"coils": self._out_coils, "K": self._out_K, "K_pinv": self._out_Kp, "groups": self._group}
+        """The arrays ``decouple_into`` writes: dict of coils (M,), K (6 N, M), K_pinv (M, 6 N),
+        groups (N,) and interaction (N, 6) (with an interaction table); the first m columns are the
+        last decoupling's."""
+        return {"coils": self._out_coils, "K": self._out_K, "K_pinv": self._out_Kp, "groups": self._group,
+                "interaction": self._inter}
 
     def decouple(self, poses, clamp=False):
         """The joint decoupling (``FleetDecoupling``) at ``poses`` (N, 6): m, rad per mover."""
@@ -328,4 +394,5 @@ class Fleet:
             columns.append(slice(col, col + n))
             col += n
         return FleetDecoupling(self._out_coils[:m].copy(), self._out_K[:, :m].copy(), self._out_Kp[:m].copy(),
-                               tuple(groups), tuple(t.controlled_rows for t in self.tables), tuple(columns))
+                               tuple(groups), tuple(t.controlled_rows for t in self.tables), tuple(columns),
+                               self._inter.copy())
