@@ -21,7 +21,7 @@ SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run, "decouple": be
             "closed-loop": bench_closed_loop.run, "accuracy-memory": bench_accuracy_memory.run,
             "coil-vs-array": bench_coil_table.run, "faults": bench_faults.run,
             "c-floor": bench_c_floor.run, "c-single": bench_c_single.run, "linear": bench_linear.run,
-            "twin": bench_twin.run, "fleet": bench_fleet.run,
+            "twin": bench_twin.run, "fleet": bench_fleet.run, "fleet-loop": bench_fleet.run_loop,
             "tolerances": bench_tolerances.run, "calibrate": bench_fit.run,
             "calibrate-halbach": bench_fit.run_halbach, "calibrate-parameters": bench_fit.run_parameters}
 

@@ -13,8 +13,11 @@ fleet decoupler's latency.
      negative stiffness 2 k; the linear model (``wrenchtab.sim.linear``, thesis gains, 7 ms delay,
      the sheet's damping) with S_xx + 2 k is stable up to a critical k (bisection on the growth of
      its step response), which gives the clearance (the coils do not feed the attraction forward).
-4. ``Fleet.decouple_into`` latency for 1, 2 and 4 movers (the first two sharing coils), medians of
-   interleaved rounds, against one mover's ``Table.decouple(pose, out=d)`` in the same run.
+4. ``Fleet.decouple_into`` latency for 1, 2 and 4 movers (the first two sharing coils), and 4 with
+   the interaction table's feed-forward, medians of interleaved rounds, against one mover's
+   ``Table.decouple(pose, out=d)`` in the same run.
+5. The interaction table (tables/halbach_interaction.h5, ``wrenchtab build-interaction``) against
+   the exact wrench at random relative poses.
 """
 import math
 from pathlib import Path
@@ -109,7 +112,39 @@ def critical_stiffness(table):
     return lo
 
 
-def latency_rows(table, rounds):
+INTERACTION = REPO / "tables" / "halbach_interaction.h5"
+
+
+def interaction_table_rows(path, n=40, seed=4):
+    """The interaction table against the exact face-charge integral (order 6) at random relative
+    poses of two Halbach movers: level at one height, and with heights 1 mm and tilts 1 deg apart."""
+    from wrenchtab.runtime.interaction import InteractionTable
+    from wrenchtab.tables.interaction import centre_distance
+    it = InteractionTable.load(path)
+    mv = it.source
+    rng = np.random.default_rng(seed)
+    rows = []
+    for label, off in (("level, one height", False), ("heights +-1 mm, roll/pitch +-1 deg", True)):
+        rel, ab, big = [], [], []
+        for _ in range(n):
+            c, th, psi, ys = rng.uniform(0.01, 0.15), *rng.uniform(-math.pi, math.pi, 3)
+            r = centre_distance(mv, mv, c, th - ys, psi)
+            sp = np.array([0.0, 0.0, Z, 0.0, 0.0, ys])
+            tp = np.array([r * math.cos(th), r * math.sin(th), Z, 0.0, 0.0, ys + psi])
+            if off:
+                sp[2:5] += [rng.uniform(-5e-4, 5e-4), *rng.uniform(-0.5, 0.5, 2) * math.pi / 180]
+                tp[2:5] += [rng.uniform(-5e-4, 5e-4), *rng.uniform(-0.5, 0.5, 2) * math.pi / 180]
+            ref = interaction_wrench(mv, sp, mv, tp, order=6)
+            e = np.abs(it.wrench(sp, tp) - ref)
+            rel.append(e[:3].max() / np.abs(ref[:3]).max())
+            ab.append(e[:3].max())
+            big.append(np.abs(ref[:3]).max())
+        rows.append([label, str(n), f"{np.median(rel):.2e}", f"{np.percentile(rel, 95):.2e}", f"{max(rel):.2e}",
+                     f"{np.median(ab):.3f}", f"{max(ab):.3f}", f"{np.median(big):.1f}"])
+    return rows
+
+
+def latency_rows(table, rounds, interaction=None):
     from wrenchtab import Fleet
     x0, x1, _, _ = table.mover.xy_bounds()
     half = 0.5 * (x1 - x0 + 0.03)
@@ -118,6 +153,10 @@ def latency_rows(table, rounds):
     cases = {"Fleet.decouple_into, 1 mover": [pair[0]], "... 2 movers sharing coils": pair,
              "... 4 movers (2 sharing, 2 apart)": pair + far}
     fleets = {k: Fleet([table] * len(v), clearance=0.0) for k, v in cases.items()}
+    if interaction is not None:     # the same 4 movers with the interaction table's feed-forward
+        k = "... 4 movers, with the interaction table"
+        cases[k] = pair + far
+        fleets[k] = Fleet([table] * 4, clearance=0.02, interaction=interaction)
     poses = {k: np.array(v) for k, v in cases.items()}
     one = np.array(pair[0])
     base_name = "Table.decouple(pose, out=d), one mover"
@@ -208,7 +247,7 @@ def run(quick=False):
         k_crit = critical_stiffness(table)
         g_stab = _crossing(list(gaps), 2 * k0, k_crit)
         _log("fleet: latency ...")
-        lat = latency_rows(table, 15)
+        lat = latency_rows(table, 15, INTERACTION if INTERACTION.exists() else None)
         notes += (f"Smallest clearance: no currents within 10 A hold both movers at and below {g_cur * 1e3:g} mm "
                   "of clearance" if g_cur is not None else "Within 10 A at every clearance listed")
         notes += (f"; the relative lateral mode loses stability when 2 |dF/dgap| exceeds {k_crit:.0f} N/m (the thesis' "
@@ -220,6 +259,15 @@ def run(quick=False):
                            "max |T| / strongest inside", "coils"])
         notes += ("\n\nLatency (tables/halbach.h5; medians of 15 interleaved rounds of 20 calls, us; the fleet's "
                   "allocation-free path, one table for every mover):\n\n" + md(lat, ["case", "median us", "/ one mover"]))
+        if INTERACTION.exists():
+            _log("fleet: interaction table against the exact wrench ...")
+            notes += ("\n\nInteraction table (`wrenchtab build-interaction --mover halbach --out "
+                      f"{INTERACTION.relative_to(REPO)}`, its defaults) against the exact wrench, random relative "
+                      "poses at 10-150 mm clearance, any bearing and relative yaw; force error relative to the pair's "
+                      "largest force component, and in N:\n\n" + md(
+                          interaction_table_rows(INTERACTION),
+                          ["poses", "pairs", "median rel", "95th pct rel", "max rel", "median N", "max N",
+                           "median largest |F| N"]))
         _plot(gaps, f0, -w90[:, 0], g_cur, g_stab)
         notes += f"\n\nPlot: `{IMG.relative_to(REPO)}`."
     header = ["clearance mm", "Fx aligned N (attraction > 0)", "Fx turned 90 deg N", "|dF/dgap| aligned N/m",
@@ -228,3 +276,65 @@ def run(quick=False):
         header += ["10 A allocation (optimal)", "its peak A", "min-norm peak A"]
     return {"title": "fleet: two Halbach movers side by side -- force, clearance limit, reach, latency",
             "header": header, "rows": rows, "notes": notes}
+
+
+def _alone(traj, table):
+    """The same mover flying the same trajectory alone (thesis plant and controller as the fleet's)."""
+    from wrenchtab.sim import simulate
+    from wrenchtab.sim.experiments import THESIS_DAMPING, THESIS_DELAY
+    from wrenchtab.sim.plant import Amplifier
+    r = simulate(trajectory=traj, mover="halbach", table=str(table), gains="thesis", delay=THESIS_DELAY,
+                 noise="magfloor-cameras", damping=THESIS_DAMPING, amplifier=Amplifier(10.0), current_limit=9.0,
+                 progress=False)
+    e = r.summary["tracking_error"]
+    return r, max(e["x"]["max"], e["y"]["max"]), e["z"]["max"], e["yaw"]["max"]
+
+
+def loop_rows(experiments=("fleet-pass", "fleet-swap", "fleet-four"), allocations=("joint", "separate", "exclusive"),
+              interaction=None):
+    """The closed-loop table: each experiment under each allocation, and its first mover alone."""
+    from wrenchtab.sim.fleet import FLEET_EXPERIMENTS, simulate_fleet
+    hb = REPO / "tables" / "halbach.h5"
+    rows = []
+    for name in experiments:
+        exp = FLEET_EXPERIMENTS[name]
+        _log(f"fleet-loop: {name}, mover 0 alone ...")
+        r, exy, ez, eyaw = _alone(exp.build(exp.clearance)[0], hb)
+        rows.append([name, "mover 0 alone", "lost at %.3f s" % r.lost["time_s"] if r.lost else "no",
+                     f"{exy * 1e3:.3f}", f"{ez * 1e3:.3f}", f"{math.degrees(eyaw):.3f}",
+                     f"{r.summary['currents']['peak_A']:.2f}", f"{100 * r.summary['saturation']['cycles'] / max(1, len(r.t)):.1f}",
+                     f"{r.summary['wall_time_s']:.0f}"])
+        for a in allocations:
+            _log(f"fleet-loop: {name}, {a} ...")
+            f = simulate_fleet(name, hb, allocation=a, interaction=interaction, progress=False)
+            s = f.summary
+            ms = s["movers"]
+            lost = f"mover {s['lost']['mover']} at {s['lost']['time_s']:.3f} s" if s["lost"] else "no"
+            rows.append([name, a, lost,
+                         " / ".join(f"{max(m['tracking_error']['x']['max'], m['tracking_error']['y']['max']) * 1e3:.3f}" for m in ms),
+                         " / ".join(f"{m['tracking_error']['z']['max'] * 1e3:.3f}" for m in ms),
+                         " / ".join(f"{math.degrees(m['tracking_error']['yaw']['max']):.3f}" for m in ms),
+                         " / ".join(f"{m['peak_current_A']:.2f}" for m in ms),
+                         " / ".join(f"{100 * m['saturated_fraction']:.1f}" for m in ms),
+                         f"{s['wall_time_s']:.0f}"])
+    return rows
+
+
+LOOP_HEADER = ["experiment", "allocation", "lost", "max xy error mm (per mover)", "max z error mm", "max yaw error deg",
+               "peak current A", "saturated cycles %", "wall s"]
+
+
+def run_loop(quick=False):
+    """fleet-loop: the three fleet experiments under the three allocations (tables/halbach.h5 and, when
+    built, tables/halbach_interaction.h5 for the feed-forward and the plant's mover-mover wrench)."""
+    hb = REPO / "tables" / "halbach.h5"
+    title = "fleet-loop: several Halbach movers in closed loop, three allocations"
+    if quick or not hb.exists():
+        return {"title": title, "header": ["note"], "rows": [["skipped: needs tables/halbach.h5 and a full run"]]}
+    inter = INTERACTION if INTERACTION.exists() else None
+    return {"title": title, "header": LOOP_HEADER, "rows": loop_rows(interaction=inter),
+            "notes": ("Thesis plant and gains (7 ms delay, MagFloor cameras, the cover sheet's damping, 10 A "
+                      "amplifiers, 9 A controller limit, pinv allocation); 50 mm closest clearance; mover-mover "
+                      "wrench " + ("from tables/halbach_interaction.h5, fed forward" if inter else
+                                   "from the exact fields every 20 ms in the plant, not fed forward")
+                      + ". 'alone': the experiment's first mover on its own trajectory without the others.")}

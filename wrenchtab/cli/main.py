@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 import sys
+import time
 
 import click
 
@@ -214,6 +215,41 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
         click.echo(f"wrote {res['path']}: {res['n_poses']:,} poses ({res.get('n_invalid', 0):,} "
                    f"{invalid}, marked in 'valid'), computed {res['computed_poses']:,} in "
                    f"{res['seconds']:.1f} s ({rate:,.0f} poses/s)", err=True)
+
+
+@main.command("build-interaction")
+@click.option("--mover", required=True, metavar="NAME|FILE",
+              help="The source mover (preset or TOML/JSON file): whose magnets act.")
+@click.option("--target", default=None, metavar="NAME|FILE", help="The mover acted on.  [default: --mover]")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), metavar="PATH", help="Output HDF5 file.")
+@click.option("--clearance-mm", "clearance", default=(5.0, 200.0), show_default=True, nargs=2, type=float,
+              metavar="MIN MAX", help="Edge-to-edge clearance range of the table (mm); beyond MAX the wrench counts as zero.")
+@click.option("--nodes", default=(16, 24, 12), show_default=True, nargs=3, type=click.IntRange(min=4),
+              metavar="NC NB NY", help="Nodes along clearance, bearing and relative yaw (bearing and yaw over one "
+              "period: a quarter turn for quarter-turn symmetric movers).")
+@click.option("--order", default=4, show_default=True, type=click.IntRange(1, 64),
+              help="Gauss-Legendre points per magnet face direction of each node's wrench.")
+@click.option("--jobs", "-j", default=1, show_default=True, type=click.IntRange(min=1), help="Parallel processes (joblib).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar or summary.")
+def build_interaction(mover, target, out, clearance, nodes, order, jobs, quiet):
+    """Build a mover-mover interaction table (HDF5) for wrenchtab.Fleet(..., interaction=PATH).
+
+    Tabulates the magnetic force and torque of one mover's magnets on another's over their edge
+    clearance, the bearing of the target seen from the source and their relative yaw (level flight at one
+    height), from the exact magnet fields. Two Halbach movers with the defaults: ~4600 nodes, about
+    0.4 s each on one core.
+    """
+    from wrenchtab.tables.interaction import build_interaction_table
+    t0 = time.monotonic()
+    try:
+        build_interaction_table(mover, target, out, n_clearance=nodes[0], n_bearing=nodes[1], n_yaw=nodes[2],
+                                c_min=clearance[0] * 1e-3, c_max=clearance[1] * 1e-3, order=order, n_jobs=jobs,
+                                progress=not quiet)
+    except KeyboardInterrupt:
+        click.echo("\ninterrupted: no table written", err=True)
+        sys.exit(130)
+    if not quiet:
+        click.echo(f"wrote {out}: {nodes[0] * nodes[1] * nodes[2]:,} nodes in {time.monotonic() - t0:.1f} s", err=True)
 
 
 @main.command()
@@ -560,9 +596,20 @@ def _fail_coils(items):
               help="The lookup table under test (required unless --exact).")
 @click.option("--experiment", default=None, metavar="NAME",
               help="paper-single-translation, paper-single-rollpitch, paper-four-translation, paper-four-rollpitch, "
-              "paper-four-yaw, thesis-step-x, thesis-ramp-x, thesis-yaw.")
-@click.option("--trajectory", default=None, type=click.Path(dir_okay=False), metavar="FILE.csv",
-              help="Fly a user trajectory instead: CSV with t_s, x_mm|x_m, y_*, z_* [, roll_deg|roll_rad, pitch_*, yaw_*].")
+              "paper-four-yaw, thesis-step-x, thesis-ramp-x, thesis-yaw, calibration-four, calibration-magfloor; "
+              "several Halbach movers: fleet-pass, fleet-swap, fleet-four.")
+@click.option("--trajectory", "trajectories", multiple=True, type=click.Path(dir_okay=False), metavar="FILE.csv",
+              help="Fly a user trajectory instead: CSV with t_s, x_mm|x_m, y_*, z_* [, roll_deg|roll_rad, pitch_*, yaw_*]. "
+              "Repeat it, one per mover, to fly several Halbach movers with a coil table.")
+@click.option("--fleet-allocation", default="joint", show_default=True,
+              type=click.Choice(["joint", "separate", "exclusive"]),
+              help="Several movers: one joint minimum-norm problem where their coils meet, each mover alone with "
+              "shared coils summing the requests, or each shared coil given to the nearer mover.")
+@click.option("--interaction", default=None, type=click.Path(dir_okay=False, exists=True), metavar="PATH",
+              help="Several movers: the mover-mover interaction table (build-interaction), fed forward by the "
+              "controller and used by the plant.  [default: none; the plant then uses the exact fields every 20 ms]")
+@click.option("--clearance-mm", default=None, type=float, metavar="MM",
+              help="Several movers: the experiment's closest edge-to-edge clearance.  [default: 50]")
 @click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
               help="Experiment parameter (a length), e.g. z=0.03635 or z=36.35mm (paper-single-translation), "
                    "stroke=150mm.")
@@ -622,7 +669,8 @@ def _fail_coils(items):
 @click.option("--log", "log_path", default=None, type=click.Path(dir_okay=False), metavar="FILE.csv",
               help="Write the per-cycle log as CSV.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-def simulate(mover, table_path, experiment, trajectory, params, units, duration, exact, allocation, current_limit,
+def simulate(mover, table_path, experiment, trajectories, fleet_allocation, interaction, clearance_mm, params, units,
+             duration, exact, allocation, current_limit,
              amplifier_limit, amplifier_bandwidth_hz, amplifier_voltage, gains, bandwidth_hz, damping_ratio, delay_ms, sample_rate_hz, noise, seed, damping, substeps,
              plant_tolerances, tolerance_seed, calibration, fail_coils, fault_unaware, strict_range, as_json, plots, log_path,
              quiet):
@@ -632,6 +680,11 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
     (and when, and why) the mover was lost. Exit status 1 when it was lost.
     """
     from wrenchtab.sim import Amplifier, get_experiment, simulate as _simulate
+    from wrenchtab.sim.fleet import FLEET_EXPERIMENTS
+    if experiment in FLEET_EXPERIMENTS or len(trajectories) > 1:
+        return _simulate_fleet(experiment, table_path, trajectories, fleet_allocation, allocation, interaction,
+                               clearance_mm, duration, current_limit, noise, seed, substeps, as_json, plots, quiet)
+    trajectory = trajectories[0] if trajectories else None
     if (experiment is None) == (trajectory is None):
         raise click.UsageError("give --experiment NAME or --trajectory FILE.csv (one of them)")
     if experiment is not None and params and not get_experiment(experiment).params:
@@ -689,6 +742,38 @@ def simulate(mover, table_path, experiment, trajectory, params, units, duration,
         click.echo(f"  lost at t = {s['lost']['time_s']:.4f} s: {s['lost']['reason']}" if s["lost"] else "  not lost")
         for f in ([s["log"]] if log_path else []) + s.get("plots", []):
             click.echo(f"  wrote {f}")
+    if s["lost"]:
+        sys.exit(1)
+
+
+def _simulate_fleet(experiment, table_path, trajectories, fleet_allocation, method, interaction, clearance_mm, duration,
+                    current_limit, noise, seed, substeps, as_json, plots, quiet):
+    from wrenchtab.sim.fleet import simulate_fleet
+    if table_path is None:
+        raise click.UsageError("several movers need --table PATH (a coil table of the mover, e.g. tables/halbach.h5)")
+    if experiment is not None and trajectories:
+        raise click.UsageError("give --experiment NAME or --trajectory FILE.csv (one per mover), not both")
+    res = simulate_fleet(experiment, table_path, allocation=fleet_allocation, method=method, interaction=interaction,
+                         clearance=None if clearance_mm is None else clearance_mm * 1e-3,
+                         trajectories=list(trajectories) or None, duration=duration,
+                         noise="magfloor-cameras" if noise is None else noise, seed=seed, substeps=substeps,
+                         current_limit=9.0 if current_limit is None else current_limit, progress=not quiet)
+    s = res.summary
+    if plots:
+        s["plots"] = [str(p) for p in res.write_plots(plots)]
+    if as_json:
+        click.echo(json.dumps(s, indent=2))
+    else:
+        click.echo(f"{s['experiment']}: {s['n_movers']} {s['mover']} movers on {s['stator']}, {s['allocation']} "
+                   f"allocation ({s['method']} at {s['controller_current_limit_A']:g} A); {s['simulated_s']:.3f} s "
+                   f"simulated in {s['wall_time_s']:.1f} s; peak current {s['peak_current_A']:.2f} A")
+        for k, m in enumerate(s["movers"]):
+            e = m["tracking_error"]
+            click.echo(f"  mover {k}: max error x {e['x']['max'] * 1e3:.3f} y {e['y']['max'] * 1e3:.3f} "
+                       f"z {e['z']['max'] * 1e3:.3f} mm, yaw {math.degrees(e['yaw']['max']):.3f} deg; peak "
+                       f"{m['peak_current_A']:.2f} A; saturated {100 * m['saturated_fraction']:.1f} % of cycles")
+        click.echo(f"  lost at t = {s['lost']['time_s']:.4f} s (mover {s['lost']['mover']}): {s['lost']['reason']}"
+                   if s["lost"] else "  no mover lost")
     if s["lost"]:
         sys.exit(1)
 

@@ -2,6 +2,7 @@
 exact physics (``simulate``); the plant, controller, trajectories and experiments it is made of."""
 from .controller import NOISE_PRESETS, PAPER_GAINS, THESIS_GAINS, Gains, PIDController, design_gains
 from .experiments import EXPERIMENTS, PAPER_EXPERIMENTS, Experiment, get_experiment
+from .fleet import FLEET_EXPERIMENTS, FleetResult, simulate_fleet
 from .linear import LinearPlant, closed_loop_step, linearize, magnetic_stiffness
 from .plant import Amplifier, Plant, RigidBody
 from .run import CONTROL_RATE, DEFAULT_SUBSTEPS, LOSS_LIMITS, SimulationResult, simulate
@@ -12,4 +13,4 @@ __all__ = ["Gains", "PIDController", "design_gains", "NOISE_PRESETS", "PAPER_GAI
            "EXPERIMENTS", "PAPER_EXPERIMENTS", "Experiment", "get_experiment", "Amplifier", "Plant", "RigidBody",
            "CONTROL_RATE", "DEFAULT_SUBSTEPS", "LOSS_LIMITS", "SimulationResult", "simulate", "Trajectory",
            "TrajectoryBuilder", "read_trajectory_csv", "LinearPlant", "closed_loop_step", "linearize",
-           "magnetic_stiffness"]
+           "magnetic_stiffness", "FLEET_EXPERIMENTS", "FleetResult", "simulate_fleet"]

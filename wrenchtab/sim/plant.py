@@ -279,7 +279,7 @@ class Plant:
         return self.wm.compute(np.asarray(pose, dtype=float)[None], self.centers[coils][None], serial=True,
                                strict=False)[0] * self.gains[coils]
 
-    def advance(self, y, i0, command, coils, period, substeps):
+    def advance(self, y, i0, command, coils, period, substeps, body=None, external=None):
         """Advance the plant by one control period under a held current command.
 
         Parameters
@@ -293,6 +293,11 @@ class Plant:
             Control period (s).
         substeps : int
             RK4 steps per period (step h = period / substeps).
+        body : RigidBody, optional
+            The mover to advance (default the plant's own; another mover of a fleet on the same stator).
+        external : array-like, shape (6,), optional
+            A wrench (N, N m, about the mover origin, system frame) held over the period on top of
+            the coils' (another mover's magnetic pull).
 
         Returns
         -------
@@ -309,12 +314,14 @@ class Plant:
         states = np.empty((substeps, _fast.STATE_SIZE))
         y0 = y
         wm = self.wm
+        body = self.body if body is None else body
+        ext = np.zeros(6) if external is None else np.asarray(external, dtype=float)
         for j in range(substeps):
             base = 2 * j
 
             def wrench_at(stage, pose, base=base):
                 self.k_evaluations += 1
                 K = wm.compute(pose[None], xyz, serial=True, strict=False)[0]
-                return K @ carried[base + (0, 1, 1, 2)[stage]]
-            y0 = self.body.rk4_step(y0, h, wrench_at, states[j])
+                return K @ carried[base + (0, 1, 1, 2)[stage]] + ext
+            y0 = body.rk4_step(y0, h, wrench_at, states[j])
         return states, cur[-1]

@@ -1,0 +1,75 @@
+"""Several movers in closed loop (``wrenchtab.sim.fleet``): the three allocations, the plant's
+coupling of every coil to every mover, and the refusals."""
+import numpy as np
+import pytest
+
+import wrenchtab
+from wrenchtab.sim.experiments import HALBACH_Z
+from wrenchtab.sim.fleet import FLEET_EXPERIMENTS, simulate_fleet
+from wrenchtab.sim.trajectory import TrajectoryBuilder
+
+
+def _hover(x, y):
+    return TrajectoryBuilder([x, y, HALBACH_Z, 0, 0, 0]).hold(0.05).build("hover")
+
+
+def test_movers_far_apart_fly_the_same_under_every_allocation(halbach_coil_table):
+    """No coil in two active sets: the joint, separate and exclusive allocations are one and the same
+    (each mover its own decoupling), bit for bit."""
+    runs = [simulate_fleet(None, halbach_coil_table, allocation=a, trajectories=[_hover(-0.6, 0.0), _hover(0.6, 0.0)],
+                           duration=0.02, noise="none", progress=False) for a in ("joint", "separate", "exclusive")]
+    for r in runs:
+        assert not r.lost and r.summary["cycles_with_shared_coils"] == 0 and len(r.t) == 20
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r.actual, runs[0].actual)
+        np.testing.assert_array_equal(r.currents, runs[0].currents)
+
+
+def test_shared_coils_change_the_currents_and_the_plant_couples_them(halbach_coil_table):
+    """Two movers side by side 50 mm apart (where fleet-pass's movers pass): the activation squares
+    share coils; the joint allocation's currents differ from the summed requests, and each
+    allocation flies the first cycles."""
+    d = 0.5 * (0.3302 + 0.05)
+    joint, sep = (simulate_fleet(None, halbach_coil_table, allocation=a, trajectories=[_hover(0, 0.0381 + d), _hover(0, 0.0381 - d)],
+                                 duration=0.015, noise="none", progress=False) for a in ("joint", "separate"))
+    assert joint.summary["cycles_with_shared_coils"] == 15
+    assert not joint.lost and not sep.lost
+    assert np.abs(joint.currents[-1] - sep.currents[-1]).max() > 1e-3
+    # the movers attract (50 mm apart, ~21 N) and the plant feels it: they drift toward each other
+    # against their reference before the PIDs react
+    assert joint.actual[-1, 0, 1] - joint.reference[-1, 0, 1] < 0 < joint.actual[-1, 1, 1] - joint.reference[-1, 1, 1]
+
+
+def test_refusals(halbach_coil_table, tables):
+    with pytest.raises(wrenchtab.InputError, match="allocation"):
+        simulate_fleet("fleet-pass", halbach_coil_table, allocation="shared", progress=False)
+    with pytest.raises(wrenchtab.InputError, match="unknown fleet experiment"):
+        simulate_fleet("fleet-fly", halbach_coil_table, progress=False)
+    with pytest.raises(wrenchtab.TableError, match="coil-frame table"):
+        simulate_fleet("fleet-pass", tables["four_disc"], progress=False)
+    with pytest.raises(wrenchtab.InputError, match="at least two movers"):
+        simulate_fleet(None, halbach_coil_table, trajectories=[_hover(0, 0)], progress=False)
+    assert set(FLEET_EXPERIMENTS) == {"fleet-pass", "fleet-swap", "fleet-four"}
+
+
+def test_cli_flies_one_trajectory_file_per_mover_and_builds_an_interaction_table(halbach_coil_table, tmp_path):
+    from click.testing import CliRunner
+    from wrenchtab.cli.main import main
+    d = 0.5 * (0.3302 + 0.05)
+    paths = []
+    for k, y in enumerate((0.0381 + d, 0.0381 - d)):
+        p = tmp_path / f"m{k}.csv"
+        p.write_text(f"t_s,x_mm,y_mm,z_mm\n0,0,{y * 1e3},{HALBACH_Z * 1e3}\n0.05,0,{y * 1e3},{HALBACH_Z * 1e3}\n")
+        paths += ["--trajectory", str(p)]
+    r = CliRunner().invoke(main, ["simulate", "--table", halbach_coil_table.path, *paths, "--duration", "0.01",
+                                  "--noise", "none", "--fleet-allocation", "exclusive", "--json", "-q"])
+    assert r.exit_code == 0, r.output
+    import json
+    s = json.loads(r.output)
+    assert s["allocation"] == "exclusive" and s["n_movers"] == 2 and not s["lost"] and s["cycles_with_shared_coils"] == 10
+    out = tmp_path / "pair.h5"
+    r = CliRunner().invoke(main, ["build-interaction", "--mover", "four_disc", "--out", str(out), "--nodes", "4", "8",
+                                  "4", "--clearance-mm", "5", "100", "-q"])
+    assert r.exit_code == 0, r.output
+    t = wrenchtab.InteractionTable.load(out)
+    assert t.W.shape == (4, 8, 4, 6) and t.c_max == pytest.approx(0.1)
