@@ -23,7 +23,8 @@ SECTIONS = {"wrench": bench_wrench.run, "build": bench_build.run, "decouple": be
             "c-floor": bench_c_floor.run, "c-single": bench_c_single.run, "linear": bench_linear.run,
             "twin": bench_twin.run, "fleet": bench_fleet.run, "fleet-loop": bench_fleet.run_loop,
             "tolerances": bench_tolerances.run, "calibrate": bench_fit.run,
-            "calibrate-halbach": bench_fit.run_halbach, "calibrate-parameters": bench_fit.run_parameters}
+            "calibrate-halbach": bench_fit.run_halbach,
+            "calibrate-halbach-flight": bench_fit.run_halbach_flight, "calibrate-parameters": bench_fit.run_parameters}
 
 
 def main(argv=None):

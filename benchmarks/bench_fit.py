@@ -196,14 +196,15 @@ def halbach_flight_case(seed, table, magnets=False, n_poses=60):
     return row, note, cal, truth
 
 
-def halbach_step_row(what, known, hb):
-    """thesis-step-x on machine seed 0 (coil tolerances) with the controller's table ``hb`` and the
-    stator it is told (``known``: (mover, stator), None for the nominal one): a result row."""
+def halbach_step_row(what, known, hb, tolerances=None, seed=0):
+    """thesis-step-x on the machine ``seed`` of ``tolerances`` (default the coil tolerances) with the
+    controller's table ``hb`` and the stator it is told (``known``: (mover, stator), None for the
+    nominal one): a result row."""
     from wrenchtab.physics.tolerances import Tolerances
     from wrenchtab.sim import simulate
     _log(f"calibrate-halbach: thesis-step-x, {what} ...")
-    r = simulate("thesis-step-x", table=str(hb), plant_tolerances=Tolerances(**HALBACH_TOLERANCES),
-                 tolerance_seed=0, calibration=known, noise="none", progress=False)
+    r = simulate("thesis-step-x", table=str(hb), plant_tolerances=Tolerances(**(tolerances or HALBACH_TOLERANCES)),
+                 tolerance_seed=seed, calibration=known, noise="none", progress=False)
     s = r.summary
     hold = r.currents[100:200]
     hover = float(np.abs(hold).sum(axis=1).mean() / max(1, np.count_nonzero(hold[0])))
@@ -213,41 +214,55 @@ def halbach_step_row(what, known, hb):
             + [f"{np.abs(tail[:, 2]).max() * 1e3:.3g}", f"{hover:.4f}"])
 
 
+def run_halbach_flight(quick=False):
+    """The Halbach flight-log calibration (calibration-magfloor on machine seed 1, coil and magnet
+    tolerances) and thesis-step-x on that machine with the controller told (a) the nominal stator,
+    (b) the flight-log calibration's, (c) the machine's coils as built (its magnets' scatter stays
+    unknown to every row: the shipped table is of the nominal mover)."""
+    hb = REPO / "tables" / "halbach.h5"
+    title = "calibrate-halbach-flight: the Halbach mover calibrated from its own flight log"
+    if quick or not hb.exists():
+        return {"title": title, "header": ["note"],
+                "rows": [["skipped: needs tables/halbach.h5 (wrenchtab build --mover halbach) and a full run"]]}
+    from .common import table as md
+    frow, fnote, cal, truth = halbach_flight_case(1, hb, magnets=True)
+    mv = get_mover("halbach")
+    rows = [halbach_step_row(what, known, hb, HALBACH_MAGNET_TOLERANCES, 1)
+            for what, known in (("nominal stator", None), ("calibrated (flight log)", (mv, cal.stator)),
+                                ("coils as built", (mv, truth.stator)))]
+    fit = md([frow], ["records", "machine seed", "parameters", "nominal K error (median)", "calibrated K error (median)",
+                      "ratio", "coil height rms error (mm)", "fit s"])
+    return {"title": title + " (thesis-step-x on machine seed 1: coils x, y 0.2 mm, height 0.5 mm + thesis +-2 mm, "
+                     "gain 1 %; magnets' remanence 1 %, direction 1 deg rms; no camera noise)",
+            "header": ["controller's stator", "lost"] + [f"{a} max" for a in AXES] + ["z max after 0.6 s (mm)",
+                                                                                     "hover A/coil"],
+            "rows": rows, "notes": "The fit (calibration-magfloor, 34.1 s with the thesis' cameras, latency and "
+                                   "cover-sheet damping; fitted: coil position, coil gain, damping; K at 60 poses over "
+                                   "the flown stops, on the active coils the flight drove):\n\n" + fit + "\n\n" + fnote + "."}
+
+
 def run_halbach(quick=False):
-    """The Halbach mover on a MagFloor as built: the flight-log calibration (calibration-magfloor,
-    machine seed 1 with coil and magnet tolerances) against the machine, and the closed loop
-    thesis-step-x on machine seed 0 (coil tolerances) with the controller's table
+    """The Halbach mover on a MagFloor as built: the closed loop thesis-step-x on machine seed 0
+    (coil tolerances) with the controller's table
     (tables/halbach.h5) (a) as built for the nominal stator, (b) with the load-cell calibration's
     coil positions and gains applied, (c) with the machine's own (a table of a mover with scattered
-    magnets would be a 30-minute build)."""
-    from .common import table as md
+    magnets would be a 30-minute build). The flight-log calibration: ``run_halbach_flight``."""
     hb = REPO / "tables" / "halbach.h5"
     if quick or not hb.exists():
         return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor", "header": ["note"],
                 "rows": [["skipped: needs tables/halbach.h5 (wrenchtab build --mover halbach) and a full run"]]}
-    from wrenchtab.errors import WrenchtabError
-    try:
-        frow, fnote, _, _ = halbach_flight_case(1, hb, magnets=True)
-    except WrenchtabError as exc:     # reported, not hidden: the fit's own refusal or the model's
-        frow, fnote = ["Halbach on MagFloor (coils and magnets as built), flight log", 1, "failed", "", "", "", "",
-                       ""], f"seed 1: {type(exc).__name__}: {str(exc)[:300]}"
-    fits, notes = [frow], [fnote]
     row, cal, truth = halbach_case(1500, 0, 40, with_fit=True)
     mv = get_mover("halbach")
     rows = [halbach_step_row(what, known, hb)
             for what, known in (("nominal stator", None), ("calibrated (load cell)", (mv, cal.stator)),
                                 ("perfect knowledge", (mv, truth.stator)))]
-    fit_table = md(fits, ["records", "machine seed", "parameters", "nominal K error (median)",
-                          "calibrated K error (median)", "ratio", "coil height rms error (mm)", "fit s"])
     return {"title": "calibrate-halbach: the closed loop with a calibrated MagFloor (thesis-step-x, coil tolerances "
                      "x, y 0.2 mm, height 0.5 mm + thesis +-2 mm, gain 1 %, seed 0; no camera noise)",
             "header": ["controller's stator", "lost"] + [f"{a} max" for a in AXES] + ["z max after 0.6 s (mm)",
                                                                                      "hover A/coil"],
             "rows": rows, "notes": "The load-cell calibration: " + ", ".join(map(str, row)) + " (the row's columns as "
-                                   "in the calibrate section). The flight-log calibration (calibration-magfloor: "
-                                   "34.1 s with the thesis' cameras, latency and cover-sheet damping; fitted: coil "
-                                   "position, coil gain, damping; K at 60 poses over the flown stops, on the active "
-                                   "coils the flight drove):\n\n" + fit_table + "\n\n" + "; ".join(notes) + "."}
+                                   "in the calibrate section). The flight-log calibration: `python -m benchmarks "
+                                   "calibrate-halbach-flight`."}
 
 
 def _height_rms(stator, truth, coils):

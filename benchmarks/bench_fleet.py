@@ -302,21 +302,45 @@ def loop_rows(experiments=("fleet-pass", "fleet-swap", "fleet-four"), allocation
         r, exy, ez, eyaw = _alone(exp.build(exp.clearance)[0], hb)
         rows.append([name, "mover 0 alone", "lost at %.3f s" % r.lost["time_s"] if r.lost else "no",
                      f"{exy * 1e3:.3f}", f"{ez * 1e3:.3f}", f"{math.degrees(eyaw):.3f}",
-                     f"{r.summary['currents']['peak_A']:.2f}", f"{100 * r.summary['saturation']['cycles'] / max(1, len(r.t)):.1f}",
+                     f"{r.summary['currents']['peak_A']:.2f}",
+                     f"{100 * r.summary['saturation']['cycles'] / max(1, len(r.t)):.1f}",
                      f"{r.summary['wall_time_s']:.0f}"])
         for a in allocations:
             _log(f"fleet-loop: {name}, {a} ...")
-            f = simulate_fleet(name, hb, allocation=a, interaction=interaction, progress=False)
-            s = f.summary
-            ms = s["movers"]
-            lost = f"mover {s['lost']['mover']} at {s['lost']['time_s']:.3f} s" if s["lost"] else "no"
-            rows.append([name, a, lost,
-                         " / ".join(f"{max(m['tracking_error']['x']['max'], m['tracking_error']['y']['max']) * 1e3:.3f}" for m in ms),
-                         " / ".join(f"{m['tracking_error']['z']['max'] * 1e3:.3f}" for m in ms),
-                         " / ".join(f"{math.degrees(m['tracking_error']['yaw']['max']):.3f}" for m in ms),
-                         " / ".join(f"{m['peak_current_A']:.2f}" for m in ms),
-                         " / ".join(f"{100 * m['saturated_fraction']:.1f}" for m in ms),
-                         f"{s['wall_time_s']:.0f}"])
+            rows.append(_row(name, a, simulate_fleet(name, hb, allocation=a, interaction=interaction, progress=False)))
+    return rows
+
+
+def _row(label, allocation, f):
+    s = f.summary
+    ms = s["movers"]
+    lost = f"mover {s['lost']['mover']} at {s['lost']['time_s']:.3f} s" if s["lost"] else "no"
+    return [label, allocation, lost,
+            " / ".join(f"{max(m['tracking_error']['x']['max'], m['tracking_error']['y']['max']) * 1e3:.3f}" for m in ms),
+            " / ".join(f"{m['tracking_error']['z']['max'] * 1e3:.3f}" for m in ms),
+            " / ".join(f"{math.degrees(m['tracking_error']['yaw']['max']):.3f}" for m in ms),
+            " / ".join(f"{m['peak_current_A']:.2f}" for m in ms),
+            " / ".join(f"{100 * m['saturated_fraction']:.1f}" for m in ms),
+            f"{s['wall_time_s']:.0f}"]
+
+
+def limit_rows(interaction, clearances=(0.045, 0.030), duration=1.5):
+    """Two movers hovering side by side (the midline on a coil row) each side of the stability limit,
+    the attraction not fed forward (the plant feels it, exact), then the closer one with the
+    interaction table's feed-forward."""
+    from wrenchtab.sim.fleet import HALBACH_SIDE, MID, simulate_fleet
+    from wrenchtab.sim.experiments import HALBACH_Z
+    from wrenchtab.sim.trajectory import TrajectoryBuilder
+    hb = REPO / "tables" / "halbach.h5"
+    rows = []
+    for c, ff in [(c, False) for c in clearances] + [(clearances[-1], True)]:
+        d = 0.5 * (HALBACH_SIDE + c)
+        trajs = [TrajectoryBuilder([0.0, MID + sgn * d, HALBACH_Z, 0, 0, 0]).hold(duration).build("side by side")
+                 for sgn in (1.0, -1.0)]
+        _log(f"fleet-loop: side by side at {c * 1e3:g} mm, feed-forward {ff} ...")
+        f = simulate_fleet(None, hb, trajectories=trajs, interaction=interaction if ff else None, progress=False)
+        rows.append(_row(f"side by side, {c * 1e3:g} mm, {duration:g} s hover"
+                         + (", attraction fed forward" if ff else ", not fed forward"), "joint", f))
     return rows
 
 
@@ -332,9 +356,10 @@ def run_loop(quick=False):
     if quick or not hb.exists():
         return {"title": title, "header": ["note"], "rows": [["skipped: needs tables/halbach.h5 and a full run"]]}
     inter = INTERACTION if INTERACTION.exists() else None
-    return {"title": title, "header": LOOP_HEADER, "rows": loop_rows(interaction=inter),
+    rows = (limit_rows(inter) if inter is not None else []) + loop_rows(interaction=inter)
+    return {"title": title, "header": LOOP_HEADER, "rows": rows,
             "notes": ("Thesis plant and gains (7 ms delay, MagFloor cameras, the cover sheet's damping, 10 A "
-                      "amplifiers, 9 A controller limit, pinv allocation); 50 mm closest clearance; mover-mover "
-                      "wrench " + ("from tables/halbach_interaction.h5, fed forward" if inter else
-                                   "from the exact fields every 20 ms in the plant, not fed forward")
+                      "amplifiers, 9 A controller limit, pinv allocation); 50 mm closest clearance; the plant's "
+                      "mover-mover wrench from the exact fields (order 4) every 10 ms, the controller's "
+                      + ("from tables/halbach_interaction.h5, fed forward" if inter else "not fed forward")
                       + ". 'alone': the experiment's first mover on its own trajectory without the others.")}

@@ -85,3 +85,13 @@ def test_near_exact_serves_coils_closer_than_the_maps_with_the_exact_fields(halb
     assert np.linalg.norm(K[:, far] - exact[:, far]) < 2e-3 * np.linalg.norm(exact[:, far])
     with pytest.raises(wrenchtab.PoseError, match="comes within 0.45 mm of a magnet"):
         halbach.compute(pose[None], xyz)               # the default still refuses
+    # a fit's trial step into contact: the cutting coils' exact columns, the default refuses
+    pose[2] -= 0.0006
+    with pytest.raises(wrenchtab.PoseError, match="reaches into a magnet"):
+        halbach.compute(pose[None], xyz)
+    K = halbach.compute(pose[None], xyz, near_exact=True)[0]
+    exact = wrenchtab.WrenchModel("halbach", "magfloor", wrenchtab.FieldModel(
+        "exact", quadrature_order=halbach.model.quadrature_order)).compute(pose[None], xyz)[0]
+    cut = np.any(np.abs(K - halbach.compute(pose[None], xyz, strict=False)[0]) > 0, axis=0)
+    assert cut.any() and np.all(np.isfinite(K))
+    np.testing.assert_allclose(K[:, cut], exact[:, cut], rtol=0, atol=1e-12 * np.abs(exact).max())

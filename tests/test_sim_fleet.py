@@ -30,8 +30,9 @@ def test_shared_coils_change_the_currents_and_the_plant_couples_them(halbach_coi
     share coils; the joint allocation's currents differ from the summed requests, and each
     allocation flies the first cycles."""
     d = 0.5 * (0.3302 + 0.05)
-    joint, sep = (simulate_fleet(None, halbach_coil_table, allocation=a, trajectories=[_hover(0, 0.0381 + d), _hover(0, 0.0381 - d)],
-                                 duration=0.015, noise="none", progress=False) for a in ("joint", "separate"))
+    pair = [_hover(0, 0.0381 + d), _hover(0, 0.0381 - d)]
+    joint, sep = (simulate_fleet(None, halbach_coil_table, allocation=a, trajectories=pair, duration=0.015,
+                                 noise="none", progress=False) for a in ("joint", "separate"))
     assert joint.summary["cycles_with_shared_coils"] == 15
     assert not joint.lost and not sep.lost
     assert np.abs(joint.currents[-1] - sep.currents[-1]).max() > 1e-3
@@ -66,7 +67,8 @@ def test_cli_flies_one_trajectory_file_per_mover_and_builds_an_interaction_table
     assert r.exit_code == 0, r.output
     import json
     s = json.loads(r.output)
-    assert s["allocation"] == "exclusive" and s["n_movers"] == 2 and not s["lost"] and s["cycles_with_shared_coils"] == 10
+    assert s["allocation"] == "exclusive" and s["n_movers"] == 2 and not s["lost"]
+    assert s["cycles_with_shared_coils"] == 10
     out = tmp_path / "pair.h5"
     r = CliRunner().invoke(main, ["build-interaction", "--mover", "four_disc", "--out", str(out), "--nodes", "4", "8",
                                   "4", "--clearance-mm", "5", "100", "-q"])

@@ -33,7 +33,8 @@ The parameters (groups, ``GROUPS``) are deviations from the description the fit 
 The model is the description's field model (``model``): with magnet groups the direct one (exact
 magnet fields, the description's coil quadrature), else also the field maps, whose pairs of a
 record's pose and a coil closer to a magnet than the maps serve take the exact fields (a fitted
-coil height and a rolled record can bring a coil there). A
+coil height and a rolled record can bring a coil there; a trial step may even put it into a magnet,
+where the exact columns continue smoothly, so the search is not fenced by contact). A
 mover's K is the sum of its magnets' (superposition), so each magnet's columns are computed on
 their own and the remanences enter linearly; the offsets enter through central differences of
 those columns. ``scipy.optimize.least_squares`` minimises the residuals weighted per wrench row

@@ -187,7 +187,8 @@ class WrenchModel:
         coil at every pose and raises PoseError otherwise; with ``strict`` (default) also where a coil
         comes closer to the magnets than they serve (``strict=False``: a table's nodes next to contact),
         unless ``near_exact``: then those (pose, coil) pairs are computed with the exact fields and
-        the model's coil quadrature (a coil cutting a magnet stays an error).
+        the model's coil quadrature, a coil cutting a magnet too (for a fit's trial steps; whether
+        the pose is possible is not checked, as with ``strict=False``).
         ``serial=True`` runs on the calling thread only (for callers that are threads themselves); the
         result is the same bit for bit.
         """

@@ -53,7 +53,8 @@ class InteractionTable:
             self._poses[0] = source_pose
             self._poses[1] = target_pose
         except (TypeError, ValueError):
-            raise PoseError(f"poses {source_pose!r:.40}, {target_pose!r:.40}; expected 6 numbers each (m, rad)") from None
+            raise PoseError(f"poses {source_pose!r:.40}, {target_pose!r:.40}; expected 6 numbers each "
+                            "(m, rad)") from None
         if not np.all(np.isfinite(self._poses)):
             raise PoseError("poses are not finite; expected finite numbers (m, rad)")
         out = np.zeros(6)

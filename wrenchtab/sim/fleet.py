@@ -13,9 +13,9 @@ and one of three allocations turns the N wrenches into the stator's currents:
 
 With an interaction table the mover-mover wrench at the measured poses is fed forward in all three.
 The plant advances every mover under every coil whose centre is within ``PLANT_REACH`` of it (the
-plant's own field model, as for one mover), plus the mover-mover wrench at the true poses held over
-the period (the interaction table given to the plant, else the exact fields every ``exact_every``
-periods). A mover is lost as one mover is (``run.LOSS_LIMITS``), and the run stops with the first loss.
+plant's own field model, as for one mover), plus the mover-mover wrench at the true poses: the exact
+fields every ``exact_every`` periods, held in between (or an interaction table given to the plant).
+A mover is lost as one mover is (``run.LOSS_LIMITS``), and the run stops with the first loss.
 """
 from dataclasses import dataclass
 import json
@@ -180,7 +180,7 @@ def _loss(e, lim):
 
 def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", interaction=None,
                    plant_interaction=None, clearance=None, trajectories=None, duration=None, noise="magfloor-cameras",
-                   seed=0, substeps=DEFAULT_SUBSTEPS, current_limit=9.0, exact_every=20, progress=True):
+                   seed=0, substeps=DEFAULT_SUBSTEPS, current_limit=9.0, exact_every=10, exact_order=4, progress=True):
     """Fly a fleet experiment (``FLEET_EXPERIMENTS``) or ``trajectories`` (one per mover) in closed loop.
 
     Parameters
@@ -196,8 +196,8 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     interaction : str, path or InteractionTable, optional
         The controller's mover-mover wrench (fed forward); default none.
     plant_interaction : str, path, InteractionTable or "exact", optional
-        The plant's mover-mover wrench: a table, or "exact" (the face-charge integral every
-        ``exact_every`` periods); default ``interaction``, else "exact".
+        The plant's mover-mover wrench: "exact" (default: the face-charge integral with ``exact_order``
+        points per face direction, every ``exact_every`` periods, held in between) or a table.
     clearance : float, optional
         The experiment's closest edge-to-edge clearance (m); default the experiment's (50 mm).
     """
@@ -230,7 +230,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     it = None if interaction is None else (interaction if isinstance(interaction, InteractionTable)
                                            else InteractionTable.load(interaction))
     if plant_interaction is None:
-        plant_interaction = it if it is not None else "exact"
+        plant_interaction = "exact"
     pit = plant_interaction if (isinstance(plant_interaction, InteractionTable) or plant_interaction == "exact") \
         else InteractionTable.load(plant_interaction)
     fleet = Fleet([tbl] * N, clearance=it.c_min if it is not None else 0.0, interaction=it)
@@ -283,7 +283,8 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
             for j in range(N):
                 why = _loss(act[j] - ref[k, j], LOSS_LIMITS)
                 if why:
-                    lost = {"time_s": float(t[k]), "mover": j, "reason": f"tracking error beyond the shut-off limit: {why}"}
+                    lost = {"time_s": float(t[k]), "mover": j,
+                            "reason": f"tracking error beyond the shut-off limit: {why}"}
                     break
             if lost:
                 n = k
@@ -340,7 +341,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         try:
             if pit == "exact":
                 if k % exact_every == 0:
-                    ext = pfleet.interaction(act, model="exact")
+                    ext = pfleet.interaction(act, model="exact", order=exact_order)
             else:
                 ext = pfleet.interaction(act, model="table")
             for j in range(N):

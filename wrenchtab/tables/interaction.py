@@ -156,7 +156,8 @@ def write_interaction_table(path, table):
         f.attrs["format"] = FORMAT
         f.attrs["format_version"] = FORMAT_VERSION
         f.attrs["created"] = creation_time()
-        f.attrs["units"] = json.dumps({"W": "N (Fx, Fy, Fz), N m (Tx, Ty, Tz about the target's origin), source yaw frame",
+        f.attrs["units"] = json.dumps({"W": "N (Fx, Fy, Fz), N m (Tx, Ty, Tz about the target's origin), "
+                                            "source yaw frame",
                                        "clearance": "m", "angles": "rad"})
         f.attrs["axes"] = json.dumps(["s = sqrt((c - c_min) / (c_max - c_min))", "bearing", "relative yaw", "row"])
         for k in ("c_min_m", "c_max_m", "period_rad", "order"):

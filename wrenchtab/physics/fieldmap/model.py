@@ -101,11 +101,11 @@ class MapWrenchModel:
         cut = near[coil_cuts_magnets(self.mover, self.coil, nodes[near])] if len(near) else near
         return near, cut
 
-    def check_near_magnets(self, poses, coil_xyz, allow_near=False):
-        """Raise PoseError when a coil cuts a magnet or (unless ``allow_near``) comes closer to one than
-        the maps serve (``near_magnets``); returns the near pairs' flat indices."""
+    def check_near_magnets(self, poses, coil_xyz):
+        """Raise PoseError when a coil cuts a magnet or comes closer to one than the maps serve
+        (``near_magnets``)."""
         near, cut = self.near_magnets(poses, coil_xyz)
-        if not len(near) or (allow_near and not len(cut)):
+        if not len(near):
             return near
         i = int(cut[0] if len(cut) else near[0])
         nc = np.shape(coil_xyz)[1]
@@ -127,11 +127,15 @@ class MapWrenchModel:
         ``strict`` a coil closer to the magnets than the maps serve, or cutting one, is an error;
         without (a table's nodes next to contact) the maps' continuation there is returned. With
         ``near`` (a function of the near pairs' poses (n, 6) and coil top centres (n, 1, 3) giving
-        their K (n, 6, 1)) the pairs closer than the maps serve take its K; a cut is still an error."""
+        their K (n, 6, 1)) the pairs closer than the maps serve take its K, a coil cutting a magnet too
+        (a fit's trial step may put one there: its K continues smoothly)."""
         poses = np.ascontiguousarray(poses, dtype=float)
         coil_xyz = np.ascontiguousarray(coil_xyz, dtype=float)
         self.check_coverage(poses, coil_xyz)
-        close = self.check_near_magnets(poses, coil_xyz, allow_near=near is not None) if strict else ()
+        if near is not None:
+            close = self.near_magnets(poses, coil_xyz)[0]
+        else:
+            close = self.check_near_magnets(poses, coil_xyz) if strict else ()
         out = np.empty((poses.shape[0], 6, coil_xyz.shape[1]))
         fn = _fast.map_wrench_batch_serial if serial else _fast.map_wrench_batch
         fn(poses, coil_xyz, self.geo, self.rules, *self.maps, out)
