@@ -314,7 +314,10 @@ def loop_rows(experiments=("fleet-pass", "fleet-swap", "fleet-four"), allocation
 def _row(label, allocation, f):
     s = f.summary
     ms = s["movers"]
-    lost = f"mover {s['lost']['mover']} at {s['lost']['time_s']:.3f} s" if s["lost"] else "no"
+    lost = "no"
+    if s["lost"]:
+        who = f"mover {s['lost']['mover']}" if s["lost"]["mover"] is not None else "the controller refused the poses"
+        lost = f"{who} at {s['lost']['time_s']:.3f} s"
     return [label, allocation, lost,
             " / ".join(f"{max(m['tracking_error']['x']['max'], m['tracking_error']['y']['max']) * 1e3:.3f}" for m in ms),
             " / ".join(f"{m['tracking_error']['z']['max'] * 1e3:.3f}" for m in ms),
