@@ -306,17 +306,16 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
                 for gr, a in zip(d.groups, allocs):
                     sat[k, list(gr)] = a.status != "ok"
             else:
+                own = [tbl.decouple(m[j], clamp=True) for j in range(N)]
                 owner = None
                 if allocation == "exclusive":   # each coil to the nearest mover whose set holds it
                     owner = {}
-                    for j in range(N):
-                        dj = tbl.decouple(m[j], clamp=True)
+                    for j, dj in enumerate(own):
                         for c in dj.coils[dj.coils >= 0].tolist():
                             dist = float(np.hypot(*(centers[c, :2] - m[j, :2])))
                             if c not in owner or dist < owner[c][1]:
                                 owner[c] = (j, dist)
-                for j in range(N):
-                    dj = tbl.decouple(m[j], clamp=True)
+                for j, dj in enumerate(own):
                     keep = dj.coils >= 0
                     if owner is not None:
                         keep &= np.array([c >= 0 and owner[int(c)][0] == j for c in dj.coils])
