@@ -167,7 +167,7 @@ def halbach_flight_case(seed, table, magnets=False, n_poses=60):
     truth = perturb(mv, st, Tolerances(**(HALBACH_MAGNET_TOLERANCES if magnets else HALBACH_TOLERANCES)), seed)
     obs = read_flight_log(halbach_flight_log(seed, table, magnets), mv, st, stride=0.1)   # 36 coils a record
     _log(f"calibrate-halbach: flight log, seed {seed}, {len(obs)} records ...")
-    cal = calibrate(mv, st, obs, ("coil-position", "coil-gain", "damping"))
+    cal = calibrate(mv, st, obs, ("coil-position", "coil-gain", "damping"), progress=_log)
     rng = np.random.default_rng(3000 + seed)
     test = np.column_stack([rng.uniform(-0.076, 0.076, (n_poses, 2)), rng.uniform(0.0185, 0.0200, n_poses),
                             rng.uniform(-0.009, 0.009, (n_poses, 2)), rng.uniform(-np.pi, np.pi, n_poses)])

@@ -247,6 +247,7 @@ def test_a_parameter_the_records_do_not_determine_is_held_and_reported():
     held = [q["name"] for q in cal.report["not_fitted"]]
     assert held == ["coil 0 z offset"]
     assert cal.report["not_fitted"][0]["std_error_when_fitted"] > 5e-4
+    assert cal.report["not_fitted"][0]["screened"] is True      # held by the linearised test, before the search
     assert cal.stator.coil_centers()[0, 2] == st.coil_centers()[0, 2]
     ref = calibrate(mv, st, base, ("remanence", "coil-height"), model=MODEL)
     a = {p["name"]: p["value"] for p in cal.report["parameters"]}

@@ -25,6 +25,34 @@ def test_movers_far_apart_fly_the_same_under_every_allocation(halbach_coil_table
         np.testing.assert_array_equal(r.currents, runs[0].currents)
 
 
+def test_the_plant_takes_every_coil_its_maps_reach_for_a_turned_mover():
+    """The plant's coils of a mover turn with it: at any yaw each is within the field maps' reach in
+    the mover's frame (a square of the system's axes would put its corners beyond it), and every coil
+    within PLANT_REACH of the turned mover's centre, in its frame, is taken."""
+    from wrenchtab.physics.presets import get_mover, get_stator
+    from wrenchtab.physics.wrench_model import WrenchModel
+    from wrenchtab.sim.fleet import PLANT_REACH, coils_within
+    st = get_stator("magfloor")
+    wm = WrenchModel(get_mover("halbach"), st, progress=False)
+    centers = st.coil_centers()
+    checked = 0
+    for yaw in np.radians([0.0, 10.0, 30.0, 45.0, 80.0, -60.0]):
+        pose = np.array([0.05, -0.02, HALBACH_Z, 0.0, 0.0, yaw])
+        near = coils_within(centers, pose, PLANT_REACH)
+        c, s = np.cos(yaw), np.sin(yaw)
+        d = centers[:, :2] - pose[:2]
+        local = d @ np.array([[c, -s], [s, c]])           # R^T (c - p), x and y
+        assert np.array_equal(near, np.abs(local).max(axis=1) <= PLANT_REACH)
+        assert near.sum() >= 64
+        wm.compute(pose[None], centers[near][None], serial=True, strict=False)   # raises beyond the maps
+        checked += 1
+        if yaw != 0.0:          # the system-axes square of the same size is not served
+            square = np.abs(d).max(axis=1) <= PLANT_REACH
+            with pytest.raises(wrenchtab.errors.PoseError, match="mover frame"):
+                wm.compute(pose[None], centers[square][None], serial=True, strict=False)
+    assert checked == 6
+
+
 def test_shared_coils_change_the_currents_and_the_plant_couples_them(halbach_coil_table):
     """Two movers side by side 50 mm apart (where fleet-pass's movers pass): the activation squares
     share coils; the joint allocation's currents differ from the summed requests, and each

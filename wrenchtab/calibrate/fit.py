@@ -46,9 +46,15 @@ conditioning; a direction with a singular value below ``RCOND`` times the larges
 combination the records do not determine, and the fit stops with the parameters it involves.
 The search is bounded to ``BOUND`` typical tolerances per parameter; a determined parameter at
 that bound means the records and the description disagree by more than tolerances (an error).
-After fitting, a parameter whose standard error exceeds ``LOOSE`` times its typical tolerance
-(a coil driven in too few records or too weakly, say) is not fitted: it is held at its starting
-value, the rest is fitted again, and the report lists it under ``not_fitted``.
+Before the search, the same test on the linearised problem (one Gauss-Newton step from the
+start, its residual scatter and its standard errors) holds the parameters the records clearly do
+not determine, one at a time, the loosest first, until every standard error left is within
+``LOOSE`` times its typical tolerance: a coil's height and its gain seen from only a few poses
+scale its column alike, and the search would otherwise spend its evaluations along such
+directions. After fitting, a parameter whose standard error exceeds ``LOOSE`` times its typical
+tolerance (a coil driven in too few records or too weakly, say) is not fitted: it is held at its
+starting value, the rest is fitted again, and the report lists it under ``not_fitted`` (with
+``"screened": true`` for those the linearised test held).
 One such combination is known in advance: the remanences and the coil gains scale K only through
 their product, so when both groups are fitted the gains' mean over the driven coils is held at
 its starting value (a gauge, stated in the report) -- the wrench of every coil stays fully
@@ -601,6 +607,44 @@ def _solve(prob, x, least_squares, max_evaluations, passes, say, reweight):
     return x, res
 
 
+def _not_fitted(p, e):
+    return {"name": p.name, "group": p.group, "index": p.index, "axis": p.axis_name,
+            "std_error_when_fitted": float(e * p.scale), "typical_tolerance": p.scale, "units": p.units}
+
+
+def _held(prob, observations, model, held, floor_grid):
+    """``prob``'s problem with the parameters ``held`` (keys) at their starting values."""
+    new = Problem(prob.mover, prob.stator, observations, prob.groups, model, fixed=held, floor_grid=floor_grid)
+    if new.n_free == 0:
+        raise CalibrationError(f"the records determine none of the {len(held)} parameters asked for (each one's "
+                               "standard error is above its typical tolerance): give records that drive the coils "
+                               "more strongly, at more poses, or with less noise")
+    return new
+
+
+def _screen(prob, J, r):
+    """The linearised test (module docstring): [(Parameter, standard error in its units)] of the
+    parameters to hold before the search, the loosest first; J and r (weighted) at the start. None
+    with the gauge (its free variables are not single parameters: the test after the fit remains)."""
+    if prob.T is not None:
+        return []
+    keep = np.ones(prob.n, dtype=bool)
+    out = []
+    while keep.sum() > 1:
+        Jk = J[:, keep]
+        dx = np.linalg.lstsq(Jk, -r, rcond=None)[0]
+        res = r + Jk @ dx
+        s2 = float(res @ res / max(1, J.shape[0] - int(keep.sum())))
+        sd = np.sqrt(np.maximum(np.diag(np.linalg.pinv(Jk.T @ Jk)) * s2, 0.0))
+        worst = int(np.argmax(sd))
+        if not sd[worst] > LOOSE:
+            break
+        k = int(np.flatnonzero(keep)[worst])
+        keep[k] = False
+        out.append((prob.params[k], float(sd[worst])))
+    return out
+
+
 def _rms_rows(r):
     return {n: float(v) for n, v in zip(ROW_NAMES, np.sqrt(np.mean(r * r, axis=0)))}
 
@@ -633,6 +677,14 @@ def calibrate(mover, stator, observations, groups=None, model=None, max_evaluati
             "those coils / move those magnets at more poses, or fit fewer groups (now: "
             f"{', '.join(prob.groups)})")
     passes, not_fitted, held = [], [], []
+    loose = _screen(prob, J, prob.residuals(x))
+    if loose:
+        not_fitted += [dict(_not_fitted(p, e), screened=True) for p, e in loose]
+        held += [p.key for p, _ in loose]
+        say(f"{len(loose)} parameters are not determined by the records (linearised standard error above their "
+            "typical tolerance); holding them at their starting values")
+        prob = _held(prob, observations, model, held, floor_grid)
+        x = np.zeros(prob.n_free)
     x, res = _solve(prob, x, least_squares, max_evaluations, passes, say, reweight=True)
     for _ in range(MAX_REFITS):
         J = prob.jacobian(x)
@@ -643,19 +695,13 @@ def calibrate(mover, stator, observations, groups=None, model=None, max_evaluati
         if not loose:
             break
         # the records do not determine these: hold them at their starting values, refit the rest
-        not_fitted += [{"name": p.name, "group": p.group, "index": p.index,
-                        "axis": p.axis_name, "std_error_when_fitted": float(e * p.scale),
-                        "typical_tolerance": p.scale, "units": p.units} for p, e in loose]
+        not_fitted += [_not_fitted(p, e) for p, e in loose]
         held += [p.key for p, _ in loose]
         say(f"{len(loose)} parameters are not determined by the records (standard error above their typical tolerance); "
             "holding them at their starting values and fitting the rest")
         v = dict(zip((p.key for p in prob.params), prob.expand(x)))
         sigma = prob.sigma
-        prob = Problem(prob.mover, prob.stator, observations, prob.groups, model, fixed=held, floor_grid=floor_grid)
-        if prob.n_free == 0:
-            raise CalibrationError(f"the records determine none of the {len(held)} parameters asked for (each one's "
-                                   "standard error is above its typical tolerance): give records that drive the coils "
-                                   "more strongly, at more poses, or with less noise")
+        prob = _held(prob, observations, model, held, floor_grid)
         prob.sigma = sigma
         x = prob.contract(np.array([v[p.key] for p in prob.params]))
         x, res = _solve(prob, x, least_squares, max_evaluations, passes, say, reweight=False)

@@ -12,7 +12,8 @@ and one of three allocations turns the N wrenches into the stator's currents:
                 on the coils it keeps (the commercial systems' rule of one mover per coil).
 
 With an interaction table the mover-mover wrench at the measured poses is fed forward in all three.
-The plant advances every mover under every coil whose centre is within ``PLANT_REACH`` of it (the
+The plant advances every mover under every coil whose centre lies within ``PLANT_REACH`` of it in
+its own frame (the square turning with it: the field maps reach so far in the mover's frame; the
 plant's own field model, as for one mover), plus the mover-mover wrench at the true poses: the exact
 fields every ``exact_every`` periods, held in between (or an interaction table given to the plant).
 A mover is lost as one mover is (``run.LOSS_LIMITS``), and the run stops with the first loss.
@@ -105,6 +106,15 @@ FLEET_EXPERIMENTS = {e.name: e for e in (
     FleetExperiment("fleet-four", 4, _four, "four Halbach movers circulate on a square loop, a quarter apart",
                     0.05),
 )}
+
+
+def coils_within(centers, pose, half):
+    """(n,) bool: the coil centres (n, 3) inside the square of half side ``half`` (m) centred on the
+    mover at ``pose`` and turning with its yaw (its tilts, a few degrees at most, left out)."""
+    c, s = math.cos(pose[5]), math.sin(pose[5])
+    dx = centers[:, 0] - pose[0]
+    dy = centers[:, 1] - pose[1]
+    return np.maximum(np.abs(c * dx + s * dy), np.abs(-s * dx + c * dy)) <= half
 
 
 @dataclass
@@ -332,7 +342,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         rec_i[k] = i_now
         live = np.flatnonzero((cmd != 0) | (i_now != 0))
         for j in range(N):
-            under = np.max(np.abs(centers[live, :2] - act[j, :2]), axis=1) <= 0.2032
+            under = coils_within(centers[live], act[j], 0.2032)
             peak[k, j] = np.abs(i_now[live[under]]).max() if under.any() else 0.0
         # the plant: mover-mover wrench at the true poses, held over the period; every mover under
         # every coil within reach
@@ -344,7 +354,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
             else:
                 ext = pfleet.interaction(act, model="table")
             for j in range(N):
-                near = live[np.max(np.abs(centers[live, :2] - act[j, :2]), axis=1) <= PLANT_REACH]
+                near = live[coils_within(centers[live], act[j], PLANT_REACH)]
                 states, _ = plant.advance(ys[j], i_now[near], cmd[near], near, Ts, substeps, body=bodies[j],
                                           external=ext[j])
                 for s_ in range(substeps):

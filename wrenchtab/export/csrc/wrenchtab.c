@@ -1190,7 +1190,7 @@ static int coil_decouple(const wt_table *t, const wt_real *pose, int clamp, int 
             K[d * slots + m] = WT_C(0.0);
     }
     drop_disabled(t, coils, K, slots);
-    return pinv_rows(K, slots, ip, K_pinv);
+    return K_pinv == NULL ? WT_OK : pinv_rows(K, slots, ip, K_pinv);
 }
 
 /* ---- the whole control cycle -------------------------------------------------------------------- */
@@ -1208,6 +1208,7 @@ int wt_decouple_ex(const wt_table *t, const wt_real pose[6], unsigned flags, int
     return status == WT_OK && moved ? (WT_OK | WT_CLAMPED) : status;
 }
 
+/* K (and K_pinv unless it is NULL: K alone) at ``pose``; ``moved``: whether clamp moved a value */
 static int decouple(const wt_table *t, const wt_real pose[6], int clamp, int *coils, wt_real *K, wt_real *K_pinv,
                     int *moved)
 {
@@ -1268,7 +1269,7 @@ static int decouple(const wt_table *t, const wt_real pose[6], int clamp, int *co
         K[5 * nc + m] = acc[5 * nc + j];
     }
     drop_disabled(t, coils, K, nc);
-    return pinv_rows(K, nc, ip, K_pinv);
+    return K_pinv == NULL ? WT_OK : pinv_rows(K, nc, ip, K_pinv);
 }
 
 int wt_decouple(const wt_table *t, const wt_real pose[6], int *coils, wt_real *K, wt_real *K_pinv)
@@ -1413,7 +1414,7 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
                       wt_real *K_pinv, int *groups, int *which)
 {
     int N, n, M, a, b, k, s, r, g, c, col = 0, status = WT_OK;
-    wt_real Kk[6 * WT_MAX_COILS], Kpk[6 * WT_MAX_COILS];
+    wt_real Kpk[6 * WT_MAX_COILS];
     if (f == NULL || poses == NULL || m_out == NULL || coils == NULL || K == NULL || K_pinv == NULL ||
         groups == NULL || which == NULL || (flags & ~WT_CLAMP) != 0u)
         return WT_ERR_ARGUMENT;
@@ -1441,20 +1442,16 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
             if (fleet_gap(ca, cb) < f->clearance)
                 return WT_ERR_CLEARANCE;
         }
-    for (k = 0; k < N; k++) {    /* each mover by the table */
+    for (k = 0; k < N; k++) {    /* each mover's K by the table */
         int moved = 0;
-        int st = decouple(f->t, poses + 6 * k, (flags & WT_CLAMP) != 0u, f->coils + k * n, Kk, Kpk, &moved);
+        int st = decouple(f->t, poses + 6 * k, (flags & WT_CLAMP) != 0u, f->coils + k * n, f->K + k * 6 * n, NULL,
+                          &moved);
         if (st != WT_OK) {
             *which = k;
             return st;
         }
-        for (r = 0; r < 6; r++)
-            for (s = 0; s < n; s++) {
-                f->K[(k * 6 + r) * n + s] = Kk[r * n + s];
-                f->KpT[(k * 6 + r) * n + s] = Kpk[s * 6 + r];
-            }
     }
-    /* join_movers */
+    /* join_movers: the groups first; a mover alone gets its own K+ (a joint group's is the join's) */
     for (k = 0; k < N; k++)
         f->parent[k] = k;
     for (k = 0; k < N; k++)
@@ -1478,6 +1475,25 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
         }
     for (k = 0; k < N; k++)
         groups[k] = fleet_root(f->parent, k);
+    for (k = 0; k < N; k++) {
+        int alone = 1, st;
+        for (a = 0; a < N; a++)
+            alone = alone && (a == k || groups[a] != groups[k]);
+        if (!alone)
+            continue;
+        st = pinv_rows(f->K + k * 6 * n, n, f->t->ip, Kpk);
+        if (st != WT_OK) {
+            for (a = 0; a < N; a++)     /* the scratch back to -1 */
+                for (s = 0; s < n; s++)
+                    if (f->coils[a * n + s] >= 0)
+                        f->owner[f->coils[a * n + s]] = -1;
+            *which = k;
+            return st;
+        }
+        for (r = 0; r < 6; r++)
+            for (s = 0; s < n; s++)
+                f->KpT[(k * 6 + r) * n + s] = Kpk[s * 6 + r];
+    }
     for (a = 0; a < 6 * N; a++)
         for (b = 0; b < M; b++)
             K[a * M + b] = WT_C(0.0);
@@ -1609,9 +1625,9 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
                 for (j = 0; j < m; j++)
                     A[a * m + j] -= fac * A[t_ * m + j];
             }
-            fac = L[a * R + a];
+            fac = WT_C(1.0) / L[a * R + a];
             for (j = 0; j < m; j++)
-                A[a * m + j] /= fac;
+                A[a * m + j] *= fac;
         }
         for (a = R - 1; a >= 0; a--) {
             int j;
@@ -1620,9 +1636,9 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
                 for (j = 0; j < m; j++)
                     A[a * m + j] -= fac * A[t_ * m + j];
             }
-            fac = L[a * R + a];
+            fac = WT_C(1.0) / L[a * R + a];
             for (j = 0; j < m; j++)
-                A[a * m + j] /= fac;
+                A[a * m + j] *= fac;
         }
         rr = 0;
         for (k = g; k < N; k++) {

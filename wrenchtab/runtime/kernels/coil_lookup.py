@@ -131,8 +131,8 @@ def coil_columns(floats, ints, coeffs, pose, clamp, coils, Kout, taps, scratch):
 
 
 @realtime_kernel
-def decouple_coil_buf(floats, ints, coeffs, buf, clamp):
-    """The control-cycle computation of a coil table on ``buf``; returns a status."""
+def coil_wrench_buf(floats, ints, coeffs, buf, clamp):
+    """K and the active coils of a coil table on ``buf`` (``decouple_coil_buf`` without K+); returns a status."""
     slots = ints[I_NCOIL]
     pose = buf[B_POSE:B_POSE + 6]
     if not pose_is_finite(pose):
@@ -141,10 +141,26 @@ def decouple_coil_buf(floats, ints, coeffs, buf, clamp):
         return ERR_IMPOSSIBLE
     coils = buf[ints[I_B_COILS]:ints[I_B_COILS] + slots]
     Kout = buf[ints[I_B_K]:ints[I_B_K] + 6 * slots]
-    Kp = buf[ints[I_B_KPT]:ints[I_B_KPT] + 6 * slots]
     taps = buf[ints[I_B_TAPS]:ints[I_B_TAPS] + TAPS_SIZE]
     status = coil_columns(floats, ints, coeffs, pose, clamp, coils, Kout, taps, buf[ints[I_B_MEASURED]:])
     if status != OK:
         return status
     scale_columns(floats, ints, coils, Kout, slots)
-    return pinv_rows(Kout, slots, ints, Kp, buf[ints[I_B_PINV]:ints[I_B_CORNERS]])
+    return OK
+
+
+@realtime_kernel
+def pinv_buf(ints, buf):
+    """K+ (transposed) of the K on ``buf``, into its place on ``buf`` (any table); returns a status."""
+    nc = ints[I_NCOIL]
+    return pinv_rows(buf[ints[I_B_K]:ints[I_B_K] + 6 * nc], nc, ints, buf[ints[I_B_KPT]:ints[I_B_KPT] + 6 * nc],
+                     buf[ints[I_B_PINV]:ints[I_B_CORNERS]])
+
+
+@realtime_kernel
+def decouple_coil_buf(floats, ints, coeffs, buf, clamp):
+    """The control-cycle computation of a coil table on ``buf``; returns a status."""
+    status = coil_wrench_buf(floats, ints, coeffs, buf, clamp)
+    if status != OK:
+        return status
+    return pinv_buf(ints, buf)

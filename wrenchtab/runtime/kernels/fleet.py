@@ -1,7 +1,8 @@
 """The joint decoupling of several movers from their own decouplings (``wrenchtab.Fleet``).
 
 Inputs per mover k (N movers, n slots each at most): K[k] (6, n) and KpT[k] (6, n) -- its K and its
-K+ transposed, zero rows for the rows it does not control -- as its table's decoupling wrote them,
+K+ transposed, zero rows for the rows it does not control -- as its table's decoupling wrote them
+(KpT read only for a mover alone),
 coils[k] (n,) its stator indices (-1: empty slot) and rows[k] (6,) 1 for a controlled row.
 
 1. Groups: movers are joined when their coil sets share a coil (union by the smallest index).
@@ -23,8 +24,9 @@ from wrenchtab.base.jit import realtime_kernel
 from wrenchtab.physics.kernels.footprint import corners, gap, separated
 
 from .allocation import cholesky
-from .layout import B_POSE, ERR_CLEARANCE, ERR_NONFINITE, ERR_OVERLAP, IB_CLAMP, IB_COILS
-from .lookup import decouple_packed
+from .coil_lookup import pinv_buf
+from .layout import B_POSE, ERR_CLEARANCE, ERR_NONFINITE, ERR_OVERLAP, I_B_COILS
+from .lookup import wrench_buf
 
 
 PIVOT_RTOL = 1e-13   # Cholesky pivots below this fraction of the largest diagonal entry: singular
@@ -38,12 +40,14 @@ def _root(parent, k):
 
 
 @realtime_kernel
-def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work):
-    N = K.shape[0]
-    n = K.shape[2]
+def _union(coils, owner, parent, out_group):
+    """Movers that share a coil joined (union by the smallest index): out_group[k] = the smallest
+    mover of k's group; owner[c] = the first mover of coil c (scratch left set)."""
+    N = coils.shape[0]
+    n = coils.shape[1]
     for k in range(N):
         parent[k] = k
-    for k in range(N):            # union movers that share a coil
+    for k in range(N):
         for s in range(n):
             c = coils[k, s]
             if c < 0:
@@ -61,6 +65,31 @@ def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out
                         parent[a] = b
     for k in range(N):
         out_group[k] = _root(parent, k)
+
+
+@realtime_kernel
+def _release(coils, scratch):
+    """scratch[c] = -1 for every coil of ``coils`` (N, n)."""
+    for k in range(coils.shape[0]):
+        for s in range(coils.shape[1]):
+            c = coils[k, s]
+            if c >= 0:
+                scratch[c] = -1
+
+
+@realtime_kernel
+def _alone(out_group, k):
+    for j in range(out_group.shape[0]):
+        if j != k and out_group[j] == out_group[k]:
+            return False
+    return True
+
+
+@realtime_kernel
+def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work):
+    N = K.shape[0]
+    n = K.shape[2]
+    _union(coils, owner, parent, out_group)
     M = out_K.shape[1]
     for i in range(out_K.shape[0]):
         for j in range(M):
@@ -123,6 +152,8 @@ def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out
         A = work[0:R * m]
         D = work[R * m:R * m + R]
         L = work[R * m + R:R * m + R + R * R]
+        # rows and columns as slices, counted up: their indices are provably >= 0 (no wraparound
+        # checks, so the inner loops vectorise)
         rr = 0
         for k in range(g, N):
             if out_group[k] != g:
@@ -130,54 +161,62 @@ def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out
             for r in range(6):
                 if rows[k, r] == 0:
                     continue
+                src = out_K[6 * k + r, c0:c0 + m]
+                ar = A[rr * m:rr * m + m]
                 acc = 0.0
                 for j in range(m):
-                    v = out_K[6 * k + r, c0 + j]
-                    A[rr * m + j] = v
+                    v = src[j]
+                    ar[j] = v
                     acc += v * v
                 d = 1.0 / math.sqrt(acc) if acc > 0.0 else 1.0
                 D[rr] = d
                 for j in range(m):
-                    A[rr * m + j] *= d
+                    ar[j] *= d
                 rr += 1
         gmax = 0.0
+        q = m // 4
         for a in range(R):          # G = (D A)(D A)^T: four partial sums per entry (the C code's order)
+            ra = A[a * m:a * m + m]
             for b in range(a + 1):
+                rb = A[b * m:b * m + m]
                 s0 = 0.0
                 s1 = 0.0
                 s2 = 0.0
                 s3 = 0.0
-                j = 0
-                while j + 4 <= m:
-                    s0 += A[a * m + j] * A[b * m + j]
-                    s1 += A[a * m + j + 1] * A[b * m + j + 1]
-                    s2 += A[a * m + j + 2] * A[b * m + j + 2]
-                    s3 += A[a * m + j + 3] * A[b * m + j + 3]
-                    j += 4
-                while j < m:
-                    s0 += A[a * m + j] * A[b * m + j]
-                    j += 1
+                for jj in range(q):
+                    j = 4 * jj
+                    s0 += ra[j] * rb[j]
+                    s1 += ra[j + 1] * rb[j + 1]
+                    s2 += ra[j + 2] * rb[j + 2]
+                    s3 += ra[j + 3] * rb[j + 3]
+                for j in range(4 * q, m):
+                    s0 += ra[j] * rb[j]
                 L[a * R + b] = (s0 + s1) + (s2 + s3)
             gmax = max(gmax, L[a * R + a])
         if not cholesky(L, L, R, R, PIVOT_RTOL * gmax):   # in place (lower triangle)
             status = -1
             break
         for a in range(R):          # Y = G^-1 (D A) in place of D A: L Z = D A, row by row ...
+            ya = A[a * m:a * m + m]
             for t in range(a):
                 f = L[a * R + t]
+                yt = A[t * m:t * m + m]
                 for j in range(m):
-                    A[a * m + j] -= f * A[t * m + j]
-            f = L[a * R + a]
+                    ya[j] -= f * yt[j]
+            f = 1.0 / L[a * R + a]
             for j in range(m):
-                A[a * m + j] /= f
-        for a in range(R - 1, -1, -1):   # ... then L^T Y = Z
+                ya[j] *= f
+        for aa in range(R):         # ... then L^T Y = Z, a from R - 1 down
+            a = R - 1 - aa
+            ya = A[a * m:a * m + m]
             for t in range(a + 1, R):
                 f = L[t * R + a]
+                yt = A[t * m:t * m + m]
                 for j in range(m):
-                    A[a * m + j] -= f * A[t * m + j]
-            f = L[a * R + a]
+                    ya[j] -= f * yt[j]
+            f = 1.0 / L[a * R + a]
             for j in range(m):
-                A[a * m + j] /= f
+                ya[j] *= f
         rr = 0
         for k in range(g, N):
             if out_group[k] != g:
@@ -185,15 +224,14 @@ def join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out
             for r in range(6):
                 if rows[k, r] == 0:
                     continue
+                ya = A[rr * m:rr * m + m]
+                kp = out_Kp[c0:c0 + m, 6 * k + r]
+                dd = D[rr]
                 for j in range(m):
-                    out_Kp[c0 + j, 6 * k + r] = A[rr * m + j] * D[rr]
+                    kp[j] = ya[j] * dd
                 rr += 1
-    for k in range(N):              # restore the scratch
-        for s in range(n):
-            c = coils[k, s]
-            if c >= 0:
-                owner[c] = -1
-                colof[c] = -1
+    _release(coils, owner)
+    _release(coils, colof)
     return col if status == 0 else -1
 
 
@@ -239,31 +277,43 @@ def check_separation(pose, bounds, radius, clearance, scratch, found):
 @realtime_kernel
 def decouple_fleet(floats, ints, coeffs, poses, clamp, bounds, radius, clearance, scratch, found, bufs, ibufs, k_off,
                    kp_off, K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work, status):
-    """``check_separation``, then every mover decoupled by one table (``decouple_packed`` on its own
-    row of ``bufs``, ``ibufs``; K at k_off, K+ transposed at kp_off), then ``join_movers``. Returns the
-    columns m; -1 for a singular joint group; -2 - k when mover k's pose is refused (its code in
-    status[k]); -1000 - code when the separation check fails (``found`` as there)."""
+    """``check_separation``, then every mover's K by one table (``wrench_buf`` on its own row of
+    ``bufs``; K at k_off), its own K+ (transposed, at kp_off) only for a mover whose coils no other
+    mover shares (a joint group's K+ is the join's), then ``join_movers``. Returns the columns m;
+    -1 for a singular joint group; -2 - k when mover k's pose is refused (its code in status[k]);
+    -1000 - code when the separation check fails (``found`` as there). ``ibufs`` is not used."""
     code = check_separation(poses, bounds, radius, clearance, scratch, found)
     if code != 0:
         return -1000 - code
     N = poses.shape[0]
     n = K.shape[2]
+    cb = ints[I_B_COILS]
     for k in range(N):
         buf = bufs[k]
-        ibuf = ibufs[k]
         for j in range(6):
             buf[B_POSE + j] = poses[k, j]
-        ibuf[IB_CLAMP] = clamp
-        st = decouple_packed(floats, ints, coeffs, buf, ibuf)
+        st = wrench_buf(floats, ints, coeffs, buf, clamp != 0)
         status[k] = st
         if st != 0:
             return -2 - k
         for r in range(6):
             for s in range(n):
                 K[k, r, s] = buf[k_off + r * n + s]
-                KpT[k, r, s] = buf[kp_off + r * n + s]
         for s in range(n):
-            coils[k, s] = ibuf[IB_COILS + s]
+            coils[k, s] = int(buf[cb + s])
+    _union(coils, owner, parent, out_group)
+    _release(coils, owner)
+    for k in range(N):
+        if not _alone(out_group, k):
+            continue
+        buf = bufs[k]
+        st = pinv_buf(ints, buf)
+        status[k] = st
+        if st != 0:
+            return -2 - k
+        for r in range(6):
+            for s in range(n):
+                KpT[k, r, s] = buf[kp_off + r * n + s]
     return join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work)
 
 

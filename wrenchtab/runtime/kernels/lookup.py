@@ -10,13 +10,13 @@ problems are reported by the returned status code, so the kernels are ``realtime
 from wrenchtab.base.jit import realtime_kernel
 from wrenchtab.physics.kernels.rotation import back_rotation, quadrant, rotate_xy
 
-from .coil_lookup import decouple_coil_buf
+from .coil_lookup import coil_wrench_buf, pinv_buf
 from .interpolate import KC_LANES, angle_corners, interpolate, interpolate_column, position_taps, table_taps
 from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_X_RANGE, ERR_Y_RANGE, I_B_ACC, I_B_COILS, I_B_CORNERS,
-                     I_B_K, I_B_KPT, I_B_MEASURED, I_B_PINV, I_B_SCRATCH, I_B_TAPS, I_CAL, I_COILOFF, I_KIND, I_KOFF,
+                     I_B_K, I_B_KPT, I_B_MEASURED, I_B_SCRATCH, I_B_TAPS, I_CAL, I_COILOFF, I_KIND, I_KOFF,
                      I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NCORNER, I_NXG, I_PERM, IB_CLAMP, IB_CLAMPED, IB_COILS, IB_STATUS, M_ANG,
                      M_HAVE, M_NANG, M_POS, M_STATUS, OK, S_INFO, S_Q, TAP_CLAMPED, TAPS_SIZE)
-from .pinv import scale_columns, pinv_rows
+from .pinv import scale_columns
 from .quadrant import (active_array, array_center, boundary_alternative, boundary_eps, mover_clearance, pose_is_finite,
                        q1_angles, q1_pose, q1_pose_at, xy_reach)
 
@@ -54,11 +54,21 @@ def _taps_with_alternative(floats, ints, pose, clamp, q, info, taps):
 @realtime_kernel
 def decouple_buf(floats, ints, coeffs, buf, clamp):
     """The whole control-cycle computation on ``buf`` (pose in, K and K+^T out); returns a status.
-    A coil table (I_KIND 1) goes to ``coil_lookup.decouple_coil_buf``. Whether ``clamp`` moved a
-    value into the table's range is left in the taps block's TAP_CLAMPED slot (``was_clamped``)."""
+    Whether ``clamp`` moved a value into the table's range is left in the taps block's
+    TAP_CLAMPED slot (``was_clamped``)."""
+    status = wrench_buf(floats, ints, coeffs, buf, clamp)
+    if status != OK:
+        return status
+    return pinv_buf(ints, buf)
+
+
+@realtime_kernel
+def wrench_buf(floats, ints, coeffs, buf, clamp):
+    """``decouple_buf`` without K+: the pose's K and active coils on ``buf``; returns a status. A
+    coil table (I_KIND 1) goes to ``coil_lookup.coil_wrench_buf``."""
     buf[ints[I_B_TAPS] + TAP_CLAMPED] = 0.0
     if ints[I_KIND] == 1:
-        return decouple_coil_buf(floats, ints, coeffs, buf, clamp)
+        return coil_wrench_buf(floats, ints, coeffs, buf, clamp)
     nc = ints[I_NCOIL]
     pose = buf[B_POSE:B_POSE + 6]
     s = ints[I_B_SCRATCH]
@@ -66,9 +76,7 @@ def decouple_buf(floats, ints, coeffs, buf, clamp):
     info = buf[s + S_INFO:s + S_INFO + 4]
     coils = buf[ints[I_B_COILS]:ints[I_B_COILS] + nc]
     Kout = buf[ints[I_B_K]:ints[I_B_K] + 6 * nc]
-    Kp = buf[ints[I_B_KPT]:ints[I_B_KPT] + 6 * nc]
     taps = buf[ints[I_B_TAPS]:ints[I_B_TAPS] + TAPS_SIZE]
-    g = buf[ints[I_B_PINV]:ints[I_B_CORNERS]]
     if ints[I_CAL] > 0:  # measured coils: each column at its own coil-relative pose
         if not pose_is_finite(pose):
             return ERR_NONFINITE
@@ -80,7 +88,7 @@ def decouple_buf(floats, ints, coeffs, buf, clamp):
         if status != OK:
             return status
         scale_columns(floats, ints, coils, Kout, nc)
-        return pinv_rows(Kout, nc, ints, Kp, g)
+        return OK
     status = q1_pose(pose, floats, ints, clamp, q, info)
     if status != OK:
         return status
@@ -104,7 +112,7 @@ def decouple_buf(floats, ints, coeffs, buf, clamp):
         column_back(Kout, nc, m, c_, s_, acc[j], acc[nc + j], acc[2 * nc + j], acc[3 * nc + j],
                     acc[4 * nc + j], acc[5 * nc + j])
     scale_columns(floats, ints, coils, Kout, nc)
-    return pinv_rows(Kout, nc, ints, Kp, g)
+    return OK
 
 
 @realtime_kernel
