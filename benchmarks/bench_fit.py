@@ -168,20 +168,8 @@ def halbach_flight_case(seed, table, magnets=False, n_poses=60):
     obs = read_flight_log(halbach_flight_log(seed, table, magnets), mv, st, stride=0.1)   # 36 coils a record
     _log(f"calibrate-halbach: flight log, seed {seed}, {len(obs)} records ...")
     cal = calibrate(mv, st, obs, ("coil-position", "coil-gain", "damping"), progress=_log)
-    rng = np.random.default_rng(3000 + seed)
-    test = np.column_stack([rng.uniform(-0.076, 0.076, (n_poses, 2)), rng.uniform(0.0185, 0.0200, n_poses),
-                            rng.uniform(-0.009, 0.009, (n_poses, 2)), rng.uniform(-np.pi, np.pi, n_poses)])
-    wt, wn, wc = WrenchModel(truth.mover, truth.stator), WrenchModel(mv, st), WrenchModel(cal.mover, cal.stator)
-    Kt, c = wt.wrench_matrix(test, return_coils=True)
-    driven = set(obs.used_coils.tolist())
-    e, share = [], []
-    for k in range(n_poses):
-        use = np.array([j >= 0 and int(j) in driven for j in c[k]])
-        share.append(use.sum() / max(1, (c[k] >= 0).sum()))
-        kt = Kt[k][:, use]
-        e.append([np.linalg.norm(wm.wrench_matrix(test[k], coils=c[k][use]) - kt) / np.linalg.norm(kt)
-                  for wm in (wn, wc)])
-    e_nom, e_cal = np.median(np.array(e), axis=0)
+    (e_nom, e_cal), share = flight_k_errors(truth, [(mv, st), (cal.mover, cal.stator)], set(obs.used_coils.tolist()),
+                                            _flight_test_poses(seed, n_poses))
     used = obs.used_coils
     d = cal.report["damping"]
     what = "coils and magnets" if magnets else "coils"
@@ -190,10 +178,58 @@ def halbach_flight_case(seed, table, magnets=False, n_poses=60):
            f"{e_nom:.3g}", f"{e_cal:.3g}", f"{e_nom / e_cal:.1f}",
            f"{_height_rms(st, truth, used) * 1e3:.3f} -> {_height_rms(cal.stator, truth, used) * 1e3:.3f}",
            f"{cal.report['elapsed_s']:.0f}"]
-    note = (f"seed {seed}: {len(used)} coils driven, {np.mean(share) * 100:.0f} % of the test poses' active coils; "
+    note = (f"seed {seed}: {len(used)} coils driven, {share * 100:.0f} % of the test poses' active coils; "
             f"damping fitted x, y, z = {d['x_N_s_per_m']:.1f}, {d['y_N_s_per_m']:.1f}, {d['z_N_s_per_m']:.1f} N s/m "
             f"(plant: 70, 70, 140.3); not fitted: {len(cal.report['not_fitted'])}")
     return row, note, cal, truth
+
+
+def _flight_test_poses(seed, n_poses):
+    """Poses over the calibration-magfloor stops (+-76 mm, the thesis' heights, +-0.5 deg tilts, any yaw)."""
+    rng = np.random.default_rng(3000 + seed)
+    return np.column_stack([rng.uniform(-0.076, 0.076, (n_poses, 2)), rng.uniform(0.0185, 0.0200, n_poses),
+                            rng.uniform(-0.009, 0.009, (n_poses, 2)), rng.uniform(-np.pi, np.pi, n_poses)])
+
+
+def flight_k_errors(truth, descriptions, driven, test):
+    """Median relative Frobenius error of K against the machine ``truth`` for each (mover, stator) of
+    ``descriptions`` at the poses ``test``, on the active coils among ``driven``."""
+    wt = WrenchModel(truth.mover, truth.stator)
+    models = [WrenchModel(m, s) for m, s in descriptions]
+    Kt, c = wt.wrench_matrix(test, return_coils=True)
+    e, share = [], []
+    for k in range(len(test)):
+        use = np.array([j >= 0 and int(j) in driven for j in c[k]])
+        share.append(use.sum() / max(1, (c[k] >= 0).sum()))
+        kt = Kt[k][:, use]
+        e.append([np.linalg.norm(wm.wrench_matrix(test[k], coils=c[k][use]) - kt) / np.linalg.norm(kt)
+                  for wm in models])
+    return np.median(np.array(e), axis=0), float(np.mean(share))
+
+
+def halbach_flight_ceiling(seed=1, n_poses=60):
+    """What a fit of the coils alone can reach on the magnet-scattered machine ``seed``: K's error
+    (the flight case's poses and coils) with parts of the stator as built and the magnets nominal."""
+    from wrenchtab.physics.tolerances import Tolerances
+    mv, st = get_mover("halbach"), get_stator("magfloor")
+    truth = perturb(mv, st, Tolerances(**HALBACH_MAGNET_TOLERANCES), seed)
+    driven = set(_flight_driven(seed).tolist())
+    c0, ct = st.coil_centers(), truth.stator.coil_centers()
+    cz = c0.copy()
+    cz[:, 2] = ct[:, 2]
+    heights = st.with_coil_positions(cz)
+    parts = [("nominal", st), ("coil heights as built", heights),
+             ("coil heights and gains as built", heights.with_coil_gains(truth.stator.gains())),
+             ("coil positions as built", st.with_coil_positions(ct)), ("coils as built", truth.stator)]
+    err, _ = flight_k_errors(truth, [(mv, s) for _, s in parts], driven, _flight_test_poses(seed, n_poses))
+    return [[name, f"{100 * e:.2f} %", f"{err[0] / e:.1f}"] for (name, _), e in zip(parts, err)]
+
+
+def _flight_driven(seed):
+    from wrenchtab.calibrate import read_flight_log
+    obs = read_flight_log(halbach_flight_log(seed, REPO / "tables" / "halbach.h5", True), get_mover("halbach"),
+                          get_stator("magfloor"), stride=0.1)
+    return obs.used_coils
 
 
 def halbach_step_row(what, known, hb, tolerances=None, seed=0):
@@ -232,6 +268,8 @@ def run_halbach_flight(quick=False):
                                 ("coils as built", (mv, truth.stator)))]
     fit = md([frow], ["records", "machine seed", "parameters", "nominal K error (median)", "calibrated K error (median)",
                       "ratio", "coil height rms error (mm)", "fit s"])
+    fit += ("\n\nWhat a fit of the coils alone can reach on this machine (the magnets stay nominal; the same poses "
+            "and coils):\n\n" + md(halbach_flight_ceiling(1), ["stator told", "K error (median)", "nominal / this"]))
     return {"title": title + " (thesis-step-x on machine seed 1: coils x, y 0.2 mm, height 0.5 mm + thesis +-2 mm, "
                      "gain 1 %; magnets' remanence 1 %, direction 1 deg rms; no camera noise)",
             "header": ["controller's stator", "lost"] + [f"{a} max" for a in AXES] + ["z max after 0.6 s (mm)",
