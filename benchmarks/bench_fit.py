@@ -467,3 +467,94 @@ def run_parameters(quick=False):
             "header": ["machine, records", "fitted", "parameters", "nominal K error (median)",
                        "calibrated K error (median)", "ratio", "parameter error", "fit s"],
             "rows": rows}
+
+
+# the Halbach flight-log fit's noise per wrench row (N, N m; report.json's noise_estimate of the seed-1 fit)
+FLIGHT_NOISE = np.array([0.247, 0.234, 0.450, 0.0254, 0.0301, 0.0404])
+
+
+def plan_observations(traj, table, stride=0.1, start=0.5):
+    """The records an ideal flight of ``traj`` would log (the reference poses every ``stride`` s, the
+    table's min-norm currents for the weight, the inertia and the cover sheet's damping)."""
+    from wrenchtab.calibrate import Observations
+    from wrenchtab.sim.experiments import THESIS_DAMPING
+    mv = table.mover
+    t = np.arange(start, traj.duration, stride)
+    h = 1e-3
+    P, Pp, Pm = (np.asarray(traj(t + d)).reshape(len(t), 6) for d in (0.0, h, -h))
+    v, a = (Pp - Pm) / (2 * h), (Pp - 2 * P + Pm) / h ** 2
+    W = v * np.asarray(THESIS_DAMPING)
+    W[:, :3] += mv.mass * (a[:, :3] + [0.0, 0.0, 9.80665])
+    ds = [table.decouple(p) for p in P]
+    n = len(t)
+    return Observations(P, np.array([d.coils for d in ds]), np.array([d.currents(w) for d, w in zip(ds, W)]), W,
+                        np.full(n, "flight-log", dtype=object), np.full(n, "plan", dtype=object), velocity=v)
+
+
+def predicted_screen(obs, groups=("coil-position", "coil-gain", "damping"), noise=FLIGHT_NOISE):
+    """What the records would determine: the fit's linearised screen (``calibrate.fit``) on the
+    Jacobian at the nominal description with the rows weighted by ``noise``. Returns (parameters,
+    held, {(group, axis): held})."""
+    from collections import Counter
+    from wrenchtab.calibrate.fit import LOOSE, Problem
+    prob = Problem(get_mover("halbach"), get_stator("magfloor"), obs, groups)
+    prob.sigma = np.asarray(noise, dtype=float)
+    J = prob.jacobian(np.zeros(prob.n_free))
+    keep = np.ones(prob.n, dtype=bool)
+    held = []
+    while keep.any():
+        Jk = J[:, keep]
+        sd = np.sqrt(np.maximum(np.diag(np.linalg.pinv(Jk.T @ Jk)), 0.0))
+        w = int(np.argmax(sd))
+        if not sd[w] > LOOSE:
+            break
+        k = int(np.flatnonzero(keep)[w])
+        keep[k] = False
+        held.append(prob.params[k])
+    return prob.n, len(held), Counter((p.group, p.axis_name) for p in held)
+
+
+def _plan(grid, dz=0.0015, rise=0.0, pitch=0.0):
+    """calibration-magfloor's pattern on the stops ``grid`` (x = y values, m): at each a 25 deg turn,
+    a descent by ``dz`` (and a rise), a +-1 deg roll (and pitch)."""
+    from wrenchtab.sim.experiments import (CALIBRATION_ACCEL, CALIBRATION_SPEED, CALIBRATION_TURN,
+                                           CALIBRATION_TURN_ACCEL, END_HOLD, HALBACH_Z, START_HOLD)
+    from wrenchtab.sim.trajectory import TrajectoryBuilder
+    z, deg = HALBACH_Z, np.pi / 180
+    v, a, w, aw = CALIBRATION_SPEED, CALIBRATION_ACCEL, CALIBRATION_TURN, CALIBRATION_TURN_ACCEL
+    b = TrajectoryBuilder([grid[0], grid[0], z, 0, 0, 0]).hold(START_HOLD)
+    k = 0
+    for row, y in enumerate(grid):
+        for x in (grid if row % 2 == 0 else grid[::-1]):
+            b.move(v, a, x=x, y=y).hold(0.25)
+            b.move(w, aw, yaw=(25 if k % 2 == 0 else -25) * deg).hold(0.2)
+            b.move(v, a, z=z - dz).hold(0.2)
+            if rise:
+                b.move(v, a, z=z + rise).hold(0.2)
+            b.move(v, a, z=z)
+            b.move(w, aw, roll=deg).move(w, aw, roll=-deg).move(w, aw, roll=0.0)
+            if pitch:
+                b.move(w, aw, pitch=pitch * deg).move(w, aw, pitch=-pitch * deg).move(w, aw, pitch=0.0)
+            b.move(w, aw, yaw=0.0).hold(0.1)
+            k += 1
+    return b.hold(END_HOLD).build("calibration plan")
+
+
+def plan_rows():
+    """Predicted screens of calibration-magfloor and of longer flights on the same pattern."""
+    from wrenchtab.runtime.table import load
+    from wrenchtab.sim.experiments import HALBACH_Z, get_experiment
+    table = load(REPO / "tables" / "halbach.h5")
+    g3 = (-0.0762, 0.0, 0.0762)
+    plans = [("calibration-magfloor (3 x 3 stops, +-76.2 mm)", get_experiment("calibration-magfloor").build(HALBACH_Z)),
+             ("3 x 3, descents 3 mm, rises 1.5 mm, +-1 deg pitch too", _plan(g3, 0.003, 0.0015, 1.0)),
+             ("4 x 4 stops over +-76.2 mm", _plan(tuple(np.linspace(-0.0762, 0.0762, 4)))),
+             ("4 x 4 stops over +-114.3 mm", _plan(tuple(np.linspace(-0.1143, 0.1143, 4)))),
+             ("4 x 4 over +-114.3 mm, descents 3 mm", _plan(tuple(np.linspace(-0.1143, 0.1143, 4)), 0.003))]
+    rows = []
+    for name, tr in plans:
+        obs = plan_observations(tr, table)
+        n, held, by = predicted_screen(obs)
+        rows.append([name, f"{tr.duration:.1f}", str(len(obs)), str(obs.used_coils.size), str(n), str(held),
+                     ", ".join(f"{g}{'' if a is None else ' ' + a} {c}" for (g, a), c in sorted(by.items(), key=str))])
+    return rows

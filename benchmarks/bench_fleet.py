@@ -247,7 +247,7 @@ def run(quick=False):
         k_crit = critical_stiffness(table)
         g_stab = _crossing(list(gaps), 2 * k0, k_crit)
         _log("fleet: latency ...")
-        lat = latency_rows(table, 15, INTERACTION if INTERACTION.exists() else None)
+        lat = latency_rows(table, 31, INTERACTION if INTERACTION.exists() else None)
         notes += (f"Smallest clearance: no currents within 10 A hold both movers at and below {g_cur * 1e3:g} mm "
                   "of clearance" if g_cur is not None else "Within 10 A at every clearance listed")
         notes += (f"; the relative lateral mode loses stability when 2 |dF/dgap| exceeds {k_crit:.0f} N/m (the thesis' "
@@ -257,7 +257,7 @@ def run(quick=False):
         notes += "\n\nReach (coils beyond the activation square, direct model):\n\n" + md(
             reach_rows(), ["pose", "coil ring (max |x|, |y| from the mover, mm)", "max |F| / strongest inside",
                            "max |T| / strongest inside", "coils"])
-        notes += ("\n\nLatency (tables/halbach.h5; medians of 15 interleaved rounds of 20 calls, us; the fleet's "
+        notes += ("\n\nLatency (tables/halbach.h5; medians of 31 interleaved rounds of 20 calls, us; the fleet's "
                   "allocation-free path, one table for every mover):\n\n" + md(lat, ["case", "median us", "/ one mover"]))
         if INTERACTION.exists():
             _log("fleet: interaction table against the exact wrench ...")
