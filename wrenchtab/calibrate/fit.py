@@ -624,7 +624,7 @@ def _held(prob, observations, model, held, floor_grid):
 
 def _screen(prob, J, r):
     """The linearised test (module docstring): [(Parameter, standard error in its units)] of the
-    parameters to hold before the search, the loosest first; J and r (weighted) at the start. None
+    parameters to hold before the search, the loosest first; J and r (weighted) at the start. Empty
     with the gauge (its free variables are not single parameters: the test after the fit remains)."""
     if prob.T is not None:
         return []

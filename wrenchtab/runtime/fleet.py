@@ -198,10 +198,9 @@ class Fleet:
         # else each table's decouple_into on its own buffers, then the join
         self._one = tables[0] if all(t is tables[0] for t in tables) else None
         if self._one is not None:
-            buf, ibuf = tables[0].buffers()
+            buf, _ = tables[0].buffers()
             lay = tables[0].layout
             self._bufs_all = np.zeros((N, buf.size))
-            self._ibufs_all = np.zeros((N, ibuf.size), dtype=np.int64)
             self._k_off, self._kp_off = lay["K"].start, lay["K_pinv_T"].start
         else:
             self._bufs = [t.buffers() for t in tables]
@@ -317,7 +316,7 @@ class Fleet:
             t = self._one
             floats, ints, coeffs = t.packed.arrays
             m = _fast.decouple_fleet(floats, ints, coeffs, P, 1 if clamp else 0, self._bounds, self._radius,
-                                     self.clearance, self._corners, self._found, self._bufs_all, self._ibufs_all,
+                                     self.clearance, self._corners, self._found, self._bufs_all,
                                      self._k_off, self._kp_off, self._K, self._KpT, self._coils, self._rows,
                                      self._owner, self._colof, self._parent, self._out_coils, self._out_K,
                                      self._out_Kp, self._group, self._work, self._status)

@@ -275,13 +275,13 @@ def check_separation(pose, bounds, radius, clearance, scratch, found):
 
 
 @realtime_kernel
-def decouple_fleet(floats, ints, coeffs, poses, clamp, bounds, radius, clearance, scratch, found, bufs, ibufs, k_off,
+def decouple_fleet(floats, ints, coeffs, poses, clamp, bounds, radius, clearance, scratch, found, bufs, k_off,
                    kp_off, K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work, status):
     """``check_separation``, then every mover's K by one table (``wrench_buf`` on its own row of
     ``bufs``; K at k_off), its own K+ (transposed, at kp_off) only for a mover whose coils no other
     mover shares (a joint group's K+ is the join's), then ``join_movers``. Returns the columns m;
     -1 for a singular joint group; -2 - k when mover k's pose is refused (its code in status[k]);
-    -1000 - code when the separation check fails (``found`` as there). ``ibufs`` is not used."""
+    -1000 - code when the separation check fails (``found`` as there)."""
     code = check_separation(poses, bounds, radius, clearance, scratch, found)
     if code != 0:
         return -1000 - code
