@@ -558,3 +558,29 @@ def plan_rows():
         rows.append([name, f"{tr.duration:.1f}", str(len(obs)), str(obs.used_coils.size), str(n), str(held),
                      ", ".join(f"{g}{'' if a is None else ' ' + a} {c}" for (g, a), c in sorted(by.items(), key=str))])
     return rows
+
+
+def ideal_records_fit(seed=1, groups=("coil-position",)):
+    """The best a coil fit does from records at the flown poses: noise-free single-coil records of the
+    machine ``seed`` (magnets scattered) at every (record pose, active coil) of its calibration-magfloor
+    log, 1 A each, fitted for ``groups`` with the magnets nominal. Returns (records, nominal K error,
+    fitted K error, parameters held, seconds)."""
+    import time
+    from wrenchtab.calibrate import Observations, calibrate, read_flight_log
+    from wrenchtab.physics.tolerances import Tolerances
+    t0 = time.perf_counter()
+    mv, st = get_mover("halbach"), get_stator("magfloor")
+    truth = perturb(mv, st, Tolerances(**HALBACH_MAGNET_TOLERANCES), seed)
+    obs = read_flight_log(halbach_flight_log(seed, REPO / "tables" / "halbach.h5", True), mv, st, stride=0.1)
+    pp, ss = np.nonzero(obs.coils >= 0)
+    coils = obs.coils[pp, ss]
+    K = (WrenchModel(truth.mover, truth.stator, progress=False).compute(
+        obs.poses[pp], truth.stator.coil_centers()[coils][:, None, :], strict=False)[:, :, 0]
+        * truth.stator.gains()[coils][:, None])
+    n = len(pp)
+    rec = Observations(obs.poses[pp], coils[:, None], np.ones((n, 1)), K, np.full(n, "load-cell", dtype=object),
+                       np.full(n, "synthetic", dtype=object))
+    cal = calibrate(mv, st, rec, groups, progress=_log)
+    (e_nom, e_cal), _ = flight_k_errors(truth, [(mv, st), (mv, cal.stator)], set(obs.used_coils.tolist()),
+                                        _flight_test_poses(seed, 60))
+    return n, e_nom, e_cal, len(cal.report["not_fitted"]), time.perf_counter() - t0
