@@ -290,25 +290,70 @@ def _alone(traj, table):
     return r, max(e["x"]["max"], e["y"]["max"]), e["z"]["max"], e["yaw"]["max"]
 
 
+ROWS_KEPT = REPO / "out" / "fleet-loop"     # finished rows per commit: an interrupted run resumes
+
+
+def _kept_rows():
+    """(path, {(experiment, allocation, setup): row}) of the rows this commit has flown (a clean tree
+    only: with uncommitted edits nothing is kept)."""
+    import json
+    from .common import commit
+    c = commit()
+    if c == "unknown" or c.endswith("+changes"):
+        return None, {}
+    path = ROWS_KEPT / f"{c}.jsonl"
+    rows = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                rows[tuple(r["key"])] = r["row"]
+    return path, rows
+
+
 def loop_rows(experiments=("fleet-pass", "fleet-swap", "fleet-four"), allocations=("joint", "separate", "exclusive"),
               interaction=None):
-    """The closed-loop table: each experiment under each allocation, and its first mover alone."""
+    """The closed-loop table: each experiment under each allocation, and its first mover alone. Each
+    finished row is kept under ``ROWS_KEPT`` for the commit (each run takes tens of minutes here), and
+    a row the commit has already flown is taken from there."""
     from wrenchtab.sim.fleet import FLEET_EXPERIMENTS, simulate_fleet
     hb = REPO / "tables" / "halbach.h5"
+
+    def alone(name):
+        exp = FLEET_EXPERIMENTS[name]
+        r, exy, ez, eyaw = _alone(exp.build(exp.clearance)[0], hb)
+        return [name, "mover 0 alone", "lost at %.3f s" % r.lost["time_s"] if r.lost else "no",
+                f"{exy * 1e3:.3f}", f"{ez * 1e3:.3f}", f"{math.degrees(eyaw):.3f}",
+                f"{r.summary['currents']['peak_A']:.2f}",
+                f"{100 * r.summary['saturation']['cycles'] / max(1, len(r.t)):.1f}",
+                f"{r.summary['wall_time_s']:.0f}"]
+
     rows = []
     for name in experiments:
-        exp = FLEET_EXPERIMENTS[name]
-        _log(f"fleet-loop: {name}, mover 0 alone ...")
-        r, exy, ez, eyaw = _alone(exp.build(exp.clearance)[0], hb)
-        rows.append([name, "mover 0 alone", "lost at %.3f s" % r.lost["time_s"] if r.lost else "no",
-                     f"{exy * 1e3:.3f}", f"{ez * 1e3:.3f}", f"{math.degrees(eyaw):.3f}",
-                     f"{r.summary['currents']['peak_A']:.2f}",
-                     f"{100 * r.summary['saturation']['cycles'] / max(1, len(r.t)):.1f}",
-                     f"{r.summary['wall_time_s']:.0f}"])
+        rows.append(_fly(name, "mover 0 alone", lambda: alone(name), None))
         for a in allocations:
-            _log(f"fleet-loop: {name}, {a} ...")
-            rows.append(_row(name, a, simulate_fleet(name, hb, allocation=a, interaction=interaction, progress=False)))
+            rows.append(_fly(name, a, lambda: _row(name, a, simulate_fleet(name, hb, allocation=a,
+                                                                           interaction=interaction, progress=False)),
+                             interaction))
     return rows
+
+
+def _fly(name, label, run, setup):
+    """The row (name, label) flown with ``setup`` (the interaction table given, or None): kept from
+    this commit's earlier run, or ``run()`` and kept."""
+    import json
+    path, kept = _kept_rows()
+    key = (name, label, str(setup))
+    if key in kept:
+        _log(f"fleet-loop: {name}, {label}: kept from {path.relative_to(REPO)}")
+        return kept[key]
+    _log(f"fleet-loop: {name}, {label} ...")
+    row = run()
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as fh:
+            fh.write(json.dumps({"key": list(key), "row": row}) + "\n")
+    return row
 
 
 def _row(label, allocation, f):
@@ -340,10 +385,10 @@ def limit_rows(interaction, clearances=(0.045, 0.030), duration=1.5):
         d = 0.5 * (HALBACH_SIDE + c)
         trajs = [TrajectoryBuilder([0.0, MID + sgn * d, HALBACH_Z, 0, 0, 0]).hold(duration).build("side by side")
                  for sgn in (1.0, -1.0)]
-        _log(f"fleet-loop: side by side at {c * 1e3:g} mm, feed-forward {ff} ...")
-        f = simulate_fleet(None, hb, trajectories=trajs, interaction=interaction if ff else None, progress=False)
-        rows.append(_row(f"side by side, {c * 1e3:g} mm, {duration:g} s hover"
-                         + (", attraction fed forward" if ff else ", not fed forward"), "joint", f))
+        label = f"side by side, {c * 1e3:g} mm, {duration:g} s hover" + (", attraction fed forward" if ff
+                                                                         else ", not fed forward")
+        rows.append(_fly(label, "joint", lambda: _row(label, "joint", simulate_fleet(
+            None, hb, trajectories=trajs, interaction=interaction if ff else None, progress=False)), interaction))
     return rows
 
 
