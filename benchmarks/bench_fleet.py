@@ -144,6 +144,26 @@ def interaction_table_rows(path, n=40, seed=4):
     return rows
 
 
+def pass_profile_rows(path, clearance=0.05, offsets=np.linspace(-0.6, 0.6, 13)):
+    """The interaction table against the exact wrench (order 4, the plant's) along fleet-pass: the
+    second mover ``offsets`` (m) ahead of the first in x, the lines ``clearance`` apart; the wrench
+    on the second mover (Fx, Fy N; Tz N m)."""
+    from wrenchtab.runtime.interaction import InteractionTable
+    from wrenchtab.sim.fleet import HALBACH_SIDE, MID
+    it = InteractionTable.load(path)
+    mv = it.source
+    dy = 0.5 * (HALBACH_SIDE + clearance)
+    rows = []
+    for dx in offsets:
+        a = np.array([-dx / 2, MID + dy, Z, 0.0, 0.0, 0.0])
+        b = np.array([dx / 2, MID - dy, Z, 0.0, 0.0, 0.0])
+        ex = interaction_wrench(mv, a, mv, b, order=4)
+        tb = it.wrench(a, b)
+        rows.append([f"{dx * 1e3:.0f}"] + [f"{v:.3f}" for v in (ex[0], tb[0], ex[1], tb[1])]
+                    + [f"{v:.4f}" for v in (ex[5], tb[5])])
+    return rows
+
+
 def latency_rows(table, rounds, interaction=None):
     from wrenchtab import Fleet
     x0, x1, _, _ = table.mover.xy_bounds()
