@@ -514,43 +514,19 @@ def predicted_screen(obs, groups=("coil-position", "coil-gain", "damping"), nois
     return prob.n, len(held), Counter((p.group, p.axis_name) for p in held)
 
 
-def _plan(grid, dz=0.0015, rise=0.0, pitch=0.0):
-    """calibration-magfloor's pattern on the stops ``grid`` (x = y values, m): at each a 25 deg turn,
-    a descent by ``dz`` (and a rise), a +-1 deg roll (and pitch)."""
-    from wrenchtab.sim.experiments import (CALIBRATION_ACCEL, CALIBRATION_SPEED, CALIBRATION_TURN,
-                                           CALIBRATION_TURN_ACCEL, END_HOLD, HALBACH_Z, START_HOLD)
-    from wrenchtab.sim.trajectory import TrajectoryBuilder
-    z, deg = HALBACH_Z, np.pi / 180
-    v, a, w, aw = CALIBRATION_SPEED, CALIBRATION_ACCEL, CALIBRATION_TURN, CALIBRATION_TURN_ACCEL
-    b = TrajectoryBuilder([grid[0], grid[0], z, 0, 0, 0]).hold(START_HOLD)
-    k = 0
-    for row, y in enumerate(grid):
-        for x in (grid if row % 2 == 0 else grid[::-1]):
-            b.move(v, a, x=x, y=y).hold(0.25)
-            b.move(w, aw, yaw=(25 if k % 2 == 0 else -25) * deg).hold(0.2)
-            b.move(v, a, z=z - dz).hold(0.2)
-            if rise:
-                b.move(v, a, z=z + rise).hold(0.2)
-            b.move(v, a, z=z)
-            b.move(w, aw, roll=deg).move(w, aw, roll=-deg).move(w, aw, roll=0.0)
-            if pitch:
-                b.move(w, aw, pitch=pitch * deg).move(w, aw, pitch=-pitch * deg).move(w, aw, pitch=0.0)
-            b.move(w, aw, yaw=0.0).hold(0.1)
-            k += 1
-    return b.hold(END_HOLD).build("calibration plan")
-
-
 def plan_rows():
     """Predicted screens of calibration-magfloor and of longer flights on the same pattern."""
+    from functools import partial
     from wrenchtab.runtime.table import load
-    from wrenchtab.sim.experiments import HALBACH_Z, get_experiment
+    from wrenchtab.sim.experiments import HALBACH_Z, _calibration_magfloor
     table = load(REPO / "tables" / "halbach.h5")
-    g3 = (-0.0762, 0.0, 0.0762)
-    plans = [("calibration-magfloor (3 x 3 stops, +-76.2 mm)", get_experiment("calibration-magfloor").build(HALBACH_Z)),
-             ("3 x 3, descents 3 mm, rises 1.5 mm, +-1 deg pitch too", _plan(g3, 0.003, 0.0015, 1.0)),
-             ("4 x 4 stops over +-76.2 mm", _plan(tuple(np.linspace(-0.0762, 0.0762, 4)))),
-             ("4 x 4 stops over +-114.3 mm", _plan(tuple(np.linspace(-0.1143, 0.1143, 4)))),
-             ("4 x 4 over +-114.3 mm, descents 3 mm", _plan(tuple(np.linspace(-0.1143, 0.1143, 4)), 0.003))]
+    plan = partial(_calibration_magfloor, HALBACH_Z)
+    g4, g4w = tuple(np.linspace(-0.0762, 0.0762, 4)), tuple(np.linspace(-0.1143, 0.1143, 4))
+    plans = [("calibration-magfloor (3 x 3 stops, +-76.2 mm)", plan()),
+             ("3 x 3, descents 3 mm, rises 1.5 mm, +-1 deg pitch too", plan(descent=0.003, rise=0.0015, pitch=1.0)),
+             ("4 x 4 stops over +-76.2 mm", plan(g4)),
+             ("4 x 4 stops over +-114.3 mm", plan(g4w)),
+             ("4 x 4 over +-114.3 mm, descents 3 mm", plan(g4w, descent=0.003))]
     rows = []
     for name, tr in plans:
         obs = plan_observations(tr, table)

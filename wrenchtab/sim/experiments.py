@@ -234,8 +234,9 @@ def _calibration_four():
     return b.hold(END_HOLD).build("four disc calibration flight: 4 x 4 stops over +-100 mm, yaw, z and roll at each")
 
 
-def _calibration_magfloor(z):
-    grid = (-0.0762, 0.0, 0.0762)
+def _calibration_magfloor(z, grid=(-0.0762, 0.0, 0.0762), descent=0.0015, rise=0.0, pitch=0.0):
+    """The stops ``grid`` (x = y values, m) in a serpentine; at each a 25 deg turn, a descent by
+    ``descent`` (and a rise by ``rise``), a +-1 deg roll (and a +-``pitch`` deg pitch)."""
     v, a, w, aw = CALIBRATION_SPEED, CALIBRATION_ACCEL, CALIBRATION_TURN, CALIBRATION_TURN_ACCEL
     b = TrajectoryBuilder([grid[0], grid[0], z, 0, 0, 0]).hold(START_HOLD)
     k = 0
@@ -245,11 +246,18 @@ def _calibration_magfloor(z):
             # turns stay within 25 deg of the grid: at a coil corner near 45 deg the 36 coils cannot hold
             # the mover within 9 A (K's condition number 31, the hover needs 10-11 A)
             b.move(w, aw, yaw=(25 if k % 2 == 0 else -25) * DEG).hold(0.2)
-            b.move(v, a, z=z - 0.0015).hold(0.2).move(v, a, z=z)
+            b.move(v, a, z=z - descent).hold(0.2)
+            if rise:
+                b.move(v, a, z=z + rise).hold(0.2)
+            b.move(v, a, z=z)
             b.move(w, aw, roll=1 * DEG).move(w, aw, roll=-1 * DEG).move(w, aw, roll=0.0)
+            if pitch:
+                b.move(w, aw, pitch=pitch * DEG).move(w, aw, pitch=-pitch * DEG).move(w, aw, pitch=0.0)
             b.move(w, aw, yaw=0.0).hold(0.1)
             k += 1
-    return b.hold(END_HOLD).build("Halbach calibration flight: 3 x 3 stops over +-76.2 mm, yaw, z and roll at each")
+    n = len(grid)
+    return b.hold(END_HOLD).build(f"Halbach calibration flight: {n} x {n} stops over +-{1e3 * max(grid):.1f} mm, "
+                                  "yaw, z and roll at each")
 
 
 _PAPER = dict(stator="proto64", amplifier_limit=9.0, controller_limit=9.0)
