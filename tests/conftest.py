@@ -63,3 +63,19 @@ def halbach_coil_table(tmp_path_factory):
                                     "pitch": ax(-2.0, 2.0, 2.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})
     build(spec, d / "coil_small.h5")
     return wrenchtab.load(d / "coil_small.h5")
+
+
+@pytest.fixture(scope="session")
+def wide_coil_table(tmp_path_factory):
+    """A tiny Halbach coil table whose x, y range (300 mm) reaches beyond its 406.4 mm activation
+    square (the direct model with a coarse quadrature: the test checks the fleet, not the physics)."""
+    ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
+    spec = spec_from_dict({"name": "coil_wide", "kind": "coil", "mover": "halbach", "stator": "magfloor",
+                           "activation": {"side": 406.4, "units": "mm", "slots": 36},
+                           "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
+                           "axes": {"x": ax(0.0, 300.0, 60.0, "mm"), "y": ax(0.0, 300.0, 60.0, "mm"),
+                                    "z": ax(-31.0, -14.0, 8.5, "mm"), "roll": ax(-2.0, 2.0, 2.0, "deg"),
+                                    "pitch": ax(-2.0, 2.0, 2.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})
+    d = tmp_path_factory.mktemp("coil_wide")
+    build(spec, d / "coil_wide.h5")
+    return wrenchtab.load(d / "coil_wide.h5")

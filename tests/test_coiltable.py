@@ -111,20 +111,29 @@ class CoilReference:
         idx = np.flatnonzero((np.abs(c[:, 0]) <= 0.2032) & (np.abs(c[:, 1]) <= 0.2032))
         return idx, c[idx], R
 
+    def column(self, cm, R):
+        """K's column (system frame) of a coil at cm in the frame of a mover turned by R."""
+        k = 0 if cm[0] >= 0 and cm[1] >= 0 else 1 if cm[0] < 0 <= cm[1] else 2 if cm[0] < 0 else 3
+        S = Rotation.from_euler("z", -k * math.pi / 2)
+        q = S.apply(cm)
+        angles = (S * R.inv()).as_euler("XYZ")
+        node = np.array([q[0], q[1], q[2], angles[0], angles[1], angles[2] % (math.pi / 2)])
+        W = self.interp.rgi(node[None])[0][:, 0]
+        St = S.inv().as_matrix()
+        W = self.sign ** k * np.concatenate([St @ W[:3], St @ W[3:]])
+        Rm = R.as_matrix()
+        return np.concatenate([Rm @ W[:3], Rm @ W[3:]])
+
+    def mover_frame(self, pose):
+        """Every stator coil's centre in the mover frame (n_stator, 3) and the mover's rotation."""
+        R = Rotation.from_euler("XYZ", pose[3:6])
+        return R.inv().apply(self.tbl.stator.coil_centers() - pose[:3]), R
+
     def decouple(self, pose):
         idx, c, R = self.active(pose)
         K = np.zeros((6, 36))
-        for m, (j, cm) in enumerate(zip(idx, c)):
-            k = 0 if cm[0] >= 0 and cm[1] >= 0 else 1 if cm[0] < 0 <= cm[1] else 2 if cm[0] < 0 else 3
-            S = Rotation.from_euler("z", -k * math.pi / 2)
-            q = S.apply(cm)
-            angles = (S * R.inv()).as_euler("XYZ")
-            node = np.array([q[0], q[1], q[2], angles[0], angles[1], angles[2] % (math.pi / 2)])
-            W = self.interp.rgi(node[None])[0][:, 0]
-            St = S.inv().as_matrix()
-            W = self.sign ** k * np.concatenate([St @ W[:3], St @ W[3:]])
-            Rm = R.as_matrix()
-            K[:, m] = np.concatenate([Rm @ W[:3], Rm @ W[3:]])
+        for m, cm in enumerate(c):
+            K[:, m] = self.column(cm, R)
         coils = np.full(36, -1)
         coils[:len(idx)] = idx
         return coils, K, np.linalg.pinv(K[self.rows])

@@ -307,6 +307,13 @@ def coil_export(halbach_coil_table, tmp_path_factory):
     return halbach_coil_table, d, compile_check_tool(d)
 
 
+@pytest.fixture(scope="module")
+def wide_export(wide_coil_table, tmp_path_factory):
+    d = tmp_path_factory.mktemp("c_wide")
+    export_c(wide_coil_table.path, d, table=wide_coil_table)
+    return wide_coil_table, d, compile_check_tool(d)
+
+
 def test_export_refuses_to_overwrite_files_it_did_not_write_and_checks_in_a_scratch_folder(exported, tmp_path):
     tbl = exported["four_disc"][0]
     (tmp_path / "README.md").write_text("the project's own readme")
@@ -390,24 +397,26 @@ def test_single_precision_build_is_float_and_close_to_the_double_build(which, ta
     assert code == 27, (code, msg)
 
 
-@pytest.mark.parametrize("which", ["coil", "four_disc"])
-def test_fleet_path_is_bit_identical_in_c(which, coil_export, exported, rng):
+@pytest.mark.parametrize("which", ["coil", "wide", "four_disc"])
+def test_fleet_path_is_bit_identical_in_c(which, coil_export, wide_export, exported, rng):
     """wt_fleet_decouple against wrenchtab.Fleet with one table: random groups of three movers,
-    some sharing coils, some apart, some too close or refused; every output bit for bit."""
+    some sharing coils, some apart, some too close or refused; every output bit for bit. With the
+    wider coil table (300 mm reach) movers also join through coils of one within the other's reach."""
     from wrenchtab import Fleet
     from wrenchtab.errors import PoseError
     from wrenchtab.export.c_export import run_fleet_check_tool
-    tbl, d, exe = coil_export if which == "coil" else exported[which]
+    tbl, d, exe = {"coil": coil_export, "wide": wide_export}[which] if which != "four_disc" else exported[which]
     x0, x1, _, _ = tbl.mover.xy_bounds()
     w = x1 - x0
-    if which == "coil":
+    if which != "four_disc":
         z, lo, hi, apart = 0.0192, (-0.7, -0.35), (0.4, 0.35), w + 0.08
     else:
         z, lo, hi, apart = 0.025, (-0.1, -0.06), (-0.02, 0.06), w + 0.03
+    widest = 0.16 if which == "wide" else 0.06
     cases = []
     for _ in range(60):
         c = rng.uniform(lo, hi)
-        gap = rng.uniform(-0.01, 0.06)          # edge to edge: overlapping, too close, sharing, apart
+        gap = rng.uniform(-0.01, widest)          # edge to edge: overlapping, too close, sharing, apart
         lead = [c[0], c[1], z, rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01), rng.uniform(0, 0.03)]
         side = [c[0] + w + gap, c[1] + rng.uniform(-0.03, 0.03), z, 0.0, 0.0, rng.uniform(-0.03, 0.03)]
         third = [c[0], c[1] - apart if c[1] > 0 else c[1] + apart, z, 0.0, 0.0, rng.uniform(0, 2 * np.pi)]
@@ -415,7 +424,7 @@ def test_fleet_path_is_bit_identical_in_c(which, coil_export, exported, rng):
     cases = np.array(cases)
     fleet = Fleet([tbl] * 3, clearance=0.01)
     c = run_fleet_check_tool(exe, d / TABLE_FILE, cases, tbl.mover.xy_bounds(), 0.01)
-    ok = joint = refused = 0
+    ok = joint = refused = linked = 0
     reasons = []
     for k, P in enumerate(cases):
         try:
@@ -433,4 +442,8 @@ def test_fleet_path_is_bit_identical_in_c(which, coil_export, exported, rng):
         assert np.array_equal(c["K_pinv"][k][:m], b["K_pinv"][:m])
         ok += 1
         joint += len(set(b["groups"].tolist())) < 3
+        if which == "wide":     # a joint group without a shared active coil: joined by a link
+            own = [set(tbl.decouple(p).coils.tolist()) - {-1} for p in P]
+            linked += b["groups"][1] == 0 and not own[0] & own[1]
     assert ok >= 20 and joint >= 10 and refused >= 3, (ok, joint, refused, reasons)
+    assert which != "wide" or linked >= 5, linked

@@ -172,3 +172,46 @@ def test_one_table_for_all_and_a_table_each_give_the_same_bits(halbach_coil_tabl
     for fleet in (Fleet([t, t, t]), Fleet([t, t2, t])):
         with pytest.raises(PoseError, match="mover 2: "):
             fleet.decouple(bad)
+
+
+def test_a_wider_table_gives_each_mover_the_other_movers_coils_within_its_reach(wide_coil_table):
+    """Mover k's rows hold its wrench of every coil of the union within its table's reach (the
+    table's x, y range, 300 mm), its own activation square or not: against the stacked matrix built
+    here from an independent implementation of the coil table (scipy), and its minimum-norm inverse
+    against numpy's; a third mover far away stays its own decoupling, bit for bit."""
+    from test_coiltable import CoilReference
+    import wrenchtab
+    t = wide_coil_table
+    assert t.reach == pytest.approx(0.3) and t.activation[0] == pytest.approx(0.2032)
+    ref = CoilReference(t)
+    poses = np.vstack([_shared_poses(t, 0.10), [[0.1, 0.62, Z, 0.0, 0.0, 0.3]]])
+    own = [t.decouple(p) for p in poses]
+    sets = [set(o.coils[o.coils >= 0].tolist()) for o in own]
+    assert not sets[0] & sets[1], "the test wants movers that share no active coil"
+    d = Fleet([t, t, t]).decouple(poses)
+    assert d.groups == ((0, 1), (2,))
+    union = sorted(sets[0] | sets[1])
+    assert d.coils[d.columns[0]].tolist() == union
+    A = np.zeros((12, len(union)))
+    links = 0
+    for k in range(2):
+        c, R = ref.mover_frame(poses[k])
+        for m, j in enumerate(union):
+            if abs(c[j, 0]) <= t.reach and abs(c[j, 1]) <= t.reach:
+                A[6 * k:6 * k + 6, m] = ref.column(c[j], R)
+                links += j not in sets[k]
+    assert links >= 6, f"{links} coils of one mover within the other's reach; the test needs some"
+    K = d.K[:12, d.columns[0]]
+    assert np.abs(K - A).max() <= 1e-12 * np.abs(A).max()
+    Ap = np.linalg.pinv(A)
+    assert np.abs(d.K_pinv[d.columns[0]][:, :12] - Ap).max() <= 1e-10 * np.abs(Ap).max()
+    w = np.array([[2.0, -1.0, 64.7, 0.2, -0.1, 0.03], [-4.0, 0.5, 64.7, 0.0, 0.1, -0.2], [0, 0, 64.7, 0, 0, 0]])
+    i = d.currents(w)
+    np.testing.assert_allclose(A @ i[d.columns[0]], w[:2].ravel(), atol=1e-9 * 64.7)
+    sl = d.columns[1]
+    use = own[2].coils >= 0
+    assert np.array_equal(d.K[12:, sl], own[2].K[:, use]) and np.array_equal(d.K_pinv[sl][:, 12:], own[2].K_pinv[use])
+    # the per-table path (a second load of the file) gives the same bits
+    b = Fleet([t, wrenchtab.load(t.path), t]).decouple(poses)
+    for f in ("coils", "K", "K_pinv"):
+        assert np.array_equal(getattr(d, f), getattr(b, f))

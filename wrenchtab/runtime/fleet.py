@@ -2,13 +2,14 @@
 
 Each mover is decoupled by its own table (``Table.decouple``). Two movers *interact* when a coil
 pushes on both: a coil of one mover's active set lies within the other's reach. The reach of a
-table is its x, y range in the coil's frame, which for the shipped tables is the activation
-itself (the rotating square of a coil table, the active array of an array table): a coil within
-reach is then an active coil, and two movers interact exactly when their active sets share a coil.
-Beyond the reach a coil's column is zero (how much a coil just beyond it still pushes is measured in
-``docs/fleet.md``).
+coil table is its x, y range in the coil's frame (``Table.reach``): the shipped Halbach table's is
+its activation square rounded up to its grid (204 against 203.2 mm); a spec may give a wider range
+for fleet use, and a mover's rows then also hold its columns of the other movers' coils between its
+square and its reach (``kernels.coil_lookup.link_columns``). An array table's reach is its active
+array. Beyond the reach a coil's column is zero (how much a coil just beyond it still pushes is
+measured in ``docs/fleet.md``).
 
-Movers that interact form a *group* (the connected components of "shares a coil"). For a group,
+Movers that interact form a *group* (the connected components of "a coil pushes on both"). For a group,
 the stacked system has one block of six rows per mover (its wrench, about its origin, system
 frame) and one column per coil of the union of the group's active sets; the currents are the
 minimum-norm solution of the controlled rows, K_c+ = K_c^T (K_c K_c^T)^-1, on rows scaled to unit
@@ -25,7 +26,7 @@ from wrenchtab.physics.footprint import edge_clearance, footprint  # noqa: F401 
 from wrenchtab.physics.mover import ROW_NAMES
 
 from .allocation import allocate_stacked
-from .kernels import fleet as _fast, interaction as _fast_inter, layout as L
+from .kernels import coil_lookup as _fast_coil, fleet as _fast, interaction as _fast_inter, layout as L
 
 
 DEFAULT_CLEARANCE = 0.010   # m, edge to edge
@@ -181,9 +182,15 @@ class Fleet:
         self.stator = st
         N = len(tables)
         n = max(t.n_coils for t in tables)
-        self._K = np.zeros((N, 6, n))
-        self._KpT = np.zeros((N, 6, n))
-        self._coils = np.full((N, n), -1, dtype=np.int64)
+        # a coil table that reaches beyond its activation square gives its mover the columns of
+        # other movers' coils there: up to all of theirs, in the slots after its own
+        self._reach = [t.reach is not None and t.reach > t.activation[0] for t in tables]
+        W = n + (N - 1) * n if N > 1 and any(self._reach) else n
+        self._K = np.zeros((N, 6, W))
+        self._KpT = np.zeros((N, 6, W))
+        self._coils = np.full((N, W), -1, dtype=np.int64)
+        self._col = np.zeros(7)
+        self._n = n
         self._rows = np.array([[1 if r in t.controlled_rows else 0 for r in ROW_NAMES] for t in tables],
                               dtype=np.int64)
         self._owner = np.full(st.n_coils, -1, dtype=np.int64)
@@ -319,7 +326,7 @@ class Fleet:
                                      self.clearance, self._corners, self._found, self._bufs_all,
                                      self._k_off, self._kp_off, self._K, self._KpT, self._coils, self._rows,
                                      self._owner, self._colof, self._parent, self._out_coils, self._out_K,
-                                     self._out_Kp, self._group, self._work, self._status)
+                                     self._out_Kp, self._group, self._work, self._status, self._col)
             if m <= -1000:
                 raise self._separation_error(-1000 - m, P)
             if m <= -2:
@@ -342,6 +349,16 @@ class Fleet:
                 self._K[k, :, :n] = buf[lay["K"]].reshape(6, n)
                 self._KpT[k, :, :n] = buf[lay["K_pinv_T"]].reshape(6, n)
                 self._coils[k, :n] = ibuf[lay["coils"]]
+            for k, t in enumerate(self.tables):
+                self._coils[k, t.n_coils:] = -1
+                self._K[k, :, t.n_coils:] = 0.0
+                if self._reach[k]:
+                    floats, ints, coeffs = t.packed.arrays
+                    links = _fast_coil.link_columns(floats, ints, coeffs, self._bufs[k][0], 1 if clamp else 0,
+                                                    self._coils, k, self._n, self._colof, self._K, self._col)
+                    if links < 0:
+                        exc = t.status_error(-links, P[k])
+                        raise type(exc)(f"mover {k}: {exc}")
             m = _fast.join_movers(self._K, self._KpT, self._coils, self._rows, self._owner, self._colof,
                                   self._parent, self._out_coils, self._out_K, self._out_Kp, self._group, self._work)
         if m < 0:

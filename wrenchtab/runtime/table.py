@@ -18,7 +18,7 @@ from wrenchtab.tables.coil_frame import active_coils
 from wrenchtab.tables.spec import shipped_spec_dirs
 from wrenchtab.tables.tablefile import read_K, read_table
 
-from .kernels import layout as L, lookup as _fast
+from .kernels import coil_lookup as _fast_coil, layout as L, lookup as _fast
 from .packed_table import pack, with_coil_offsets, with_coil_scale, with_stator_positions
 
 
@@ -184,6 +184,13 @@ class Table:
         self.n_coils = lay.n_coils
         #: a coil table's activation: (half side of the square (m), slots); None for an array table
         self.activation = data.activation
+        #: a coil table's reach (m): the half side of the square, centred on the mover and turning
+        #: with it, within which it gives any coil's column (its x, y range; at least the activation's
+        #: half side). A fleet gives a mover the columns of other movers' coils within it. None for
+        #: an array table (its reach is its active array).
+        self.reach = None
+        if self.kind == "coil":
+            self.reach = _fast_coil.table_reach(self._ideal.floats, self._ideal.ints)
         n = self.n_coils
         self._bshape = (lay.buf_size // (6 * n), 6, n)  # decouple's buffer: blocks of (6, n)
         self._kblock = lay.k_block                     # K, then K+^T in the next block

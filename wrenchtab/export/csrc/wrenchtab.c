@@ -1073,21 +1073,98 @@ CHUNK_SUM(chunk_sum64, double)
 #endif
 CHUNK_SUM(chunk_sum32, float)
 
+/* one coil at (cx, cy, cz) in the mover frame (rotation entries r): its column of K (system frame,
+   before the coil's factor) into K[row * stride + slot] (runtime/kernels/coil_lookup.py coil_column) */
+static int coil_column(const wt_table *t, const wt_real *r, wt_real cx, wt_real cy, wt_real cz, int clamp,
+                       angle_cache *ac, int *moved, wt_real *K, int stride, int slot)
+{
+    const int32_t *ip = t->ip;
+    const wt_real *fp = t->fp;
+    wt_real tw[6 * MAX_TAPS], qx, qy, w[6], r8[6], qw[8], ca, sa, sign, f0, f1, f2, t0, t1, t2;
+    long long to[6 * MAX_TAPS], qb[8];
+    int nt[6], qsign = ip[I_QSIGN], k, d, kk, ix, iy, iz, lane, np8, left;
+#ifndef WT_SINGLE
+    const double *k64 = t->k64;
+#endif
+    const float *k32 = t->k32;
+    if (qsign != 0) {
+        if (cx >= WT_C(0.0) && cy >= WT_C(0.0))
+            k = 0;
+        else if (cx < WT_C(0.0) && cy >= WT_C(0.0))
+            k = 1;
+        else
+            k = cx < WT_C(0.0) ? 2 : 3;
+    } else {
+        k = 0;
+    }
+    rotate_xy(cx, cy, k, &qx, &qy);
+    if (!ac->have[k])
+        coil_angle_corners(fp, ip, r, k, clamp, ac, moved);
+    for (d = 0; d < 3; d++) {
+        kk = axis_taps(fp, ip, d, d == 0 ? qx : (d == 1 ? qy : cz), clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d,
+                       moved);
+        if (kk < 0)
+            return WT_ERR_X_RANGE + d;
+        nt[d] = kk;
+    }
+    if (ac->status[k] != WT_OK)
+        return ac->status[k];
+    for (lane = 0; lane < 6; lane++)
+        w[lane] = WT_C(0.0);
+    /* position corners (x fastest) in chunks of eight: each chunk's weighted sum starts from
+       zero and is then added to the column, as the Python runtime does */
+    np8 = 0;
+    left = nt[0] * nt[1] * nt[2];
+    for (iz = 0; iz < nt[2]; iz++) {
+        wt_real wz = tw[2 * MAX_TAPS + iz];
+        long long oz = to[2 * MAX_TAPS + iz];
+        for (iy = 0; iy < nt[1]; iy++) {
+            wt_real wy = tw[MAX_TAPS + iy];
+            long long oyz = to[MAX_TAPS + iy] + oz;
+            for (ix = 0; ix < nt[0]; ix++) {
+                qw[np8] = (tw[ix] * wy) * wz;
+                qb[np8] = (to[ix] + oyz) * COIL_LANES;
+                left--;
+                if (++np8 == 8 || left == 0) {
+#ifndef WT_SINGLE
+                    if (k64 != NULL)
+                        chunk_sum64(k64, qw, qb, np8, ac->aw[k], ac->ao[k], ac->nang[k], r8);
+                    else
+#endif
+                        chunk_sum32(k32, qw, qb, np8, ac->aw[k], ac->ao[k], ac->nang[k], r8);
+                    for (lane = 0; lane < 6; lane++)
+                        w[lane] += r8[lane];
+                    np8 = 0;
+                }
+            }
+        }
+    }
+    back_rotation(k, &ca, &sa);
+    sign = (qsign >= 0 || k % 2 == 0) ? WT_C(1.0) : -WT_C(1.0);
+    f0 = sign * (ca * w[0] + sa * w[1]);
+    f1 = sign * (-sa * w[0] + ca * w[1]);
+    f2 = sign * w[2];
+    t0 = sign * (ca * w[3] + sa * w[4]);
+    t1 = sign * (-sa * w[3] + ca * w[4]);
+    t2 = sign * w[5];
+    K[slot] = r[0] * f0 + r[1] * f1 + r[2] * f2;
+    K[stride + slot] = r[3] * f0 + r[4] * f1 + r[5] * f2;
+    K[2 * stride + slot] = r[6] * f0 + r[7] * f1 + r[8] * f2;
+    K[3 * stride + slot] = r[0] * t0 + r[1] * t1 + r[2] * t2;
+    K[4 * stride + slot] = r[3] * t0 + r[4] * t1 + r[5] * t2;
+    K[5 * stride + slot] = r[6] * t0 + r[7] * t1 + r[8] * t2;
+    return WT_OK;
+}
+
 static int coil_decouple(const wt_table *t, const wt_real *pose, int clamp, int *coils, wt_real *K, wt_real *K_pinv,
                          int *moved)
 {
     const int32_t *ip = t->ip;
     const wt_real *fp = t->fp;
-    wt_real r[9], tw[6 * MAX_TAPS], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
-    wt_real y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz, qx, qy, w[6], r8[6], qw[8], ca, sa, sign, f0, f1, f2;
-    wt_real t0, t1, t2;
-    long long to[6 * MAX_TAPS], qb[8];
-    int nt[6], slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST], qsign = ip[I_QSIGN];
-    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, kk, ix, iy, iz, lane, m, np8, left;
-#ifndef WT_SINGLE
-    const double *k64 = t->k64;
-#endif
-    const float *k32 = t->k32;
+    wt_real r[9], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
+    wt_real y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz;
+    int slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST];
+    int c0, c1, r0, r1, row, col, j, k, slot = 0, d, m, st;
     angle_cache ac;
     for (k = 0; k < 4; k++)
         ac.have[k] = 0;
@@ -1114,73 +1191,10 @@ static int coil_decouple(const wt_table *t, const wt_real *pose, int clamp, int 
             if (slot == slots)
                 return WT_ERR_SLOTS;
             cz = r[2] * dx + r[5] * dy + r[8] * dz;
-            if (qsign != 0) {
-                if (cx >= WT_C(0.0) && cy >= WT_C(0.0))
-                    k = 0;
-                else if (cx < WT_C(0.0) && cy >= WT_C(0.0))
-                    k = 1;
-                else
-                    k = cx < WT_C(0.0) ? 2 : 3;
-            } else {
-                k = 0;
-            }
-            rotate_xy(cx, cy, k, &qx, &qy);
-            if (!ac.have[k])
-                coil_angle_corners(fp, ip, r, k, clamp, &ac, moved);
-            for (d = 0; d < 3; d++) {
-                kk = axis_taps(fp, ip, d, d == 0 ? qx : (d == 1 ? qy : cz), clamp, tw + MAX_TAPS * d, to + MAX_TAPS * d,
-                               moved);
-                if (kk < 0)
-                    return WT_ERR_X_RANGE + d;
-                nt[d] = kk;
-            }
-            if (ac.status[k] != WT_OK)
-                return ac.status[k];
-            for (lane = 0; lane < 6; lane++)
-                w[lane] = WT_C(0.0);
-            /* position corners (x fastest) in chunks of eight: each chunk's weighted sum starts from
-               zero and is then added to the column, as the Python runtime does */
-            np8 = 0;
-            left = nt[0] * nt[1] * nt[2];
-            for (iz = 0; iz < nt[2]; iz++) {
-                wt_real wz = tw[2 * MAX_TAPS + iz];
-                long long oz = to[2 * MAX_TAPS + iz];
-                for (iy = 0; iy < nt[1]; iy++) {
-                    wt_real wy = tw[MAX_TAPS + iy];
-                    long long oyz = to[MAX_TAPS + iy] + oz;
-                    for (ix = 0; ix < nt[0]; ix++) {
-                        qw[np8] = (tw[ix] * wy) * wz;
-                        qb[np8] = (to[ix] + oyz) * COIL_LANES;
-                        left--;
-                        if (++np8 == 8 || left == 0) {
-#ifndef WT_SINGLE
-                            if (k64 != NULL)
-                                chunk_sum64(k64, qw, qb, np8, ac.aw[k], ac.ao[k], ac.nang[k], r8);
-                            else
-#endif
-                                chunk_sum32(k32, qw, qb, np8, ac.aw[k], ac.ao[k], ac.nang[k], r8);
-                            for (lane = 0; lane < 6; lane++)
-                                w[lane] += r8[lane];
-                            np8 = 0;
-                        }
-                    }
-                }
-            }
-            back_rotation(k, &ca, &sa);
-            sign = (qsign >= 0 || k % 2 == 0) ? WT_C(1.0) : -WT_C(1.0);
-            f0 = sign * (ca * w[0] + sa * w[1]);
-            f1 = sign * (-sa * w[0] + ca * w[1]);
-            f2 = sign * w[2];
-            t0 = sign * (ca * w[3] + sa * w[4]);
-            t1 = sign * (-sa * w[3] + ca * w[4]);
-            t2 = sign * w[5];
+            st = coil_column(t, r, cx, cy, cz, clamp, &ac, moved, K, slots, slot);
+            if (st != WT_OK)
+                return st;
             coils[slot] = j;
-            K[slot] = r[0] * f0 + r[1] * f1 + r[2] * f2;
-            K[slots + slot] = r[3] * f0 + r[4] * f1 + r[5] * f2;
-            K[2 * slots + slot] = r[6] * f0 + r[7] * f1 + r[8] * f2;
-            K[3 * slots + slot] = r[0] * t0 + r[1] * t1 + r[2] * t2;
-            K[4 * slots + slot] = r[3] * t0 + r[4] * t1 + r[5] * t2;
-            K[5 * slots + slot] = r[6] * t0 + r[7] * t1 + r[8] * t2;
             slot++;
         }
     }
@@ -1279,12 +1293,26 @@ int wt_decouple(const wt_table *t, const wt_real pose[6], int *coils, wt_real *K
 
 /* ---- several movers on one stator (wt_fleet; wrenchtab.Fleet, runtime/kernels/fleet.py) ------- */
 
+/* a coil table's reach (runtime/kernels/coil_lookup.py table_reach) */
+static wt_real table_reach(const wt_real *fp, const int32_t *ip)
+{
+    wt_real reach = WT_C(0.0), lo, hi, v;
+    int d;
+    for (d = 0; d < 2; d++) {
+        lo = fp[F_ORIGIN + d];
+        hi = lo + (ip[I_SIZE + d] - 1) * fp[F_STEP + d];
+        v = ip[I_QSIGN] != 0 ? hi : (-lo < hi ? -lo : hi);
+        reach = d == 0 || v < reach ? v : reach;
+    }
+    return reach;
+}
+
 struct wt_fleet {
     const wt_table *t;
-    int n, nc;                 /* movers, slots per mover */
+    int n, nc, w;              /* movers, slots per mover, slots with the links (nc + (n - 1) nc or nc) */
     double bounds[4], clearance, radius;
-    wt_real *K, *KpT;          /* (n, 6, nc): each mover's K and K+ transposed */
-    int *coils;                /* (n, nc) */
+    wt_real *K, *KpT;          /* (n, 6, w): each mover's K and K+ transposed */
+    int *coils;                /* (n, w) */
     int *owner, *colof, *parent;
     wt_real *work;
     int rows[6];
@@ -1310,9 +1338,12 @@ int wt_fleet_new(const wt_table *t, int n_movers, const double bounds[4], double
                      fmax(fabs(bounds[2]), fabs(bounds[3])) * fmax(fabs(bounds[2]), fabs(bounds[3])));
     R = 6 * n_movers;
     m = n_movers * t->nc;
-    f->K = (wt_real *)calloc((size_t)(6 * m), sizeof(wt_real));
-    f->KpT = (wt_real *)calloc((size_t)(6 * m), sizeof(wt_real));
-    f->coils = (int *)calloc((size_t)m, sizeof(int));
+    f->w = t->nc;
+    if (n_movers > 1 && t->ip[I_KIND] == 1 && table_reach(t->fp, t->ip) > t->fp[F_HALF_SIDE])
+        f->w = t->nc * n_movers;
+    f->K = (wt_real *)calloc((size_t)(6 * n_movers * f->w), sizeof(wt_real));
+    f->KpT = (wt_real *)calloc((size_t)(6 * n_movers * f->w), sizeof(wt_real));
+    f->coils = (int *)calloc((size_t)(n_movers * f->w), sizeof(int));
     f->owner = (int *)malloc((size_t)t->n_stator * sizeof(int));
     f->colof = (int *)malloc((size_t)t->n_stator * sizeof(int));
     f->parent = (int *)calloc((size_t)n_movers, sizeof(int));
@@ -1403,6 +1434,64 @@ static double fleet_gap(double a[4][2], double b[4][2])
     return d;
 }
 
+/* mover k's columns of the other movers' active coils within its table's reach beyond its own
+   square, into its slots nc .. (runtime/kernels/coil_lookup.py link_columns); returns a status */
+static int fleet_links(wt_fleet *f, const wt_real *pose, int clamp, int k)
+{
+    const wt_table *t = f->t;
+    const int32_t *ip = t->ip;
+    const wt_real *fp = t->fp;
+    int n = f->nc, w = f->w, N = f->n, other, s, q, c, links = 0, st = WT_OK, moved = 0;
+    int *mine = f->coils + k * w;
+    wt_real r[9], half = fp[F_HALF_SIDE], reach = table_reach(fp, ip), col[6], cx, cy, cz, dx, dy, dz;
+    angle_cache ac;
+    for (s = n; s < w; s++) {
+        mine[s] = -1;
+        for (q = 0; q < 6; q++)
+            f->K[(k * 6 + q) * w + s] = WT_C(0.0);
+    }
+    if (!(reach > half))
+        return WT_OK;
+    for (q = 0; q < 4; q++)
+        ac.have[q] = 0;
+    rotation_entries(pose[3], pose[4], pose[5], r);
+    for (s = 0; s < n; s++)
+        if (mine[s] >= 0)
+            f->colof[mine[s]] = k;
+    for (other = 0; other < N && st == WT_OK; other++) {
+        if (other == k)
+            continue;
+        for (s = 0; s < n && st == WT_OK; s++) {
+            const wt_real *o;
+            c = f->coils[other * w + s];
+            if (c < 0 || f->colof[c] >= 0)
+                continue;
+            o = fp + ip[I_STATOR] + 3 * c;
+            dx = o[0] - pose[0];
+            dy = o[1] - pose[1];
+            dz = o[2] - pose[2];
+            cx = r[0] * dx + r[3] * dy + r[6] * dz;
+            cy = r[1] * dx + r[4] * dy + r[7] * dz;
+            cz = r[2] * dx + r[5] * dy + r[8] * dz;
+            if (wt_fabs(cx) > reach || wt_fabs(cy) > reach || (wt_fabs(cx) <= half && wt_fabs(cy) <= half))
+                continue;
+            st = coil_column(t, r, cx, cy, cz, clamp, &ac, &moved, col, 1, 0);
+            if (st != WT_OK)
+                continue;
+            drop_disabled(t, &c, col, 1);
+            f->colof[c] = k;
+            mine[n + links] = c;
+            for (q = 0; q < 6; q++)
+                f->K[(k * 6 + q) * w + n + links] = col[q];
+            links++;
+        }
+    }
+    for (s = 0; s < n + links; s++)
+        if (mine[s] >= 0)
+            f->colof[mine[s]] = -1;
+    return st;
+}
+
 static int fleet_root(const int *parent, int k)
 {
     while (parent[k] != k)
@@ -1413,13 +1502,14 @@ static int fleet_root(const int *parent, int k)
 int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_out, int *coils, wt_real *K,
                       wt_real *K_pinv, int *groups, int *which)
 {
-    int N, n, M, a, b, k, s, r, g, c, col = 0, status = WT_OK;
-    wt_real Kpk[6 * WT_MAX_COILS];
+    int N, n, w, M, a, b, k, s, r, g, c, col = 0, status = WT_OK;
+    wt_real Kpk[6 * WT_MAX_COILS], Kk[6 * WT_MAX_COILS];
     if (f == NULL || poses == NULL || m_out == NULL || coils == NULL || K == NULL || K_pinv == NULL ||
         groups == NULL || which == NULL || (flags & ~WT_CLAMP) != 0u)
         return WT_ERR_ARGUMENT;
     N = f->n;
     n = f->nc;
+    w = f->w;
     M = N * n;
     *which = -1;
     for (a = 0; a < N; a++)
@@ -1444,20 +1534,30 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
         }
     for (k = 0; k < N; k++) {    /* each mover's K by the table */
         int moved = 0;
-        int st = decouple(f->t, poses + 6 * k, (flags & WT_CLAMP) != 0u, f->coils + k * n, f->K + k * 6 * n, NULL,
-                          &moved);
+        int st = decouple(f->t, poses + 6 * k, (flags & WT_CLAMP) != 0u, f->coils + k * w, Kpk, NULL, &moved);
         if (st != WT_OK) {
             *which = k;
             return st;
         }
+        for (r = 0; r < 6; r++)
+            for (s = 0; s < n; s++)
+                f->K[(k * 6 + r) * w + s] = Kpk[r * n + s];
     }
+    if (w > n)                   /* each mover's columns of the others' coils within its reach */
+        for (k = 0; k < N; k++) {
+            int st = fleet_links(f, poses + 6 * k, (flags & WT_CLAMP) != 0u, k);
+            if (st != WT_OK) {
+                *which = k;
+                return st;
+            }
+        }
     /* join_movers: the groups first; a mover alone gets its own K+ (a joint group's is the join's) */
     for (k = 0; k < N; k++)
         f->parent[k] = k;
     for (k = 0; k < N; k++)
-        for (s = 0; s < n; s++) {
+        for (s = 0; s < w; s++) {
             int o;
-            c = f->coils[k * n + s];
+            c = f->coils[k * w + s];
             if (c < 0)
                 continue;
             o = f->owner[c];
@@ -1481,18 +1581,21 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
             alone = alone && (a == k || groups[a] != groups[k]);
         if (!alone)
             continue;
-        st = pinv_rows(f->K + k * 6 * n, n, f->t->ip, Kpk);
+        for (r = 0; r < 6; r++)
+            for (s = 0; s < n; s++)
+                Kk[r * n + s] = f->K[(k * 6 + r) * w + s];
+        st = pinv_rows(Kk, n, f->t->ip, Kpk);
         if (st != WT_OK) {
             for (a = 0; a < N; a++)     /* the scratch back to -1 */
-                for (s = 0; s < n; s++)
-                    if (f->coils[a * n + s] >= 0)
-                        f->owner[f->coils[a * n + s]] = -1;
+                for (s = 0; s < w; s++)
+                    if (f->coils[a * w + s] >= 0)
+                        f->owner[f->coils[a * w + s]] = -1;
             *which = k;
             return st;
         }
         for (r = 0; r < 6; r++)
             for (s = 0; s < n; s++)
-                f->KpT[(k * 6 + r) * n + s] = Kpk[s * 6 + r];
+                f->KpT[(k * 6 + r) * w + s] = Kpk[s * 6 + r];
     }
     for (a = 0; a < 6 * N; a++)
         for (b = 0; b < M; b++)
@@ -1508,14 +1611,14 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
         for (k = g; k < N; k++)
             members += groups[k] == g;
         if (members == 1) {
-            for (s = 0; s < n; s++) {
-                c = f->coils[g * n + s];
+            for (s = 0; s < w; s++) {
+                c = f->coils[g * w + s];
                 if (c < 0)
                     continue;
                 coils[col] = c;
                 for (r = 0; r < 6; r++) {
-                    K[(6 * g + r) * M + col] = f->K[(g * 6 + r) * n + s];
-                    K_pinv[col * 6 * N + 6 * g + r] = f->KpT[(g * 6 + r) * n + s];
+                    K[(6 * g + r) * M + col] = f->K[(g * 6 + r) * w + s];
+                    K_pinv[col * 6 * N + 6 * g + r] = f->KpT[(g * 6 + r) * w + s];
                 }
                 col++;
             }
@@ -1526,8 +1629,8 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
         for (k = g; k < N; k++) {
             if (groups[k] != g)
                 continue;
-            for (s = 0; s < n; s++) {
-                c = f->coils[k * n + s];
+            for (s = 0; s < w; s++) {
+                c = f->coils[k * w + s];
                 if (c >= 0) {
                     lo = c < lo ? c : lo;
                     hi = c > hi ? c : hi;
@@ -1548,11 +1651,11 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
         for (k = g; k < N; k++) {
             if (groups[k] != g)
                 continue;
-            for (s = 0; s < n; s++) {
-                c = f->coils[k * n + s];
+            for (s = 0; s < w; s++) {
+                c = f->coils[k * w + s];
                 if (c >= 0)
                     for (r = 0; r < 6; r++)
-                        K[(6 * k + r) * M + f->colof[c]] = f->K[(k * 6 + r) * n + s];
+                        K[(6 * k + r) * M + f->colof[c]] = f->K[(k * 6 + r) * w + s];
             }
             for (r = 0; r < 6; r++)
                 R += f->rows[r];
@@ -1655,8 +1758,8 @@ int wt_fleet_decouple(wt_fleet *f, const wt_real *poses, unsigned flags, int *m_
         }
     }
     for (k = 0; k < N; k++)
-        for (s = 0; s < n; s++) {
-            c = f->coils[k * n + s];
+        for (s = 0; s < w; s++) {
+            c = f->coils[k * w + s];
             if (c >= 0)
                 f->owner[c] = f->colof[c] = -1;
         }

@@ -107,7 +107,9 @@ int wt_n_stator_coils(const wt_table *t);           /* coils of the stator (vali
  * same bits in double precision). wt_fleet_new: n_movers (1 .. WT_MAX_MOVERS) movers whose magnet
  * footprint is the box bounds = {x_min, x_max, y_min, y_max} (m, mover frame; wrenchtab's
  * Mover.xy_bounds) and that must stay clearance (m) apart edge to edge; it allocates the fleet's
- * scratch once (free it with wt_fleet_free; t must outlive it).
+ * scratch once (free it with wt_fleet_free; t must outlive it). A coil table whose x, y range reaches
+ * beyond its activation square gives each mover its columns of the other movers' coils within that
+ * range too (wrenchtab.Table.reach), which joins their groups.
  * wt_fleet_decouple: poses[6 * n_movers]; with n = wt_n_coils(t) and M = n_movers * n it writes
  * *m (columns used), coils[M] (the union's stator indices, group by group), K[6 n_movers * M]
  * (row-major, row stride M: mover k's wrench in rows 6k .. 6k+5), K_pinv[M * 6 n_movers] (row-major,

@@ -28,7 +28,8 @@ from wrenchtab.physics.kernels.coil_frame import coil_angles, mover_frame_point
 from wrenchtab.physics.kernels.rotation import back_rotation, quadrant, rotate_xy, rotation_entries
 
 from .interpolate import KC_LANES, angle_corners, interpolate_column, position_taps
-from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_SLOTS, F_HALF_SIDE, F_MARGIN, F_PITCH,
+from .layout import (B_POSE, ERR_IMPOSSIBLE, ERR_NONFINITE, ERR_OFF_STATOR, ERR_SLOTS, F_HALF_SIDE, F_MARGIN, F_ORIGIN,
+                     F_PITCH, F_STEP, I_SIZE,
                      F_STATOR_X0, F_STATOR_Y0, F_YAW_PERIOD, I_B_COILS, I_B_CORNERS, I_B_K, I_B_KPT, I_B_MEASURED,
                      I_B_PINV, I_B_TAPS, I_KOFF, I_NANGLE, I_NCOIL, I_NCOLUMNS, I_NROWS_ST, I_QSIGN, I_STATOR, M_ANG,
                      M_HAVE, M_NANG, M_POS, M_STATUS, OK, TAPS_SIZE)
@@ -58,6 +59,42 @@ def candidate_range(p, lo, hi, first, step, n):
 
 
 @realtime_kernel
+def coil_column(floats, ints, coeffs, r, cx, cy, cz, clamp, taps, scratch, Kout, stride, slot):
+    """Steps 2-5 for one coil at (cx, cy, cz) in the mover frame (rotation entries ``r``): its column
+    of K (system frame, before the coil's factor) into Kout[row * stride + slot]; returns a status.
+    ``scratch`` holds the pose's angle corners per quarter turn (computed on first use)."""
+    a = ints[I_NANGLE]
+    tail = 8 * a
+    qsign = ints[I_QSIGN]
+    k = quadrant(cx, cy) if qsign != 0 else 0
+    qx, qy = rotate_xy(cx, cy, k)
+    if scratch[tail + M_HAVE + k] == 0.0:
+        _angle_corners(floats, ints, r, k, clamp, taps, scratch)
+    status = position_taps(floats, ints, qx, qy, cz, clamp, taps)
+    if status == OK:
+        status = int(scratch[tail + M_STATUS + k])
+    if status != OK:
+        return status
+    w0, w1, w2, w3, w4, w5 = interpolate_column(coeffs, ints[I_KOFF], scratch, a * k, 4 * a + a * k,
+                                                int(scratch[tail + M_NANG + k]), taps, KC_LANES, tail + M_POS)
+    c_, s_ = back_rotation(k)  # S^T = [[c, s], [-s, c]]
+    sign = 1.0 if (qsign >= 0 or k % 2 == 0) else -1.0
+    f0 = sign * (c_ * w0 + s_ * w1)
+    f1 = sign * (-s_ * w0 + c_ * w1)
+    f2 = sign * w2
+    t0 = sign * (c_ * w3 + s_ * w4)
+    t1 = sign * (-s_ * w3 + c_ * w4)
+    t2 = sign * w5
+    Kout[slot] = r[0] * f0 + r[1] * f1 + r[2] * f2                  # blkdiag(R, R) W
+    Kout[stride + slot] = r[3] * f0 + r[4] * f1 + r[5] * f2
+    Kout[2 * stride + slot] = r[6] * f0 + r[7] * f1 + r[8] * f2
+    Kout[3 * stride + slot] = r[0] * t0 + r[1] * t1 + r[2] * t2
+    Kout[4 * stride + slot] = r[3] * t0 + r[4] * t1 + r[5] * t2
+    Kout[5 * stride + slot] = r[6] * t0 + r[7] * t1 + r[8] * t2
+    return OK
+
+
+@realtime_kernel
 def coil_columns(floats, ints, coeffs, pose, clamp, coils, Kout, taps, scratch):
     """Steps 1-4 and the columns of K (system frame) for the active coils; returns a status."""
     slots = ints[I_NCOIL]
@@ -80,9 +117,7 @@ def coil_columns(floats, ints, coeffs, pose, clamp, coils, Kout, taps, scratch):
     reach = half * math.sqrt(2.0) + floats[F_MARGIN] + 0.05 * pitch
     c0, c1 = candidate_range(pose[0], -reach, reach, x0, pitch, ncol)
     r0, r1 = candidate_range(pose[1], -reach, reach, y0, -pitch, nrow)
-    qsign = ints[I_QSIGN]
     st_at = ints[I_STATOR]
-    koff = ints[I_KOFF]
     slot = 0
     for row in range(r0, r1 + 1):
         for col in range(c0, c1 + 1):
@@ -96,32 +131,10 @@ def coil_columns(floats, ints, coeffs, pose, clamp, coils, Kout, taps, scratch):
                 continue
             if slot == slots:
                 return ERR_SLOTS
-            k = quadrant(cx, cy) if qsign != 0 else 0
-            qx, qy = rotate_xy(cx, cy, k)
-            if scratch[tail + M_HAVE + k] == 0.0:
-                _angle_corners(floats, ints, r, k, clamp, taps, scratch)
-            status = position_taps(floats, ints, qx, qy, cz, clamp, taps)
-            if status == OK:
-                status = int(scratch[tail + M_STATUS + k])
+            coils[slot] = j
+            status = coil_column(floats, ints, coeffs, r, cx, cy, cz, clamp, taps, scratch, Kout, slots, slot)
             if status != OK:
                 return status
-            w0, w1, w2, w3, w4, w5 = interpolate_column(coeffs, koff, scratch, a * k, 4 * a + a * k,
-                                                        int(scratch[tail + M_NANG + k]), taps, KC_LANES, tail + M_POS)
-            c_, s_ = back_rotation(k)  # S^T = [[c, s], [-s, c]]
-            sign = 1.0 if (qsign >= 0 or k % 2 == 0) else -1.0
-            f0 = sign * (c_ * w0 + s_ * w1)
-            f1 = sign * (-s_ * w0 + c_ * w1)
-            f2 = sign * w2
-            t0 = sign * (c_ * w3 + s_ * w4)
-            t1 = sign * (-s_ * w3 + c_ * w4)
-            t2 = sign * w5
-            coils[slot] = j
-            Kout[slot] = r[0] * f0 + r[1] * f1 + r[2] * f2                  # blkdiag(R, R) W
-            Kout[slots + slot] = r[3] * f0 + r[4] * f1 + r[5] * f2
-            Kout[2 * slots + slot] = r[6] * f0 + r[7] * f1 + r[8] * f2
-            Kout[3 * slots + slot] = r[0] * t0 + r[1] * t1 + r[2] * t2
-            Kout[4 * slots + slot] = r[3] * t0 + r[4] * t1 + r[5] * t2
-            Kout[5 * slots + slot] = r[6] * t0 + r[7] * t1 + r[8] * t2
             slot += 1
     for m in range(slot, slots):
         coils[m] = -1.0
@@ -164,3 +177,76 @@ def decouple_coil_buf(floats, ints, coeffs, buf, clamp):
     if status != OK:
         return status
     return pinv_buf(ints, buf)
+
+
+@realtime_kernel
+def table_reach(floats, ints):
+    """A coil table's reach (m): the half side of the square in the mover frame within which its x, y
+    range gives any coil's column (both quadrant ends when it has no quarter-turn reduction)."""
+    reach = math.inf
+    for d in range(2):
+        lo = floats[F_ORIGIN + d]
+        hi = lo + (ints[I_SIZE + d] - 1) * floats[F_STEP + d]
+        reach = min(reach, hi if ints[I_QSIGN] != 0 else min(-lo, hi))
+    return reach
+
+
+@realtime_kernel
+def link_columns(floats, ints, coeffs, buf, clamp, coils, k, n, mark, K, col):
+    """Mover k's columns of the coils of the other movers' active sets that lie within its table's
+    reach (``table_reach``, a square turning with the mover) but
+    outside its own activation square, after ``coil_wrench_buf`` on ``buf`` (mover k's pose and
+    angle corners): into K[k, :, n + l] and coils[k, n + l] (l = 0, 1, ...), each scaled by its
+    coil's factor. ``coils`` (N, W): slots 0 .. n - 1 the active sets (padded with -1), the rest the
+    links (reset here); ``mark`` stator-wide int
+    scratch holding -1 on entry and on return; ``col`` (7,) scratch. Returns the number of links,
+    or -status when a column is refused."""
+    N = coils.shape[0]
+    W = coils.shape[1]
+    for s in range(n, W):
+        coils[k, s] = -1
+        for q in range(6):
+            K[k, q, s] = 0.0
+    half = floats[F_HALF_SIDE]
+    reach = table_reach(floats, ints)
+    if reach <= half:
+        return 0
+    for s in range(n):
+        c = coils[k, s]
+        if c >= 0:
+            mark[c] = k
+    pose = buf[B_POSE:B_POSE + 6]
+    r = rotation_entries(pose[3], pose[4], pose[5])
+    taps = buf[ints[I_B_TAPS]:ints[I_B_TAPS] + TAPS_SIZE]
+    scratch = buf[ints[I_B_MEASURED]:]
+    st_at = ints[I_STATOR]
+    links = 0
+    status = OK
+    for other in range(N):
+        if other == k:
+            continue
+        for s in range(n):
+            if status != OK:
+                break
+            c = coils[other, s]
+            if c < 0 or mark[c] >= 0:
+                continue
+            o = st_at + 3 * c
+            cx, cy, cz = mover_frame_point(r, floats[o] - pose[0], floats[o + 1] - pose[1], floats[o + 2] - pose[2])
+            if abs(cx) > reach or abs(cy) > reach or (abs(cx) <= half and abs(cy) <= half):
+                continue
+            status = coil_column(floats, ints, coeffs, r, cx, cy, cz, clamp, taps, scratch, col, 1, 0)
+            if status != OK:
+                continue
+            col[6] = c
+            scale_columns(floats, ints, col[6:7], col[0:6], 1)
+            mark[c] = k
+            coils[k, n + links] = c
+            for q in range(6):
+                K[k, q, n + links] = col[q]
+            links += 1
+    for s in range(n + links):
+        c = coils[k, s]
+        if c >= 0:
+            mark[c] = -1
+    return links if status == OK else -status

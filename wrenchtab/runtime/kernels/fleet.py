@@ -1,11 +1,13 @@
 """The joint decoupling of several movers from their own decouplings (``wrenchtab.Fleet``).
 
-Inputs per mover k (N movers, n slots each at most): K[k] (6, n) and KpT[k] (6, n) -- its K and its
-K+ transposed, zero rows for the rows it does not control -- as its table's decoupling wrote them
-(KpT read only for a mover alone),
-coils[k] (n,) its stator indices (-1: empty slot) and rows[k] (6,) 1 for a controlled row.
+Inputs per mover k (N movers, W slots each): K[k] (6, W) and KpT[k] (6, W) -- its K and its K+
+transposed, zero rows for the rows it does not control -- as its table's decoupling wrote them
+(KpT read only for a mover alone), coils[k] (W,) its stator indices (-1: empty slot) and rows[k]
+(6,) 1 for a controlled row. The first slots hold the mover's active set; slots beyond it may hold
+its columns of other movers' coils within its table's reach (``coil_lookup.link_columns``).
 
-1. Groups: movers are joined when their coil sets share a coil (union by the smallest index).
+1. Groups: movers are joined when their slots share a coil (union by the smallest index): a shared
+   active coil, or a coil of one within the other's reach.
 2. Output columns group by group, groups in the order of their smallest mover: a mover alone keeps
    its own slot order and its K and K+ are copied bit for bit; a joint group takes the union of
    its coils in stator order.
@@ -24,8 +26,8 @@ from wrenchtab.base.jit import realtime_kernel
 from wrenchtab.physics.kernels.footprint import corners, gap, separated
 
 from .allocation import cholesky
-from .coil_lookup import pinv_buf
-from .layout import B_POSE, ERR_CLEARANCE, ERR_NONFINITE, ERR_OVERLAP, I_B_COILS
+from .coil_lookup import link_columns, pinv_buf
+from .layout import B_POSE, ERR_CLEARANCE, ERR_NONFINITE, ERR_OVERLAP, I_B_COILS, I_NCOIL
 from .lookup import wrench_buf
 
 
@@ -276,17 +278,21 @@ def check_separation(pose, bounds, radius, clearance, scratch, found):
 
 @realtime_kernel
 def decouple_fleet(floats, ints, coeffs, poses, clamp, bounds, radius, clearance, scratch, found, bufs, k_off,
-                   kp_off, K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work, status):
+                   kp_off, K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work, status,
+                   col):
     """``check_separation``, then every mover's K by one table (``wrench_buf`` on its own row of
-    ``bufs``; K at k_off), its own K+ (transposed, at kp_off) only for a mover whose coils no other
-    mover shares (a joint group's K+ is the join's), then ``join_movers``. Returns the columns m;
-    -1 for a singular joint group; -2 - k when mover k's pose is refused (its code in status[k]);
-    -1000 - code when the separation check fails (``found`` as there)."""
+    ``bufs``; K at k_off), with K and coils (N, 6, W), (N, W) wider than the table's n slots: each
+    mover's columns of the other movers' coils within its table's reach beyond its own square
+    (``coil_lookup.link_columns``, ``col`` its scratch) in slots n .. W - 1; its own K+ (transposed,
+    at kp_off) only for a mover alone in its group (a joint group's K+ is the join's), then
+    ``join_movers``. Returns the columns m; -1 for a singular joint group; -2 - k when mover k's
+    pose is refused (its code in status[k]); -1000 - code when the separation check fails (``found``
+    as there)."""
     code = check_separation(poses, bounds, radius, clearance, scratch, found)
     if code != 0:
         return -1000 - code
     N = poses.shape[0]
-    n = K.shape[2]
+    n = ints[I_NCOIL]
     cb = ints[I_B_COILS]
     for k in range(N):
         buf = bufs[k]
@@ -301,6 +307,12 @@ def decouple_fleet(floats, ints, coeffs, poses, clamp, bounds, radius, clearance
                 K[k, r, s] = buf[k_off + r * n + s]
         for s in range(n):
             coils[k, s] = int(buf[cb + s])
+    if K.shape[2] > n:
+        for k in range(N):
+            links = link_columns(floats, ints, coeffs, bufs[k], clamp != 0, coils, k, n, colof, K, col)
+            if links < 0:
+                status[k] = -links
+                return -2 - k
     _union(coils, owner, parent, out_group)
     _release(coils, owner)
     for k in range(N):
@@ -315,6 +327,3 @@ def decouple_fleet(floats, ints, coeffs, poses, clamp, bounds, radius, clearance
             for s in range(n):
                 KpT[k, r, s] = buf[kp_off + r * n + s]
     return join_movers(K, KpT, coils, rows, owner, colof, parent, out_coils, out_K, out_Kp, out_group, work)
-
-
-
