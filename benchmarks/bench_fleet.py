@@ -164,6 +164,47 @@ def pass_profile_rows(path, clearance=0.05, offsets=np.linspace(-0.6, 0.6, 13)):
     return rows
 
 
+def allocation_cost_rows(table, clearances=(0.05, 0.04, 0.03, 0.02), offsets=(0.0, 0.2), lateral=10.0):
+    """What the two naive allocations miss, open loop: two level movers side by side (``clearances``
+    m edge to edge, the midline on a coil row as in fleet-pass; the second ``offsets`` m along x),
+    each asking for its weight and ``lateral`` N away from the other; the currents of each allocation
+    (no limit) pushed through the joint system's K (each mover's wrench of every coil within its
+    table's reach): the largest force (N) and torque (N m) error on either mover and the largest
+    current (A)."""
+    from wrenchtab import Fleet
+    from wrenchtab.sim.fleet import HALBACH_SIDE, MID, naive_allocation
+    fleet = Fleet([table, table], clearance=0.0)
+    centers = table.stator.coil_centers()
+    rows_c = table.controlled_rows
+    mg = table.mover.mass * STANDARD_GRAVITY
+    out = []
+    for c in clearances:
+        for dx in offsets:
+            d = 0.5 * (HALBACH_SIDE + c)
+            P = np.array([[-dx / 2, MID + d, Z, 0, 0, 0], [dx / 2, MID - d, Z, 0, 0, 0]])
+            w = np.array([[0, lateral, mg, 0, 0, 0], [0, -lateral, mg, 0, 0, 0]], dtype=float)
+            fd = fleet.decouple(P)
+            own = [table.decouple(p) for p in P]
+            shared = len(set(own[0].coils.tolist()) & set(own[1].coils.tolist()) - {-1})
+            row = [f"{c * 1e3:g}", f"{dx * 1e3:g}", f"{shared}"]
+            for a in ("joint", "separate", "exclusive"):
+                i = np.zeros(table.stator.n_coils)
+                if a == "joint":
+                    i[fd.coils] = fd.currents(w, interaction=False)
+                else:
+                    naive_allocation(a, own, centers, P, w, rows_c, 1e6, "pinv", i)
+                got = (fd.K @ i[fd.coils]).reshape(2, 6)
+                e = got - w
+                row += [f"{np.abs(e[:, :3]).max():.3f}", f"{np.abs(e[:, 3:]).max():.4f}", f"{np.abs(i).max():.2f}"]
+            out.append(row)
+    return out
+
+
+ALLOCATION_COST_HEADER = ["clearance mm", "offset in x mm", "shared coils"] + [
+    f"{a}: {q}" for a in ("joint", "separate", "exclusive") for q in ("max force error N", "max torque error N m",
+                                                                       "peak A")]
+
+
 def latency_rows(table, rounds, interaction=None):
     from wrenchtab import Fleet
     x0, x1, _, _ = table.mover.xy_bounds()
@@ -274,6 +315,10 @@ def run(quick=False):
                   f"x loop, kp = 9000 N/m, 7 ms), i.e. below {g_stab * 1e3:.1f} mm of clearance (log-linear between "
                   "the listed gaps). "
                   if g_stab is not None else "; no stability limit found. ")
+        _log("fleet: what the naive allocations miss ...")
+        notes += ("\n\nWhat the allocations miss, open loop (two level movers side by side, each asking for its "
+                  "weight and 10 N away from the other; the currents, unlimited, through the joint system's K):\n\n"
+                  + md(allocation_cost_rows(table), ALLOCATION_COST_HEADER))
         notes += "\n\nReach (coils beyond the activation square, direct model):\n\n" + md(
             reach_rows(), ["pose", "coil ring (max |x|, |y| from the mover, mm)", "max |F| / strongest inside",
                            "max |T| / strongest inside", "coils"])

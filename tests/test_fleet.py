@@ -129,6 +129,14 @@ def test_interaction_is_fed_forward_and_obeys_newtons_third_law(halbach_coil_tab
     W = fleet.interaction(poses)
     np.testing.assert_allclose(W[0, :3], -W[1, :3], atol=1e-6 * np.abs(W).max())
     assert W[0, 0] > 50.0 and W[1, 0] < -50.0          # edges aligned, 30 mm apart: ~100 N of attraction
+    # each pair once and the reaction by the third law (the plant's way): the same wrenches, torques
+    # included, to the quadrature's error
+    turned = poses.copy()
+    turned[1, 1] += 0.08
+    turned[1, 5] += 0.05     # 2.9 deg: the corners stay clear
+    for P in (poses, turned):
+        both, once = fleet.interaction(P), fleet.interaction(P, reaction=True)
+        assert np.abs(once - both).max() <= 1e-5 * np.abs(both).max() and np.abs(both[0, 3:]).max() > 1.0
     d = fleet.decouple(poses)
     w = np.array([[0, 0, 64.7, 0, 0, 0]] * 2, dtype=float)
     np.testing.assert_allclose(d.currents(w, interaction=W), d.currents(w - W), rtol=0, atol=0)

@@ -285,12 +285,15 @@ class Fleet:
         return PoseError(f"movers {a} and {b} are {d * 1e3:.1f} mm apart edge to edge; expected at least "
                          f"{self.clearance * 1e3:g} mm (the fleet's clearance)")
 
-    def interaction(self, poses, model=None, cutoff=INTERACTION_CUTOFF, order=6):
+    def interaction(self, poses, model=None, cutoff=INTERACTION_CUTOFF, order=6, reaction=False):
         """(N, 6) the magnetic wrench of all other movers on each (N, N m; torque about its origin,
         system frame). ``model``: "table" (the fleet's interaction table, the default when it has
         one; the separation is checked first) or "exact" (``wrenchtab.physics.interaction``, about
         a second per pair of Halbach movers: offline speed; pairs whose footprints are more than
-        ``cutoff`` m apart, default 0.2 m where two Halbach movers pull with 0.02 N, count as zero)."""
+        ``cutoff`` m apart, default 0.2 m where two Halbach movers pull with 0.02 N, count as zero).
+        ``reaction`` (exact): each pair integrated once, on the later mover b, and the earlier mover
+        a given the reaction by Newton's third law, F_a = -F_b, T_a = -T_b - (p_b - p_a) x F_b
+        (half the cost; the two ways agree to the quadrature's error)."""
         from wrenchtab.physics.interaction import interaction_wrench
         P = self._poses(poses)
         model = ("table" if self._pair_tables is not None else "exact") if model is None else model
@@ -307,9 +310,13 @@ class Fleet:
         for k in range(self.n_movers):
             _fast.corners(self._bounds, P, k, fp[k])
         for a in range(self.n_movers):
-            for b in range(self.n_movers):
+            for b in range(a + 1 if reaction else 0, self.n_movers):
                 if a != b and edge_clearance(fp[a], fp[b]) <= cutoff:
-                    out[b] += interaction_wrench(self.tables[a].mover, P[a], self.tables[b].mover, P[b], order)
+                    w = interaction_wrench(self.tables[a].mover, P[a], self.tables[b].mover, P[b], order)
+                    out[b] += w
+                    if reaction:
+                        out[a, :3] -= w[:3]
+                        out[a, 3:] -= w[3:] + np.cross(P[b, :3] - P[a, :3], w[:3])
         return out
 
     def decouple_into(self, poses, clamp=False):

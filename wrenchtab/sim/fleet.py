@@ -165,6 +165,32 @@ class FleetResult:
         return paths
 
 
+def naive_allocation(allocation, own, centers, poses, wrenches, rows, limit, method, out):
+    """The currents of the two allocations that treat each mover on its own, added into ``out``
+    (n_stator,) A: ``separate`` (each mover's request on its own active set, a shared coil carrying
+    the sum) or ``exclusive`` (each shared coil kept by the nearer mover only). ``own``: each
+    mover's ``Decoupling``; ``centers`` (n_stator, 3) the coils' centres (m); ``poses`` (N, 6) and
+    ``wrenches`` (N, 6) what each mover asks for; ``limit`` (A) and ``method`` as for one mover.
+    Returns each mover's saturation flag (N,)."""
+    owner = None
+    if allocation == "exclusive":   # each coil to the nearest mover whose set holds it
+        owner = {}
+        for j, dj in enumerate(own):
+            for c in dj.coils[dj.coils >= 0].tolist():
+                dist = float(np.hypot(*(centers[c, :2] - poses[j, :2])))
+                if c not in owner or dist < owner[c][1]:
+                    owner[c] = (j, dist)
+    sat = np.zeros(len(own), dtype=bool)
+    for j, dj in enumerate(own):
+        keep = dj.coils >= 0
+        if owner is not None:
+            keep &= np.array([c >= 0 and owner[int(c)][0] == j for c in dj.coils])
+        a = allocate_currents(dj.K[:, keep], wrenches[j], rows, limit, method)
+        out[dj.coils[keep]] += a.currents
+        sat[j] = a.status != "ok"
+    return sat
+
+
 def get_fleet_experiment(name):
     if isinstance(name, FleetExperiment):
         return name
@@ -190,7 +216,7 @@ def _loss(e, lim):
 
 def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", interaction=None,
                    plant_interaction=None, clearance=None, trajectories=None, duration=None, noise="magfloor-cameras",
-                   seed=0, substeps=DEFAULT_SUBSTEPS, current_limit=9.0, exact_every=10, exact_order=4, progress=True):
+                   seed=0, substeps=DEFAULT_SUBSTEPS, current_limit=9.0, exact_every=1, exact_order=3, progress=True):
     """Fly a fleet experiment (``FLEET_EXPERIMENTS``) or ``trajectories`` (one per mover) in closed loop.
 
     Parameters
@@ -207,7 +233,10 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         The controller's mover-mover wrench (fed forward); default none.
     plant_interaction : str, path, InteractionTable or "exact", optional
         The plant's mover-mover wrench: "exact" (default: the face-charge integral with ``exact_order``
-        points per face direction, every ``exact_every`` periods, held in between) or a table.
+        points per face direction, 3: 5e-5 of the force between Halbach movers 50 mm apart, every
+        ``exact_every`` periods, held in between; each pair once, the reaction by Newton's third law)
+        or a table. Holding it longer is not a faithful plant: two movers passing at 600 mm/s
+        relative travel 6 mm in 10 ms, over which their pull changes by up to 6.7 N (fleet-pass).
     clearance : float, optional
         The experiment's closest edge-to-edge clearance (m); default the experiment's (50 mm).
     """
@@ -317,21 +346,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
                     sat[k, list(gr)] = a.status != "ok"
             else:
                 own = [tbl.decouple(m[j], clamp=True) for j in range(N)]
-                owner = None
-                if allocation == "exclusive":   # each coil to the nearest mover whose set holds it
-                    owner = {}
-                    for j, dj in enumerate(own):
-                        for c in dj.coils[dj.coils >= 0].tolist():
-                            dist = float(np.hypot(*(centers[c, :2] - m[j, :2])))
-                            if c not in owner or dist < owner[c][1]:
-                                owner[c] = (j, dist)
-                for j, dj in enumerate(own):
-                    keep = dj.coils >= 0
-                    if owner is not None:
-                        keep &= np.array([c >= 0 and owner[int(c)][0] == j for c in dj.coils])
-                    a = allocate_currents(dj.K[:, keep], w_c[j], rows, current_limit, method)
-                    cmd[dj.coils[keep]] += a.currents
-                    sat[k, j] = a.status != "ok"
+                sat[k] = naive_allocation(allocation, own, centers, m, w_c, rows, current_limit, method, cmd)
         except PoseError as exc:
             lost = {"time_s": float(t[k]), "mover": None, "reason": f"the controller cannot decouple: {exc}"}
             n = k
@@ -350,7 +365,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         try:
             if pit == "exact":
                 if k % exact_every == 0:
-                    ext = pfleet.interaction(act, model="exact", order=exact_order)
+                    ext = pfleet.interaction(act, model="exact", order=exact_order, reaction=True)
             else:
                 ext = pfleet.interaction(act, model="table")
             for j in range(N):
