@@ -473,6 +473,6 @@ def run_loop(quick=False):
     return {"title": title, "header": LOOP_HEADER, "rows": rows,
             "notes": ("Thesis plant and gains (7 ms delay, MagFloor cameras, the cover sheet's damping, 10 A "
                       "amplifiers, 9 A controller limit, pinv allocation); 50 mm closest clearance; the plant's "
-                      "mover-mover wrench from the exact fields (order 4) every 10 ms, the controller's "
+                      "mover-mover wrench from the exact fields (order 3) every period, the controller's "
                       + ("from tables/halbach_interaction.h5, fed forward" if inter else "not fed forward")
                       + ". 'alone': the experiment's first mover on its own trajectory without the others.")}
