@@ -38,7 +38,7 @@ def _skewed(mover):
 @pytest.fixture(scope="module")
 def four_table(tmp_path_factory):
     path = tmp_path_factory.mktemp("interaction") / "four_disc_pair.h5"
-    build_interaction_table(FOUR, path=path, progress=False)
+    build_interaction_table(FOUR, path=path, n_bearing=24, progress=False)   # (the default's 96: 4x the build)
     return InteractionTable.load(path)
 
 

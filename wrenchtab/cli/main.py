@@ -224,7 +224,7 @@ def build(mover, spec_path, out, jobs, backend, scheduler, threads, chunk_size, 
 @click.option("--out", required=True, type=click.Path(dir_okay=False), metavar="PATH", help="Output HDF5 file.")
 @click.option("--clearance-mm", "clearance", default=(5.0, 200.0), show_default=True, nargs=2, type=float,
               metavar="MIN MAX", help="Edge-to-edge clearance range of the table (mm); beyond MAX the wrench counts as zero.")
-@click.option("--nodes", default=(16, 24, 12), show_default=True, nargs=3, type=click.IntRange(min=4),
+@click.option("--nodes", default=(16, 96, 12), show_default=True, nargs=3, type=click.IntRange(min=4),
               metavar="NC NB NY", help="Nodes along clearance, bearing and relative yaw (bearing and yaw over one "
               "period: a quarter turn for quarter-turn symmetric movers).")
 @click.option("--order", default=4, show_default=True, type=click.IntRange(1, 64),
@@ -236,8 +236,9 @@ def build_interaction(mover, target, out, clearance, nodes, order, jobs, quiet):
 
     Tabulates the magnetic force and torque of one mover's magnets on another's over their edge
     clearance, the bearing of the target seen from the source and their relative yaw (level flight at one
-    height), from the exact magnet fields. Two Halbach movers with the defaults: ~4600 nodes, about
-    0.4 s each on one core.
+    height), from the exact magnet fields. Two Halbach movers with the defaults: 18,432 nodes, about
+    0.3 s each on one core (51 min with -j 2 on two cores). Fewer bearings miss the pole pattern as
+    one mover slides along the other (24: ten times the error along fleet-pass).
     """
     from wrenchtab.tables.interaction import build_interaction_table
     t0 = time.monotonic()

@@ -74,7 +74,7 @@ def _chunk(source, target, jobs, order):
     return np.array([_node(source, target, *j, order) for j in jobs])
 
 
-def build_interaction_table(source, target=None, path=None, n_clearance=16, n_bearing=24, n_yaw=12,
+def build_interaction_table(source, target=None, path=None, n_clearance=16, n_bearing=96, n_yaw=12,
                             c_min=C_MIN, c_max=C_MAX, order=4, n_jobs=1, progress=True):
     """Tabulate the wrench of ``source``'s magnets on ``target``'s (default: a second mover of the same
     kind) over clearance, bearing and relative yaw (module docstring) and write it to ``path``
