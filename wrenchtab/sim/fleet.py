@@ -11,7 +11,8 @@ and one of three allocations turns the N wrenches into the stator's currents:
 ``exclusive``   each coil in two active sets is given to the nearer mover only; each mover decouples
                 on the coils it keeps (the commercial systems' rule of one mover per coil).
 
-With an interaction table the mover-mover wrench at the measured poses is fed forward in all three.
+With an interaction table the mover-mover wrench is fed forward in all three, taken at the poses the
+trajectories give for the current period (``feedforward_at``; the measured poses are 7 ms old).
 The plant advances every mover under every coil whose centre lies within ``PLANT_REACH`` of it in
 its own frame (the square turning with it: the field maps reach so far in the mover's frame; the
 plant's own field model, as for one mover), plus the mover-mover wrench at the true poses: the exact
@@ -216,7 +217,8 @@ def _loss(e, lim):
 
 def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", interaction=None,
                    plant_interaction=None, clearance=None, trajectories=None, duration=None, noise="magfloor-cameras",
-                   seed=0, substeps=DEFAULT_SUBSTEPS, current_limit=9.0, exact_every=1, exact_order=3, progress=True):
+                   seed=0, substeps=DEFAULT_SUBSTEPS, current_limit=9.0, exact_every=1, exact_order=3,
+                   feedforward_at="reference", progress=True):
     """Fly a fleet experiment (``FLEET_EXPERIMENTS``) or ``trajectories`` (one per mover) in closed loop.
 
     Parameters
@@ -231,6 +233,11 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         The allocation method under ``current_limit`` (A), as for one mover.
     interaction : str, path or InteractionTable, optional
         The controller's mover-mover wrench (fed forward); default none.
+    feedforward_at : {"reference", "measured"}
+        The poses the fed-forward wrench is taken at: the trajectories' poses of the current period
+        (default), or the measured ones, which are the camera delay (7 ms) old: two movers passing at
+        600 mm/s relative travel 4.2 mm in it, over which their turning torque changes by up to
+        0.71 N m (fleet-pass), so the delayed feed-forward lags the wrench it cancels.
     plant_interaction : str, path, InteractionTable or "exact", optional
         The plant's mover-mover wrench: "exact" (default: the face-charge integral with ``exact_order``
         points per face direction, 3: 5e-5 of the force between Halbach movers 50 mm apart, every
@@ -248,6 +255,8 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         raise InputError(f"allocation = {allocation!r}; expected one of {list(ALLOCATIONS)}")
     if method not in METHODS:
         raise InputError(f"method = {method!r}; expected one of {list(METHODS)}")
+    if feedforward_at not in ("reference", "measured"):
+        raise InputError(f"feedforward_at = {feedforward_at!r}; expected 'reference' or 'measured'")
     tbl = table if isinstance(table, Table) else load(table)
     if tbl.kind != "coil":
         raise TableError(f"table {tbl.path!r} is an array table; the fleet simulation needs a coil-frame table "
@@ -336,11 +345,13 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         cmd = np.zeros(st.n_coils)
         try:
             d = fleet.decouple(m, clamp=True)
-            w_c = w - (d.interaction if d.interaction is not None else 0.0)
+            ff_w = np.zeros((N, 6)) if it is None else (
+                fleet.interaction(ref[k], model="table") if feedforward_at == "reference" else d.interaction)
+            w_c = w - ff_w
             if any(len(gr) > 1 for gr in d.groups):
                 shared_cycles += 1
             if allocation == "joint":
-                i, allocs = d.allocate(w, current_limit, method)
+                i, allocs = d.allocate(w, current_limit, method, interaction=ff_w)
                 cmd[d.coils] = i
                 for gr, a in zip(d.groups, allocs):
                     sat[k, list(gr)] = a.status != "ok"
@@ -400,7 +411,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     summary = {
         "experiment": name, "allocation": allocation, "method": method, "n_movers": N, "mover": mv.name,
         "stator": st.name, "table": tbl.path, "clearance_m": clearance,
-        "interaction": {"controller": None if it is None else (it.path or "given"),
+        "interaction": {"controller": None if it is None else (it.path or "given"), "fed_forward_at": feedforward_at,
                         "plant": "exact" if pit == "exact" else (pit.path or "given")},
         "controller_current_limit_A": current_limit, "amplifier_limit_A": amplifier.current_limit,
         "delay_s": dsteps * h, "noise": noise, "seed": seed, "substeps": substeps,
