@@ -474,5 +474,5 @@ def run_loop(quick=False):
             "notes": ("Thesis plant and gains (7 ms delay, MagFloor cameras, the cover sheet's damping, 10 A "
                       "amplifiers, 9 A controller limit, pinv allocation); 50 mm closest clearance; the plant's "
                       "mover-mover wrench from the exact fields (order 3) every period, the controller's "
-                      + ("from tables/halbach_interaction.h5, fed forward" if inter else "not fed forward")
+                      + ("from tables/halbach_interaction.h5 at the trajectories' poses, fed forward" if inter else "not fed forward")
                       + ". 'alone': the experiment's first mover on its own trajectory without the others.")}
