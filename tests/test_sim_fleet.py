@@ -103,3 +103,28 @@ def test_cli_flies_one_trajectory_file_per_mover_and_builds_an_interaction_table
     assert r.exit_code == 0, r.output
     t = wrenchtab.InteractionTable.load(out)
     assert t.W.shape == (4, 8, 4, 6) and t.c_max == pytest.approx(0.1)
+
+
+def test_the_plant_can_take_its_mover_mover_wrench_from_a_table(halbach_coil_table, tmp_path):
+    """plant_interaction= a table: the plant pulls the movers with the table's wrench (a coarse Halbach
+    table, order 1, which errs from the exact fields): not fed forward, the movers drift toward each
+    other in proportion to the table's pull against the exact plant's."""
+    from wrenchtab.runtime.interaction import InteractionTable
+    from wrenchtab.physics.interaction import interaction_wrench
+    from wrenchtab.sim.fleet import HALBACH_SIDE
+    from wrenchtab.tables.interaction import build_interaction_table
+    path = tmp_path / "hb_pair.h5"
+    build_interaction_table("halbach", path=path, n_clearance=8, n_bearing=4, n_yaw=4, c_max=0.1, order=1,
+                            progress=False)
+    d = 0.5 * (HALBACH_SIDE + 0.06)
+    pair = [_hover(0.0, 0.0381 + d), _hover(0.0, 0.0381 - d)]
+    runs = [simulate_fleet(None, halbach_coil_table, trajectories=pair, duration=0.012, noise="none",
+                           plant_interaction=pl, progress=False) for pl in (path, "exact")]
+    assert not runs[0].lost and runs[0].summary["interaction"]["plant"] == str(path)
+    pulled = [r.actual[-1, 0, 1] - r.reference[-1, 0, 1] for r in runs]   # mover 0, +y of mover 1
+    p0, p1 = runs[0].reference[0, 0], runs[0].reference[0, 1]
+    it = InteractionTable.load(path)
+    f_table = it.wrench(p1, p0)[1]
+    f_exact = interaction_wrench(it.source, p1, it.source, p0, 4)[1]
+    assert f_table < 0 and f_exact < 0 and pulled[0] < 0 and pulled[1] < 0
+    assert pulled[0] / pulled[1] == pytest.approx(f_table / f_exact, rel=0.2), (pulled, f_table, f_exact)

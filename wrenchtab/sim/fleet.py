@@ -282,7 +282,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     pit = plant_interaction if (isinstance(plant_interaction, InteractionTable) or plant_interaction == "exact") \
         else InteractionTable.load(plant_interaction)
     fleet = Fleet([tbl] * N, clearance=it.c_min if it is not None else 0.0, interaction=it)
-    pfleet = Fleet([tbl] * N, clearance=0.0, interaction=None if pit == "exact" else pit)
+    pfleet = Fleet([tbl] * N, clearance=0.0 if pit == "exact" else pit.c_min, interaction=None if pit == "exact" else pit)
     mv, st = tbl.mover, tbl.stator
     amplifier = Amplifier(10.0)
     Ts = 1.0 / CONTROL_RATE
