@@ -200,6 +200,36 @@ def allocation_cost_rows(table, clearances=(0.05, 0.04, 0.03, 0.02), offsets=(0.
     return out
 
 
+def feedforward_miss_rows(table, interaction, offsets=np.arange(-0.4, 0.401, 0.05), clearance=0.05):
+    """Open loop along fleet-pass (the second mover ``offsets`` m ahead in x, ``clearance`` m apart):
+    the joint currents for each mover's weight with the interaction table's wrench fed forward, and
+    what the plant's model (the field maps of every coil within ``PLANT_REACH`` of the first mover, in
+    its frame) makes of them on the first mover, against what was asked: Tz asked and missed (N m),
+    the largest force missed (N), the peak current (A)."""
+    from wrenchtab import Fleet
+    from wrenchtab.physics.wrench_model import WrenchModel
+    from wrenchtab.sim.fleet import HALBACH_SIDE, MID, PLANT_REACH, coils_within
+    fl = Fleet([table, table], clearance=0.005, interaction=interaction)
+    wm = WrenchModel(table.mover, table.stator, progress=False)
+    centers = table.stator.coil_centers()
+    dy = 0.5 * (HALBACH_SIDE + clearance)
+    mg = table.mover.mass * STANDARD_GRAVITY
+    rows = []
+    for dx in offsets:
+        P = np.array([[-dx / 2, MID + dy, Z, 0, 0, 0.0], [dx / 2, MID - dy, Z, 0, 0, 0.0]])
+        d = fl.decouple(P)
+        w = np.array([[0, 0, mg, 0, 0, 0]] * 2, dtype=float)
+        i = np.zeros(table.stator.n_coils)
+        i[d.coils] = d.currents(w)
+        asked = (w - d.interaction)[0]
+        near = np.flatnonzero(coils_within(centers, P[0], PLANT_REACH))
+        near = near[i[near] != 0]
+        got = wm.wrench_matrix(P[0], coils=near) @ i[near]
+        rows.append([f"{dx * 1e3:.0f}", f"{asked[5]:+.3f}", f"{got[5] - asked[5]:+.4f}",
+                     f"{np.abs(got[:3] - asked[:3]).max():.3f}", f"{np.abs(i).max():.2f}"])
+    return rows
+
+
 ALLOCATION_COST_HEADER = ["clearance mm", "offset in x mm", "shared coils"] + [
     f"{a}: {q}" for a in ("joint", "separate", "exclusive") for q in ("max force error N", "max torque error N m",
                                                                        "peak A")]
