@@ -49,33 +49,28 @@ def halbach_table(tmp_path_factory):
     return wrenchtab.load(d / "halbach_tiny.h5")
 
 
-@pytest.fixture(scope="session")
-def halbach_coil_table(tmp_path_factory):
-    """A tiny coil-frame table of the Halbach mover on the MagFloor (36 slots; the direct model with
-    a coarse quadrature: the tests that use it check the runtime and the export, not the physics)."""
-    d = tmp_path_factory.mktemp("coil_small")
+def _tiny_halbach_coil_table(tmp_path_factory, name, xy_stop, xy_step):
+    """A tiny coil-frame table of the Halbach mover on the MagFloor, x and y from 0 to ``xy_stop`` mm
+    (the direct model with a coarse quadrature: its tests check the runtime, not the physics)."""
+    d = tmp_path_factory.mktemp(name)
     ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
-    spec = spec_from_dict({"name": "coil_small", "kind": "coil", "mover": "halbach", "stator": "magfloor",
+    spec = spec_from_dict({"name": name, "kind": "coil", "mover": "halbach", "stator": "magfloor",
                            "activation": {"side": 406.4, "units": "mm", "slots": 36},
                            "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
-                           "axes": {"x": ax(0.0, 210.0, 70.0, "mm"), "y": ax(0.0, 210.0, 70.0, "mm"),
+                           "axes": {"x": ax(0.0, xy_stop, xy_step, "mm"), "y": ax(0.0, xy_stop, xy_step, "mm"),
                                     "z": ax(-31.0, -14.0, 8.5, "mm"), "roll": ax(-2.0, 2.0, 2.0, "deg"),
                                     "pitch": ax(-2.0, 2.0, 2.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})
-    build(spec, d / "coil_small.h5")
-    return wrenchtab.load(d / "coil_small.h5")
+    build(spec, d / f"{name}.h5")
+    return wrenchtab.load(d / f"{name}.h5")
+
+
+@pytest.fixture(scope="session")
+def halbach_coil_table(tmp_path_factory):
+    """36 slots, x and y 0-210 mm: the tests that use it check the runtime and the export."""
+    return _tiny_halbach_coil_table(tmp_path_factory, "coil_small", 210.0, 70.0)
 
 
 @pytest.fixture(scope="session")
 def wide_coil_table(tmp_path_factory):
-    """A tiny Halbach coil table whose x, y range (300 mm) reaches beyond its 406.4 mm activation
-    square (the direct model with a coarse quadrature: the test checks the fleet, not the physics)."""
-    ax = lambda a, b, st, u: dict(start=a, stop=b, step=st, units=u)
-    spec = spec_from_dict({"name": "coil_wide", "kind": "coil", "mover": "halbach", "stator": "magfloor",
-                           "activation": {"side": 406.4, "units": "mm", "slots": 36},
-                           "model": {"field": "exact", "quadrature_order": [1, 1, 1]},
-                           "axes": {"x": ax(0.0, 300.0, 60.0, "mm"), "y": ax(0.0, 300.0, 60.0, "mm"),
-                                    "z": ax(-31.0, -14.0, 8.5, "mm"), "roll": ax(-2.0, 2.0, 2.0, "deg"),
-                                    "pitch": ax(-2.0, 2.0, 2.0, "deg"), "yaw": ax(0.0, 90.0, 45.0, "deg")}})
-    d = tmp_path_factory.mktemp("coil_wide")
-    build(spec, d / "coil_wide.h5")
-    return wrenchtab.load(d / "coil_wide.h5")
+    """x and y 0-300 mm: a reach beyond the 406.4 mm activation square (the fleet's links)."""
+    return _tiny_halbach_coil_table(tmp_path_factory, "coil_wide", 300.0, 60.0)

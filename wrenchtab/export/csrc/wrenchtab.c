@@ -1073,6 +1073,17 @@ CHUNK_SUM(chunk_sum64, double)
 #endif
 CHUNK_SUM(chunk_sum32, float)
 
+/* c = R^T (o - p): a stator point o in the frame of a mover at pose p (rotation entries r)
+   (physics/kernels/coil_frame.py mover_frame_point) */
+static void mover_frame_point(const wt_real *r, const wt_real *o, const wt_real *pose, wt_real *cx, wt_real *cy,
+                              wt_real *cz)
+{
+    wt_real dx = o[0] - pose[0], dy = o[1] - pose[1], dz = o[2] - pose[2];
+    *cx = r[0] * dx + r[3] * dy + r[6] * dz;
+    *cy = r[1] * dx + r[4] * dy + r[7] * dz;
+    *cz = r[2] * dx + r[5] * dy + r[8] * dz;
+}
+
 /* one coil at (cx, cy, cz) in the mover frame (rotation entries r): its column of K (system frame,
    before the coil's factor) into K[row * stride + slot] (runtime/kernels/coil_lookup.py coil_column) */
 static int coil_column(const wt_table *t, const wt_real *r, wt_real cx, wt_real cy, wt_real cz, int clamp,
@@ -1162,7 +1173,7 @@ static int coil_decouple(const wt_table *t, const wt_real *pose, int clamp, int 
     const int32_t *ip = t->ip;
     const wt_real *fp = t->fp;
     wt_real r[9], half = fp[F_HALF_SIDE], pitch = fp[F_PITCH], x0 = fp[F_STATOR_X0];
-    wt_real y0 = fp[F_STATOR_Y0], reach, dx, dy, dz, cx, cy, cz;
+    wt_real y0 = fp[F_STATOR_Y0], reach, cx, cy, cz;
     int slots = ip[I_NCOIL], ncol = ip[I_NCOLUMNS], nrow = ip[I_NROWS_ST];
     int c0, c1, r0, r1, row, col, j, k, slot = 0, d, m, st;
     angle_cache ac;
@@ -1181,16 +1192,11 @@ static int coil_decouple(const wt_table *t, const wt_real *pose, int clamp, int 
             const wt_real *o;
             j = row * ncol + col;
             o = fp + ip[I_STATOR] + 3 * j;
-            dx = o[0] - pose[0];
-            dy = o[1] - pose[1];
-            dz = o[2] - pose[2];
-            cx = r[0] * dx + r[3] * dy + r[6] * dz;
-            cy = r[1] * dx + r[4] * dy + r[7] * dz;
+            mover_frame_point(r, o, pose, &cx, &cy, &cz);
             if (wt_fabs(cx) > half || wt_fabs(cy) > half)
                 continue;
             if (slot == slots)
                 return WT_ERR_SLOTS;
-            cz = r[2] * dx + r[5] * dy + r[8] * dz;
             st = coil_column(t, r, cx, cy, cz, clamp, &ac, moved, K, slots, slot);
             if (st != WT_OK)
                 return st;
@@ -1443,7 +1449,7 @@ static int fleet_links(wt_fleet *f, const wt_real *pose, int clamp, int k)
     const wt_real *fp = t->fp;
     int n = f->nc, w = f->w, N = f->n, other, s, q, c, links = 0, st = WT_OK, moved = 0;
     int *mine = f->coils + k * w;
-    wt_real r[9], half = fp[F_HALF_SIDE], reach = table_reach(fp, ip), col[6], cx, cy, cz, dx, dy, dz;
+    wt_real r[9], half = fp[F_HALF_SIDE], reach = table_reach(fp, ip), col[6], cx, cy, cz;
     angle_cache ac;
     for (s = n; s < w; s++) {
         mine[s] = -1;
@@ -1467,12 +1473,7 @@ static int fleet_links(wt_fleet *f, const wt_real *pose, int clamp, int k)
             if (c < 0 || f->colof[c] >= 0)
                 continue;
             o = fp + ip[I_STATOR] + 3 * c;
-            dx = o[0] - pose[0];
-            dy = o[1] - pose[1];
-            dz = o[2] - pose[2];
-            cx = r[0] * dx + r[3] * dy + r[6] * dz;
-            cy = r[1] * dx + r[4] * dy + r[7] * dz;
-            cz = r[2] * dx + r[5] * dy + r[8] * dz;
+            mover_frame_point(r, o, pose, &cx, &cy, &cz);
             if (wt_fabs(cx) > reach || wt_fabs(cy) > reach || (wt_fabs(cx) <= half && wt_fabs(cy) <= half))
                 continue;
             st = coil_column(t, r, cx, cy, cz, clamp, &ac, &moved, col, 1, 0);
