@@ -200,12 +200,18 @@ def allocation_cost_rows(table, clearances=(0.05, 0.04, 0.03, 0.02), offsets=(0.
     return out
 
 
-def feedforward_miss_rows(table, interaction, offsets=np.arange(-0.4, 0.401, 0.05), clearance=0.05):
+FEEDFORWARD_MISS_HEADER = ["K taken mm behind", "poses", "max Tz asked N m", "max Tz missed N m",
+                           "max Tx, Ty missed N m", "max force missed N"]
+
+
+def feedforward_miss_rows(table, interaction, lates=(0.0, 0.0021), offsets=np.arange(-0.4, 0.4001, 0.005),
+                          clearance=0.05):
     """Open loop along fleet-pass (the second mover ``offsets`` m ahead in x, ``clearance`` m apart):
-    the joint currents for each mover's weight with the interaction table's wrench fed forward, and
-    what the plant's model (the field maps of every coil within ``PLANT_REACH`` of the first mover, in
-    its frame) makes of them on the first mover, against what was asked: Tz asked and missed (N m),
-    the largest force missed (N), the peak current (A)."""
+    the joint currents for each mover's weight with the interaction table's wrench at the true poses fed
+    forward, the movers decoupled at poses ``late`` m behind on their lines (mover 0 travels +x, mover
+    1 -x; 2.1 mm: the camera's 7 ms at 300 mm/s), and what the plant's model (the field maps of every
+    coil within ``PLANT_REACH`` of the first mover, in its frame) makes of them on the first mover at
+    its true pose, against what was asked. One row per ``late``: the largest misses over ``offsets``."""
     from wrenchtab import Fleet
     from wrenchtab.physics.wrench_model import WrenchModel
     from wrenchtab.sim.fleet import HALBACH_SIDE, MID, PLANT_REACH, coils_within
@@ -214,19 +220,24 @@ def feedforward_miss_rows(table, interaction, offsets=np.arange(-0.4, 0.401, 0.0
     centers = table.stator.coil_centers()
     dy = 0.5 * (HALBACH_SIDE + clearance)
     mg = table.mover.mass * STANDARD_GRAVITY
+    w = np.array([[0, 0, mg, 0, 0, 0]] * 2, dtype=float)
     rows = []
-    for dx in offsets:
-        P = np.array([[-dx / 2, MID + dy, Z, 0, 0, 0.0], [dx / 2, MID - dy, Z, 0, 0, 0.0]])
-        d = fl.decouple(P)
-        w = np.array([[0, 0, mg, 0, 0, 0]] * 2, dtype=float)
-        i = np.zeros(table.stator.n_coils)
-        i[d.coils] = d.currents(w)
-        asked = (w - d.interaction)[0]
-        near = np.flatnonzero(coils_within(centers, P[0], PLANT_REACH))
-        near = near[i[near] != 0]
-        got = wm.wrench_matrix(P[0], coils=near) @ i[near]
-        rows.append([f"{dx * 1e3:.0f}", f"{asked[5]:+.3f}", f"{got[5] - asked[5]:+.4f}",
-                     f"{np.abs(got[:3] - asked[:3]).max():.3f}", f"{np.abs(i).max():.2f}"])
+    for late in lates:
+        miss = []
+        for dx in offsets:
+            P = np.array([[-dx / 2, MID + dy, Z, 0, 0, 0.0], [dx / 2, MID - dy, Z, 0, 0, 0.0]])
+            ff = fl.interaction(P, model="table")
+            d = fl.decouple(P + np.array([[-late, 0, 0, 0, 0, 0], [late, 0, 0, 0, 0, 0]]))
+            i = np.zeros(table.stator.n_coils)
+            i[d.coils] = d.currents(w, interaction=ff)
+            asked = (w - ff)[0]
+            near = np.flatnonzero(coils_within(centers, P[0], PLANT_REACH))
+            near = near[i[near] != 0]
+            got = wm.wrench_matrix(P[0], coils=near) @ i[near]
+            miss.append(np.concatenate([[abs(asked[5])], np.abs(got - asked)]))
+        m = np.max(miss, axis=0)
+        rows.append([f"{late * 1e3:.1f}", str(len(offsets)), f"{m[0]:.3f}", f"{m[6]:.4f}", f"{max(m[4], m[5]):.4f}",
+                     f"{m[1:4].max():.3f}"])
     return rows
 
 
@@ -349,6 +360,12 @@ def run(quick=False):
         notes += ("\n\nWhat the allocations miss, open loop (two level movers side by side, each asking for its "
                   "weight and 10 N away from the other; the currents, unlimited, through the joint system's K):\n\n"
                   + md(allocation_cost_rows(table), ALLOCATION_COST_HEADER))
+        if INTERACTION.exists():
+            _log("fleet: the fed-forward wrench through a late K ...")
+            notes += ("\n\nThe fed-forward wrench through K taken at the true poses and at poses 7 ms late (open "
+                      "loop along fleet-pass at 5 mm steps of relative x, each mover asking for its weight; the "
+                      f"wrench of {INTERACTION.relative_to(REPO)} fed forward):\n\n"
+                      + md(feedforward_miss_rows(table, INTERACTION), FEEDFORWARD_MISS_HEADER))
         notes += "\n\nReach (coils beyond the activation square, direct model):\n\n" + md(
             reach_rows(), ["pose", "coil ring (max |x|, |y| from the mover, mm)", "max |F| / strongest inside",
                            "max |T| / strongest inside", "coils"])
@@ -374,13 +391,14 @@ def run(quick=False):
 
 
 def _alone(traj, table):
-    """The same mover flying the same trajectory alone (thesis plant and controller as the fleet's)."""
+    """The same mover flying the same trajectory alone (thesis plant and the fleet's controller: its
+    decoupling at the poses predicted over the camera delay)."""
     from wrenchtab.sim import simulate
     from wrenchtab.sim.experiments import THESIS_DAMPING, THESIS_DELAY
     from wrenchtab.sim.plant import Amplifier
     r = simulate(trajectory=traj, mover="halbach", table=str(table), gains="thesis", delay=THESIS_DELAY,
                  noise="magfloor-cameras", damping=THESIS_DAMPING, amplifier=Amplifier(10.0), current_limit=9.0,
-                 progress=False)
+                 decouple_at="predicted", progress=False)
     e = r.summary["tracking_error"]
     return r, max(e["x"]["max"], e["y"]["max"]), e["z"]["max"], e["yaw"]["max"]
 
@@ -504,5 +522,6 @@ def run_loop(quick=False):
             "notes": ("Thesis plant and gains (7 ms delay, MagFloor cameras, the cover sheet's damping, 10 A "
                       "amplifiers, 9 A controller limit, pinv allocation); 50 mm closest clearance; the plant's "
                       "mover-mover wrench from the exact fields (order 3) every period, the controller's "
-                      + ("from tables/halbach_interaction.h5 at the trajectories' poses, fed forward" if inter else "not fed forward")
+                      + ("from tables/halbach_interaction.h5 at the movers' poses predicted over the camera "
+                         "delay, fed forward" if inter else "not fed forward")
                       + ". 'alone': the experiment's first mover on its own trajectory without the others.")}

@@ -76,6 +76,8 @@ def test_refusals(halbach_coil_table, tables):
         simulate_fleet("fleet-fly", halbach_coil_table, progress=False)
     with pytest.raises(wrenchtab.TableError, match="coil-frame table"):
         simulate_fleet("fleet-pass", tables["four_disc"], progress=False)
+    with pytest.raises(wrenchtab.InputError, match="feedforward_at = 'now'"):
+        simulate_fleet("fleet-pass", halbach_coil_table, feedforward_at="now", progress=False)
     with pytest.raises(wrenchtab.InputError, match="at least two movers"):
         simulate_fleet(None, halbach_coil_table, trajectories=[_hover(0, 0)], progress=False)
     assert set(FLEET_EXPERIMENTS) == {"fleet-pass", "fleet-swap", "fleet-four"}
@@ -128,3 +130,26 @@ def test_the_plant_can_take_its_mover_mover_wrench_from_a_table(halbach_coil_tab
     f_exact = interaction_wrench(it.source, p1, it.source, p0, 4)[1]
     assert f_table < 0 and f_exact < 0 and pulled[0] < 0 and pulled[1] < 0
     assert pulled[0] / pulled[1] == pytest.approx(f_table / f_exact, rel=0.2), (pulled, f_table, f_exact)
+
+
+def test_predicted_poses_advance_the_measurements_over_the_delay():
+    """A mover measured ``delay`` late: moving at constant velocity the prediction is its pose now; at
+    constant acceleration a it lags by a D (D + w Ts) / 2 (the velocity of the window is the one at
+    its middle), in every axis, yaw included."""
+    from wrenchtab.sim.controller import predicted_poses
+    Ts, D, w = 1e-3, 7e-3, 5
+    t = np.arange(40) * Ts
+    p0 = np.array([0.1, -0.2, 0.03, 0.01, -0.02, 3.0])
+    v = np.array([0.3, -0.1, 0.002, 0.05, 0.0, 0.7])
+    a = np.array([2.5, 1.0, -0.3, 0.4, 0.2, -4.0])
+    for acc, expected in ((0.0, 0.0), (1.0, a * D * (D + w * Ts) / 2)):
+        def pose(s):
+            return p0 + v * s[:, None] + 0.5 * acc * a * s[:, None] ** 2
+        measured = pose(t - D)[:, None, :].repeat(2, axis=1)      # (T, 2 movers, 6)
+        for k in (w, 17, 39):
+            got = predicted_poses(measured, k, D, Ts, window=w)
+            np.testing.assert_allclose(pose(t[k:k + 1])[0] - got[0], expected, rtol=1e-9, atol=1e-15)
+            np.testing.assert_array_equal(got[0], got[1])
+    np.testing.assert_array_equal(predicted_poses(measured, 0, D, Ts), measured[0])   # no velocity yet
+    np.testing.assert_allclose(predicted_poses(measured, 2, D, Ts, window=w)[0],       # the window shortens
+                               measured[2, 0] + (measured[2, 0] - measured[0, 0]) * D / (2 * Ts), rtol=1e-12)

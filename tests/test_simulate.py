@@ -406,3 +406,39 @@ def test_an_offset_centre_of_mass_moves_the_body_as_the_newton_euler_equations_s
     np.testing.assert_allclose(vc, vc0, atol=1e-9)
     with pytest.raises(InputError, match="leaves no positive inertia"):
         RigidBody(m, inertia, center_of_mass=(0.1, 0.0, 0.0))
+
+
+def test_a_controller_decoupling_at_the_predicted_pose_uses_it_and_it_is_where_the_mover_is(monkeypatch):
+    """decouple_at="predicted": the controller's K is taken at the measured pose advanced over the
+    delay (``predicted_poses`` of the run's own measurements); cruising at 0.1 m/s 5 ms late, that
+    pose lies within micrometres of the true one while the measured one is 0.5 mm behind."""
+    from wrenchtab.sim.controller import predicted_poses
+    from wrenchtab.sim.plant import Plant
+    seen = []
+    real = Plant.K
+
+    def K(self, pose, coils):
+        seen.append(np.array(pose, dtype=float))
+        return real(self, pose, coils)
+
+    monkeypatch.setattr(Plant, "K", K)
+    tr = TrajectoryBuilder([0.0, 0.0, 0.03, 0, 0, 0]).hold(0.01).move(0.1, 5.0, x=0.015).hold(0.01).build()
+    delay = 0.005
+    r = simulate(trajectory=tr, mover="single_disc", decoupling="exact", delay=delay, noise="none",
+                 decouple_at="predicted", progress=False)
+    assert not r.lost and r.summary["plant"]["decoupled_at"] == "predicted"
+    n = len(r.t)
+    controller_poses = np.array(seen[-n:]) if len(seen) >= n else None
+    assert controller_poses is not None
+    expected = np.array([predicted_poses(r.measured, k, delay, 1e-3) for k in range(n)])
+    np.testing.assert_allclose(controller_poses, expected, rtol=0, atol=1e-15)
+    cruise = np.flatnonzero((r.t > 0.1) & (r.t < 0.165))   # the mover's speed settled
+    assert cruise.size >= 20
+    lag_measured = np.abs(r.measured[cruise, 0] - r.actual[cruise, 0]).min()
+    lag_predicted = np.abs(expected[cruise, 0] - r.actual[cruise, 0]).max()
+    assert lag_measured > 4e-4 and lag_predicted < lag_measured / 20, (lag_measured, lag_predicted)
+    with pytest.raises(InputError, match="decouple_at = 'now'"):
+        simulate(trajectory=tr, mover="single_disc", decoupling="exact", decouple_at="now", progress=False)
+    with pytest.raises(InputError, match="needs a sample every control period"):
+        simulate(trajectory=tr, mover="single_disc", decoupling="exact", decouple_at="predicted", sample_rate=500.0,
+                 progress=False)

@@ -43,6 +43,10 @@ INTEGRAL_RATIO = 1.0 / 7.0  # integral zero / natural frequency
 # designed gains). Smooth references (the trapezoid profiles here) change de/dt far less per
 # cycle, and during a ramp |de/dt| < |dx/dt|, so ramps keep the reference rate.
 KICK_THRESHOLD = (0.1, 0.1, 0.1, 1.0, 1.0, 1.0)
+# The poses a controller may take its model at (its decoupling, a fed-forward wrench): the measured
+# ones, or those predicted from them over the measurement delay (``predicted_poses``).
+DECOUPLE_POSES = ("measured", "predicted")
+PREDICT_WINDOW = 5        # control periods over which a measured velocity is taken
 
 # Paper Table 2 (our reading of its columns: P, I, D per DOF; N/m, N/(m s), N s/m for x, y, z and
 # N m/rad, N m/(rad s), N m s/rad for roll, pitch, yaw).
@@ -241,3 +245,14 @@ class PIDController:
         self.integral += e * Ts
         g = self.gains
         return g.kp * e + g.ki * self.integral + g.kd * self.de_f + self.feedforward
+
+
+def predicted_poses(measured, k, delay, Ts, window=PREDICT_WINDOW):
+    """(..., 6) the poses now, predicted from the measurements: the latest (``measured[k]``, ``delay``
+    (s) old) advanced over the delay at the velocity of the last ``window`` periods (fewer at the
+    start). ``measured`` (T, ..., 6) m and rad (yaw unwrapped), one per control period ``Ts`` (s);
+    at constant acceleration a the prediction lags by a delay (delay + window Ts) / 2."""
+    w = min(window, k)
+    if w == 0:
+        return measured[k].copy()
+    return measured[k] + (measured[k] - measured[k - w]) * (delay / (w * Ts))

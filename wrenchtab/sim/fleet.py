@@ -11,8 +11,10 @@ and one of three allocations turns the N wrenches into the stator's currents:
 ``exclusive``   each coil in two active sets is given to the nearer mover only; each mover decouples
                 on the coils it keeps (the commercial systems' rule of one mover per coil).
 
-With an interaction table the mover-mover wrench is fed forward in all three, taken at the poses the
-trajectories give for the current period (``feedforward_at``; the measured poses are 7 ms old).
+The controller takes its model at the poses the movers are predicted to be at now: the measured
+poses (7 ms old) advanced over the delay at their measured velocity (``decouple_at``); with an
+interaction table the mover-mover wrench at those poses is fed forward in all three
+(``feedforward_at``).
 The plant advances every mover under every coil whose centre lies within ``PLANT_REACH`` of it in
 its own frame (the square turning with it: the field maps reach so far in the mover's frame; the
 plant's own field model, as for one mover), plus the mover-mover wrench at the true poses: the exact
@@ -32,13 +34,15 @@ from wrenchtab.errors import InputError, PoseError, TableError
 from wrenchtab.runtime.allocation import METHODS, allocate_currents
 from wrenchtab.runtime.yaw_unwrap import YawUnwrapper
 
-from .controller import AXES, KICK_THRESHOLD, PIDController, derivative_time_constant_for, resolve_gains
+from .controller import (AXES, DECOUPLE_POSES, KICK_THRESHOLD, PIDController, derivative_time_constant_for,
+                         predicted_poses, resolve_gains)
 from .experiments import DEG, END_HOLD, HALBACH_Z, START_HOLD, THESIS_DAMPING, THESIS_DELAY
 from .plant import Amplifier, G, Plant, RigidBody
 from .run import CONTROL_RATE, DEFAULT_SUBSTEPS, LOSS_LIMITS, CURRENT_CUTOFF, _noise_vector
 from .trajectory import TrajectoryBuilder
 
 ALLOCATIONS = ("joint", "separate", "exclusive")
+FEEDFORWARD_POSES = ("predicted", "reference", "measured")
 PLANT_REACH = 0.32        # m (max |dx|, |dy| of a coil centre from the mover's): the Halbach maps reach 0.37 m
 PASS_SPEED, PASS_ACCEL = 0.3, 2.5       # m/s, m/s^2 (the issue: 300 mm/s)
 TURN_SPEED, TURN_ACCEL = 60 * DEG, 240 * DEG
@@ -218,7 +222,7 @@ def _loss(e, lim):
 def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", interaction=None,
                    plant_interaction=None, clearance=None, trajectories=None, duration=None, noise="magfloor-cameras",
                    seed=0, substeps=DEFAULT_SUBSTEPS, current_limit=9.0, exact_every=1, exact_order=3,
-                   feedforward_at="reference", progress=True):
+                   decouple_at="predicted", feedforward_at="predicted", progress=True):
     """Fly a fleet experiment (``FLEET_EXPERIMENTS``) or ``trajectories`` (one per mover) in closed loop.
 
     Parameters
@@ -233,11 +237,17 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         The allocation method under ``current_limit`` (A), as for one mover.
     interaction : str, path or InteractionTable, optional
         The controller's mover-mover wrench (fed forward); default none.
-    feedforward_at : {"reference", "measured"}
-        The poses the fed-forward wrench is taken at: the trajectories' poses of the current period
-        (default), or the measured ones, which are the camera delay (7 ms) old: two movers passing at
-        600 mm/s relative travel 4.2 mm in it, over which their turning torque changes by up to
-        0.71 N m (fleet-pass), so the delayed feed-forward lags the wrench it cancels.
+    decouple_at : {"predicted", "measured"}
+        The poses the movers are decoupled at (their K): the measured poses advanced over the camera
+        delay at their measured velocity (``controller.predicted_poses``, default) or the measured
+        poses themselves (7 ms old, 2.1 mm behind at 300 mm/s). The coils that deliver the fed-forward
+        mover-mover wrench (up to 16 N and 3 N m along fleet-pass) through a K 2.1 mm off miss it by up
+        to 6 N and 0.13 N m; through the predicted poses' K by 0.6 N and 0.04 N m.
+    feedforward_at : {"predicted", "reference", "measured"}
+        The poses the fed-forward wrench is taken at: the predicted poses (default), the
+        trajectories' poses of the current period, or the measured ones. Along fleet-pass the turning
+        torque changes by up to 0.18 N m per millimetre of relative travel: the measured poses are
+        4.2 mm of relative travel late, the trajectories' a tracking lag (about 2 mm per mover) away.
     plant_interaction : str, path, InteractionTable or "exact", optional
         The plant's mover-mover wrench: "exact" (default: the face-charge integral with ``exact_order``
         points per face direction, 3: 5e-5 of the force between Halbach movers 50 mm apart, every
@@ -255,8 +265,10 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         raise InputError(f"allocation = {allocation!r}; expected one of {list(ALLOCATIONS)}")
     if method not in METHODS:
         raise InputError(f"method = {method!r}; expected one of {list(METHODS)}")
-    if feedforward_at not in ("reference", "measured"):
-        raise InputError(f"feedforward_at = {feedforward_at!r}; expected 'reference' or 'measured'")
+    if decouple_at not in DECOUPLE_POSES:
+        raise InputError(f"decouple_at = {decouple_at!r}; expected one of {list(DECOUPLE_POSES)}")
+    if feedforward_at not in FEEDFORWARD_POSES:
+        raise InputError(f"feedforward_at = {feedforward_at!r}; expected one of {list(FEEDFORWARD_POSES)}")
     tbl = table if isinstance(table, Table) else load(table)
     if tbl.kind != "coil":
         raise TableError(f"table {tbl.path!r} is an array table; the fleet simulation needs a coil-frame table "
@@ -344,9 +356,13 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         w = np.array([pids[j](ref[k, j], m[j]) for j in range(N)])
         cmd = np.zeros(st.n_coils)
         try:
-            d = fleet.decouple(m, clamp=True)
-            ff_w = np.zeros((N, 6)) if it is None else (
-                fleet.interaction(ref[k], model="table") if feedforward_at == "reference" else d.interaction)
+            at = {"measured": m, "reference": ref[k]}
+            if "predicted" in (decouple_at, feedforward_at):
+                at["predicted"] = predicted_poses(rec_meas, k, dsteps * h, Ts)
+            model_at = at[decouple_at]
+            d = fleet.decouple(model_at, clamp=True)
+            ff_w = np.zeros((N, 6)) if it is None else (   # decouple has the wrench at its own poses
+                d.interaction if feedforward_at == decouple_at else fleet.interaction(at[feedforward_at], model="table"))
             w_c = w - ff_w
             if any(len(gr) > 1 for gr in d.groups):
                 shared_cycles += 1
@@ -356,8 +372,8 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
                 for gr, a in zip(d.groups, allocs):
                     sat[k, list(gr)] = a.status != "ok"
             else:
-                own = [tbl.decouple(m[j], clamp=True) for j in range(N)]
-                sat[k] = naive_allocation(allocation, own, centers, m, w_c, rows, current_limit, method, cmd)
+                own = [tbl.decouple(model_at[j], clamp=True) for j in range(N)]
+                sat[k] = naive_allocation(allocation, own, centers, model_at, w_c, rows, current_limit, method, cmd)
         except PoseError as exc:
             lost = {"time_s": float(t[k]), "mover": None, "reason": f"the controller cannot decouple: {exc}"}
             n = k
@@ -411,6 +427,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     summary = {
         "experiment": name, "allocation": allocation, "method": method, "n_movers": N, "mover": mv.name,
         "stator": st.name, "table": tbl.path, "clearance_m": clearance,
+        "decoupled_at": decouple_at,
         "interaction": {"controller": None if it is None else (it.path or "given"), "fed_forward_at": feedforward_at,
                         "plant": "exact" if pit == "exact" else (pit.path or "given")},
         "controller_current_limit_A": current_limit, "amplifier_limit_A": amplifier.current_limit,

@@ -24,8 +24,8 @@ from wrenchtab.physics.presets import get_mover, get_stator
 from wrenchtab.runtime.allocation import METHODS, allocate_currents
 from wrenchtab.runtime.yaw_unwrap import YawUnwrapper
 
-from .controller import (AXES, INTEGRAL_RATIO, KICK_THRESHOLD, NOISE_PRESETS, PIDController, controlled_axes,
-                         derivative_time_constant_for, resolve_gains)
+from .controller import (AXES, DECOUPLE_POSES, INTEGRAL_RATIO, KICK_THRESHOLD, NOISE_PRESETS, PIDController,
+                         controlled_axes, derivative_time_constant_for, predicted_poses, resolve_gains)
 from .experiments import get_experiment
 from .plant import Amplifier, G, Plant, damping_vector
 from .trajectory import Trajectory, read_trajectory_csv
@@ -209,7 +209,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
              derivative_time_constant=None, kick_threshold=KICK_THRESHOLD, gravity_feedforward=1.0,
              delay=None, sample_rate=None, noise=None, seed=0, damping=None, substeps=DEFAULT_SUBSTEPS,
              table_edge="clamp", limits=None, model=None, faults=None, fault_aware=True, plant_tolerances=None,
-             tolerance_seed=0, calibration=None, progress=True):
+             tolerance_seed=0, calibration=None, decouple_at="measured", progress=True):
     """Fly an experiment (or a user trajectory) in closed loop against the exact physics.
 
     Parameters
@@ -259,6 +259,10 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         Sensor sample rate (Hz; a divisor of the integration rate): the controller holds the
         newest sample taken at or before t - delay. Default: every control period (the thesis'
         cameras, 1000 Hz); its laser sensors report at 500 Hz (Section 6.3).
+    decouple_at : {"measured", "predicted"}
+        The pose the mover is decoupled at: the measured one (default, the thesis' controller) or the
+        measured one advanced over ``delay`` at its measured velocity (``controller.predicted_poses``;
+        needs a sample every control period).
     noise : None, str or array-like (6,)
         Measurement noise: standard deviations (m, rad) or a preset of thesis Table 5.3
         ("proto64-lasers", "proto64-cameras", "magfloor-cameras"); default the experiment's
@@ -394,6 +398,11 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         if hold < 1 or abs(hold * h * rate - 1.0) > 1e-9:
             raise InputError(f"sensor sample rate = {rate:g} Hz; expected a divisor of the integration rate "
                              f"{1.0 / h:g} Hz (e.g. {CONTROL_RATE:g} or {CONTROL_RATE / 2:g} Hz)")
+    if decouple_at not in DECOUPLE_POSES:
+        raise InputError(f"decouple_at = {decouple_at!r}; expected one of {list(DECOUPLE_POSES)}")
+    if decouple_at == "predicted" and hold > substeps:
+        raise InputError(f"decouple_at = 'predicted' with a sensor sample rate of {1.0 / (hold * h):g} Hz; the "
+                         f"prediction needs a sample every control period ({CONTROL_RATE:g} Hz)")
     T_d = derivative_time_constant if derivative_time_constant is not None else derivative_time_constant_for(st)
     T_d = number(T_d, "derivative time constant", "s", minimum=0.0)
     g = resolve_gains(gains, mv, st, natural_frequency=natural_frequency, damping_ratio=damping_ratio,
@@ -502,24 +511,25 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
             # control and decoupling
             w = pid(ref[k], m)
             rec_w[k] = w
+            mk = m if decouple_at == "measured" else predicted_poses(rec_meas, k, dsteps * h, Ts)
             try:
                 if decoupling == "exact":
                     if coil_table:  # the table's rule (the rotating square), with the plant's own K
-                        coils = tbl.decouple(m, clamp=True).coils
+                        coils = tbl.decouple(mk, clamp=True).coils
                         coils = coils[coils >= 0]
                     else:
-                        coils = st.active_coils_at(m)
+                        coils = st.active_coils_at(mk)
                     if fault_aware and dead.any():
                         coils = coils[~dead[coils]]
-                    K = nominal.K(m, coils)
+                    K = nominal.K(mk, coils)
                     controller_k += 1
                 else:
                     try:
-                        d = tbl.decouple(m)
+                        d = tbl.decouple(mk)
                     except OutOfTableError as exc:
                         if table_edge == "lose":
                             raise
-                        d = tbl.decouple(m, clamp=True)
+                        d = tbl.decouple(mk, clamp=True)
                         rec_clamped[k] = True
                         if clamp_first is None:
                             clamp_first = {"time_s": float(t[k]), "reason": str(exc)}
@@ -600,7 +610,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         "plant": {"amplifier": amplifier.describe(), "damping": damp.tolist(),
                   "tolerances": None if built is None else {**built.tolerances.describe(), "seed": built.seed},
                   "damping_units": "N s/m (x, y, z), N m s/rad (roll, pitch, yaw)",
-                  "delay_s": dsteps * h, "requested_delay_s": delay, "sample_rate_Hz": 1.0 / (hold * h), "noise": noise_name,
+                  "delay_s": dsteps * h, "requested_delay_s": delay, "decoupled_at": decouple_at, "sample_rate_Hz": 1.0 / (hold * h), "noise": noise_name,
                   "noise_std": sigma.tolist(), "noise_seed": seed, "gravity_m_s2": G,
                   "field_model": plant.wm.model.describe()},
         "controller": {"calibration": None if cal_mv is None else {"mover": cal_mv.name, "source": str(calibration)
