@@ -153,3 +153,19 @@ def test_predicted_poses_advance_the_measurements_over_the_delay():
     np.testing.assert_array_equal(predicted_poses(measured, 0, D, Ts), measured[0])   # no velocity yet
     np.testing.assert_allclose(predicted_poses(measured, 2, D, Ts, window=w)[0],       # the window shortens
                                measured[2, 0] + (measured[2, 0] - measured[0, 0]) * D / (2 * Ts), rtol=1e-12)
+
+
+def test_the_plant_holds_the_mover_mover_wrench_of_the_middle_of_the_period():
+    """The poses the plant's held wrench is taken at are the movers' poses half the span on at their
+    velocities (system-frame velocity, body rates): for a body moving at constant velocity and
+    turning at a constant rate, the true poses at the span's middle."""
+    from wrenchtab.sim.fleet import _mid_period
+    from wrenchtab.sim.plant import RigidBody
+    v, w, span = np.array([0.3, -0.2, 0.01]), np.array([0.0, 0.0, 0.7]), 1e-3
+    p0 = np.array([[0.1, 0.2, 0.017, 0.0, 0.0, 0.4], [-0.3, 0.0, 0.017, 0.0, 0.0, -1.0]])
+    states = [RigidBody.state(p, v * s, w * s) for p, s in zip(p0, (1.0, -1.0))]
+    mid = _mid_period(p0, states, span)
+    for j, s in enumerate((1.0, -1.0)):
+        np.testing.assert_allclose(mid[j, :3], p0[j, :3] + 0.5 * span * s * v, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(mid[j, 3:], p0[j, 3:] + 0.5 * span * s * w, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(p0[0], [0.1, 0.2, 0.017, 0.0, 0.0, 0.4])      # the input is left as it was

@@ -409,11 +409,12 @@ def test_an_offset_centre_of_mass_moves_the_body_as_the_newton_euler_equations_s
 
 
 def test_a_controller_decoupling_at_the_predicted_pose_uses_it_and_it_is_where_the_mover_is(monkeypatch):
-    """decouple_at="predicted": the controller's K is taken at the measured pose advanced over the
-    delay (``predicted_poses`` of the run's own measurements); cruising at 0.1 m/s 5 ms late, that
-    pose lies within micrometres of the true one while the measured one is 0.5 mm behind."""
-    from wrenchtab.sim.controller import predicted_poses
-    from wrenchtab.sim.plant import Plant
+    """decouple_at="predicted": the controller's K is taken at the measured pose advanced by the lead
+    (the delay, half a period, the amplifiers' lag: ``predicted_poses`` of the run's own measurements);
+    cruising at 0.1 m/s 5 ms late, that pose lies within micrometres of where the mover is that lead
+    after the measurement, while the measured one is 0.5 mm behind."""
+    from wrenchtab.sim.controller import predicted_poses, prediction_lead
+    from wrenchtab.sim.plant import Amplifier, Plant
     seen = []
     real = Plant.K
 
@@ -424,18 +425,22 @@ def test_a_controller_decoupling_at_the_predicted_pose_uses_it_and_it_is_where_t
     monkeypatch.setattr(Plant, "K", K)
     tr = TrajectoryBuilder([0.0, 0.0, 0.03, 0, 0, 0]).hold(0.01).move(0.1, 5.0, x=0.015).hold(0.01).build()
     delay = 0.005
-    r = simulate(trajectory=tr, mover="single_disc", decoupling="exact", delay=delay, noise="none",
+    amp = Amplifier(9.0)
+    lead = prediction_lead(delay, 1e-3, amp.tau)
+    assert lead == pytest.approx(delay + 0.5e-3 + 1 / (2 * math.pi * 756.0))
+    r = simulate(trajectory=tr, mover="single_disc", decoupling="exact", delay=delay, noise="none", amplifier=amp,
                  decouple_at="predicted", progress=False)
     assert not r.lost and r.summary["plant"]["decoupled_at"] == "predicted"
     n = len(r.t)
-    controller_poses = np.array(seen[-n:]) if len(seen) >= n else None
-    assert controller_poses is not None
-    expected = np.array([predicted_poses(r.measured, k, delay, 1e-3) for k in range(n)])
+    assert len(seen) >= n
+    controller_poses = np.array(seen[-n:])
+    expected = np.array([predicted_poses(r.measured, k, lead, 1e-3) for k in range(n)])
     np.testing.assert_allclose(controller_poses, expected, rtol=0, atol=1e-15)
     cruise = np.flatnonzero((r.t > 0.1) & (r.t < 0.165))   # the mover's speed settled
     assert cruise.size >= 20
+    there = np.interp(r.t[cruise] + (lead - delay), r.t, r.actual[:, 0])      # x where the lead points
     lag_measured = np.abs(r.measured[cruise, 0] - r.actual[cruise, 0]).min()
-    lag_predicted = np.abs(expected[cruise, 0] - r.actual[cruise, 0]).max()
+    lag_predicted = np.abs(expected[cruise, 0] - there).max()
     assert lag_measured > 4e-4 and lag_predicted < lag_measured / 20, (lag_measured, lag_predicted)
     with pytest.raises(InputError, match="decouple_at = 'now'"):
         simulate(trajectory=tr, mover="single_disc", decoupling="exact", decouple_at="now", progress=False)

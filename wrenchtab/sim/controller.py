@@ -247,10 +247,17 @@ class PIDController:
         return g.kp * e + g.ki * self.integral + g.kd * self.de_f + self.feedforward
 
 
+def prediction_lead(delay, Ts, amplifier_tau):
+    """(s) How far ahead of its measurement a controller takes its model: the measurement's ``delay``,
+    half the control period ``Ts`` (the currents act over the whole period: the middle is their
+    average to second order) and the amplifiers' time constant (their currents lag the command)."""
+    return delay + 0.5 * Ts + amplifier_tau
+
+
 def predicted_poses(measured, k, delay, Ts, window=PREDICT_WINDOW):
-    """(..., 6) the poses now, predicted from the measurements: the latest (``measured[k]``, ``delay``
-    (s) old) advanced over the delay at the velocity of the last ``window`` periods (fewer at the
-    start). ``measured`` (T, ..., 6) m and rad (yaw unwrapped), one per control period ``Ts`` (s);
+    """(..., 6) the poses ``delay`` (s) after the latest measurement ``measured[k]``, predicted at the
+    velocity of the last ``window`` periods (fewer at the start): with the measurement's age, the
+    poses now; with ``prediction_lead``, where the model is taken. ``measured`` (T, ..., 6) m and rad (yaw unwrapped), one per control period ``Ts`` (s);
     at constant acceleration a the prediction lags by a delay (delay + window Ts) / 2."""
     w = min(window, k)
     if w == 0:

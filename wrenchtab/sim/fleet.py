@@ -11,14 +11,16 @@ and one of three allocations turns the N wrenches into the stator's currents:
 ``exclusive``   each coil in two active sets is given to the nearer mover only; each mover decouples
                 on the coils it keeps (the commercial systems' rule of one mover per coil).
 
-The controller takes its model at the poses the movers are predicted to be at now: the measured
-poses (7 ms old) advanced over the delay at their measured velocity (``decouple_at``); with an
-interaction table the mover-mover wrench at those poses is fed forward in all three
-(``feedforward_at``).
+The controller takes its model at the poses the movers are predicted to be at while its currents
+act: the measured poses (7 ms old) advanced at their measured velocity over the delay, half a period
+and the amplifiers' lag (``controller.prediction_lead``; ``decouple_at``); with an interaction table
+the mover-mover wrench at those poses is fed forward in all three (``feedforward_at``).
 The plant advances every mover under every coil whose centre lies within ``PLANT_REACH`` of it in
 its own frame (the square turning with it: the field maps reach so far in the mover's frame; the
-plant's own field model, as for one mover), plus the mover-mover wrench at the true poses: the exact
-fields every ``exact_every`` periods, held in between (or an interaction table given to the plant).
+plant's own field model, as for one mover), plus the mover-mover wrench at the true poses half a
+period on (the movers' velocities; there the held wrench is the period's average to second order):
+the exact fields every ``exact_every`` periods, held in between (or an interaction table given to
+the plant).
 A mover is lost as one mover is (``run.LOSS_LIMITS``), and the run stops with the first loss.
 """
 from dataclasses import dataclass
@@ -35,7 +37,7 @@ from wrenchtab.runtime.allocation import METHODS, allocate_currents
 from wrenchtab.runtime.yaw_unwrap import YawUnwrapper
 
 from .controller import (AXES, DECOUPLE_POSES, KICK_THRESHOLD, PIDController, derivative_time_constant_for,
-                         predicted_poses, resolve_gains)
+                         predicted_poses, prediction_lead, resolve_gains)
 from .experiments import DEG, END_HOLD, HALBACH_Z, START_HOLD, THESIS_DAMPING, THESIS_DELAY
 from .plant import Amplifier, G, Plant, RigidBody
 from .run import CONTROL_RATE, DEFAULT_SUBSTEPS, LOSS_LIMITS, CURRENT_CUTOFF, _noise_vector
@@ -196,6 +198,17 @@ def naive_allocation(allocation, own, centers, poses, wrenches, rows, limit, met
     return sat
 
 
+def _mid_period(poses, states, span):
+    """(N, 6) the poses half ``span`` (s) on at the movers' velocities (system-frame velocity, body
+    rates as the angle rates: a few degrees of tilt at most), where a wrench held over ``span`` is its
+    average to second order."""
+    out = poses.copy()
+    for j, y in enumerate(states):
+        out[j, :3] += 0.5 * span * y[3:6]
+        out[j, 3:] += 0.5 * span * y[10:13]
+    return out
+
+
 def get_fleet_experiment(name):
     if isinstance(name, FleetExperiment):
         return name
@@ -238,9 +251,9 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     interaction : str, path or InteractionTable, optional
         The controller's mover-mover wrench (fed forward); default none.
     decouple_at : {"predicted", "measured"}
-        The poses the movers are decoupled at (their K): the measured poses advanced over the camera
-        delay at their measured velocity (``controller.predicted_poses``, default) or the measured
-        poses themselves (7 ms old, 2.1 mm behind at 300 mm/s). The coils that deliver the fed-forward
+        The poses the movers are decoupled at (their K): the measured poses advanced at their measured
+        velocity over ``controller.prediction_lead`` (the camera delay, half a period, the amplifiers'
+        lag: 7.7 ms; default) or the measured poses themselves (7 ms old, 2.1 mm behind at 300 mm/s). The coils that deliver the fed-forward
         mover-mover wrench (up to 16 N and 3 N m along fleet-pass) through a K 2.1 mm off miss it by up
         to 6 N and 0.13 N m; through the predicted poses' K by 0.6 N and 0.04 N m.
     feedforward_at : {"predicted", "reference", "measured"}
@@ -332,6 +345,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     ext = np.zeros((N, 6))
     bar = reporter(progress, f"simulate {name} ({allocation})", "cycle", total=n_ticks)
     pose = np.empty(6)
+    lead = prediction_lead(dsteps * h, Ts, amplifier.tau)
     for k in range(n_ticks):
         act = np.empty((N, 6))
         for j in range(N):
@@ -358,7 +372,7 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         try:
             at = {"measured": m, "reference": ref[k]}
             if "predicted" in (decouple_at, feedforward_at):
-                at["predicted"] = predicted_poses(rec_meas, k, dsteps * h, Ts)
+                at["predicted"] = predicted_poses(rec_meas, k, lead, Ts)
             model_at = at[decouple_at]
             d = fleet.decouple(model_at, clamp=True)
             ff_w = np.zeros((N, 6)) if it is None else (   # decouple has the wrench at its own poses
@@ -386,15 +400,16 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         for j in range(N):
             under = coils_within(centers[live], act[j], 0.2032)
             peak[k, j] = np.abs(i_now[live[under]]).max() if under.any() else 0.0
-        # the plant: mover-mover wrench at the true poses, held over the period; every mover under
+        # the plant: mover-mover wrench at the true poses half a period on, held over the period; every mover under
         # every coil within reach
         j = None
         try:
             if pit == "exact":
                 if k % exact_every == 0:
-                    ext = pfleet.interaction(act, model="exact", order=exact_order, reaction=True)
+                    ext = pfleet.interaction(_mid_period(act, ys, Ts * exact_every), model="exact",
+                                             order=exact_order, reaction=True)
             else:
-                ext = pfleet.interaction(act, model="table")
+                ext = pfleet.interaction(_mid_period(act, ys, Ts), model="table")
             for j in range(N):
                 near = live[coils_within(centers[live], act[j], PLANT_REACH)]
                 states, _ = plant.advance(ys[j], i_now[near], cmd[near], near, Ts, substeps, body=bodies[j],

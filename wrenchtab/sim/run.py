@@ -25,7 +25,8 @@ from wrenchtab.runtime.allocation import METHODS, allocate_currents
 from wrenchtab.runtime.yaw_unwrap import YawUnwrapper
 
 from .controller import (AXES, DECOUPLE_POSES, INTEGRAL_RATIO, KICK_THRESHOLD, NOISE_PRESETS, PIDController,
-                         controlled_axes, derivative_time_constant_for, predicted_poses, resolve_gains)
+                         controlled_axes, derivative_time_constant_for, predicted_poses, prediction_lead,
+                         resolve_gains)
 from .experiments import get_experiment
 from .plant import Amplifier, G, Plant, damping_vector
 from .trajectory import Trajectory, read_trajectory_csv
@@ -261,8 +262,8 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         cameras, 1000 Hz); its laser sensors report at 500 Hz (Section 6.3).
     decouple_at : {"measured", "predicted"}
         The pose the mover is decoupled at: the measured one (default, the thesis' controller) or the
-        measured one advanced over ``delay`` at its measured velocity (``controller.predicted_poses``;
-        needs a sample every control period).
+        measured one advanced at its measured velocity over ``controller.prediction_lead`` (the delay,
+        half a control period and the amplifiers' lag; needs a sample every control period).
     noise : None, str or array-like (6,)
         Measurement noise: standard deviations (m, rad) or a preset of thesis Table 5.3
         ("proto64-lasers", "proto64-cameras", "magfloor-cameras"); default the experiment's
@@ -400,6 +401,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
                              f"{1.0 / h:g} Hz (e.g. {CONTROL_RATE:g} or {CONTROL_RATE / 2:g} Hz)")
     if decouple_at not in DECOUPLE_POSES:
         raise InputError(f"decouple_at = {decouple_at!r}; expected one of {list(DECOUPLE_POSES)}")
+    lead = prediction_lead(dsteps * h, Ts, amplifier.tau)
     if decouple_at == "predicted" and hold > substeps:
         raise InputError(f"decouple_at = 'predicted' with a sensor sample rate of {1.0 / (hold * h):g} Hz; the "
                          f"prediction needs a sample every control period ({CONTROL_RATE:g} Hz)")
@@ -511,7 +513,7 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
             # control and decoupling
             w = pid(ref[k], m)
             rec_w[k] = w
-            mk = m if decouple_at == "measured" else predicted_poses(rec_meas, k, dsteps * h, Ts)
+            mk = m if decouple_at == "measured" else predicted_poses(rec_meas, k, lead, Ts)
             try:
                 if decoupling == "exact":
                     if coil_table:  # the table's rule (the rotating square), with the plant's own K
