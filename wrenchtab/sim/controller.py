@@ -44,7 +44,7 @@ INTEGRAL_RATIO = 1.0 / 7.0  # integral zero / natural frequency
 # cycle, and during a ramp |de/dt| < |dx/dt|, so ramps keep the reference rate.
 KICK_THRESHOLD = (0.1, 0.1, 0.1, 1.0, 1.0, 1.0)
 # The poses a controller may take its model at (its decoupling, a fed-forward wrench): the measured
-# ones, or those predicted from them over the measurement delay (``predicted_poses``).
+# ones, or those predicted from them over the prediction lead (``predicted_poses``).
 DECOUPLE_POSES = ("measured", "predicted")
 PREDICT_WINDOW = 5        # control periods over which a measured velocity is taken
 
@@ -254,12 +254,13 @@ def prediction_lead(delay, Ts, amplifier_tau):
     return delay + 0.5 * Ts + amplifier_tau
 
 
-def predicted_poses(measured, k, delay, Ts, window=PREDICT_WINDOW):
-    """(..., 6) the poses ``delay`` (s) after the latest measurement ``measured[k]``, predicted at the
-    velocity of the last ``window`` periods (fewer at the start): with the measurement's age, the
-    poses now; with ``prediction_lead``, where the model is taken. ``measured`` (T, ..., 6) m and rad (yaw unwrapped), one per control period ``Ts`` (s);
-    at constant acceleration a the prediction lags by a delay (delay + window Ts) / 2."""
+def predicted_poses(measured, k, lead, Ts, window=PREDICT_WINDOW):
+    """(..., 6) the poses ``lead`` (s) after the latest measurement ``measured[k]``, predicted at the
+    velocity of the last ``window`` periods (fewer at the start): with the measurement's age as the
+    lead, the poses now; with ``prediction_lead``, where the model is taken. ``measured`` (T, ..., 6)
+    m and rad (yaw unwrapped), one per control period ``Ts`` (s); at constant acceleration a the
+    prediction falls short by a lead (lead + window Ts) / 2."""
     w = min(window, k)
     if w == 0:
         return measured[k].copy()
-    return measured[k] + (measured[k] - measured[k - w]) * (delay / (w * Ts))
+    return measured[k] + (measured[k] - measured[k - w]) * (lead / (w * Ts))

@@ -253,9 +253,9 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
     decouple_at : {"predicted", "measured"}
         The poses the movers are decoupled at (their K): the measured poses advanced at their measured
         velocity over ``controller.prediction_lead`` (the camera delay, half a period, the amplifiers'
-        lag: 7.7 ms; default) or the measured poses themselves (7 ms old, 2.1 mm behind at 300 mm/s). The coils that deliver the fed-forward
-        mover-mover wrench (up to 16 N and 3 N m along fleet-pass) through a K 2.1 mm off miss it by up
-        to 6 N and 0.13 N m; through the predicted poses' K by 0.6 N and 0.04 N m.
+        lag: 7.7 ms; default) or the measured poses themselves (7 ms old, 2.1 mm behind at
+        300 mm/s). The coils that deliver the fed-forward mover-mover wrench (up to 16 N and 3 N m
+        along fleet-pass) through a K 2.1 mm off miss it by up to 6 N and 0.13 N m.
     feedforward_at : {"predicted", "reference", "measured"}
         The poses the fed-forward wrench is taken at: the predicted poses (default), the
         trajectories' poses of the current period, or the measured ones. Along fleet-pass the turning
@@ -400,8 +400,8 @@ def simulate_fleet(experiment, table, *, allocation="joint", method="pinv", inte
         for j in range(N):
             under = coils_within(centers[live], act[j], 0.2032)
             peak[k, j] = np.abs(i_now[live[under]]).max() if under.any() else 0.0
-        # the plant: mover-mover wrench at the true poses half a period on, held over the period; every mover under
-        # every coil within reach
+        # the plant: mover-mover wrench at the true poses half a period on, held over the period;
+        # every mover under every coil within reach
         j = None
         try:
             if pit == "exact":
