@@ -164,6 +164,35 @@ def pass_profile_rows(path, clearance=0.05, offsets=np.linspace(-0.6, 0.6, 13)):
     return rows
 
 
+PASS_ERROR_HEADER = ["table", "relative positions", "max error Fx N", "max error Fy N", "max error Tz N m",
+                     "rms error Fy N", "rms error Tz N m"]
+
+
+def pass_error_rows(paths, clearance=0.05, span=0.45, step=0.002):
+    """Interaction tables against the exact wrench (order 4, the plant's) along fleet-pass at
+    ``step`` m of relative x over +-``span`` m (the lines ``clearance`` m apart, edges parallel): the
+    largest and rms errors of the wrench on the second mover, one row per table in ``paths``."""
+    from wrenchtab.runtime.interaction import InteractionTable
+    from wrenchtab.sim.fleet import HALBACH_SIDE, MID
+    its = [InteractionTable.load(p) for p in paths]
+    mv = its[0].source
+    dy = 0.5 * (HALBACH_SIDE + clearance)
+    offsets = np.linspace(-span, span, int(round(2 * span / step)) + 1)
+    err = np.zeros((len(its), len(offsets), 6))
+    for k, dx in enumerate(offsets):
+        a = np.array([-dx / 2, MID + dy, Z, 0.0, 0.0, 0.0])
+        b = np.array([dx / 2, MID - dy, Z, 0.0, 0.0, 0.0])
+        ex = interaction_wrench(mv, a, mv, b, order=4)
+        for j, it in enumerate(its):
+            err[j, k] = it.wrench(a, b) - ex
+    rows = []
+    for p, e in zip(paths, err):
+        big, rms = np.abs(e).max(axis=0), np.sqrt((e ** 2).mean(axis=0))
+        rows.append([str(Path(p).name), str(len(offsets)), f"{big[0]:.4f}", f"{big[1]:.4f}", f"{big[5]:.5f}",
+                     f"{rms[1]:.4f}", f"{rms[5]:.5f}"])
+    return rows
+
+
 def allocation_cost_rows(table, clearances=(0.05, 0.04, 0.03, 0.02), offsets=(0.0, 0.2), lateral=10.0):
     """What the two naive allocations miss, open loop: two level movers side by side (``clearances``
     m edge to edge, the midline on a coil row as in fleet-pass; the second ``offsets`` m along x),
@@ -380,6 +409,8 @@ def run(quick=False):
                           interaction_table_rows(INTERACTION),
                           ["poses", "pairs", "median rel", "95th pct rel", "max rel", "median N", "max N",
                            "median largest |F| N"]))
+            notes += ("\n\nAlong fleet-pass (50 mm apart, edges parallel; the exact wrench at 2 mm steps of "
+                      "relative x):\n\n" + md(pass_error_rows([INTERACTION]), PASS_ERROR_HEADER))
         _plot(gaps, f0, -w90[:, 0], g_cur, g_stab)
         notes += f"\n\nPlot: `{IMG.relative_to(REPO)}`."
     header = ["clearance mm", "Fx aligned N (attraction > 0)", "Fx turned 90 deg N", "|dF/dgap| aligned N/m",

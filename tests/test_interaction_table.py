@@ -71,13 +71,35 @@ def test_table_against_the_exact_wrench_between_nodes(four_table):
     pairs = _random_pairs(FOUR, FOUR, 60, seed=11)
     e = _errors(four_table, FOUR, FOUR, pairs)
     assert len(e) == 60
-    # measured: force median 6.7e-4, max 1.25e-2 of the pair's largest force component; torque
-    # median 1.6e-4 of that force x 50 mm
+    # measured: force median 4.0e-4, max 1.1e-2 of the pair's largest force component; torque
+    # median 1.1e-4 of that force x 50 mm
     assert np.median(e[:, 0]) < 2e-3 and e[:, 0].max() < 3e-2, (np.median(e[:, 0]), e[:, 0].max())
     assert np.median(e[:, 1]) < 1e-3, np.median(e[:, 1])
     # beyond the table's largest clearance the wrench counts as zero
     sp, tp = _random_pairs(FOUR, FOUR, 1, seed=3, c_range=(0.21, 0.3))[0]
     assert np.all(four_table.wrench(sp, tp) == 0.0)
+
+
+def test_the_clearance_envelope_carries_the_steep_fall_with_clearance():
+    """Bearing and relative yaw on nodes, clearance anywhere between 6 and 150 mm: only the clearance
+    axis interpolates. Eight clearance nodes span 5-200 mm while the wrench falls by orders of
+    magnitude; interpolated over the envelope the error is a small fraction of what interpolating the
+    wrench itself gives (measured: envelope median 2.6e-4, max 1.4e-3; the wrench itself median
+    4.8e-3, max 1.7e-2)."""
+    it = InteractionTable(build_interaction_table(FOUR, n_clearance=8, n_bearing=8, n_yaw=4, progress=False))
+    g = np.exp(it.log_g)
+    assert np.all(np.diff(g) < 0) and g[0] / g[-1] > 100      # the envelope falls steeply and smoothly
+    rng = np.random.default_rng(2)
+    e = []
+    for _ in range(20):
+        c = rng.uniform(0.006, 0.15)
+        th, psi = 0.5 * math.pi * rng.integers(0, 8) / 8, 0.5 * math.pi * rng.integers(0, 4) / 4
+        r = centre_distance(FOUR, FOUR, c, th, psi)
+        sp, tp = np.array([0, 0, 0.02, 0, 0, 0.0]), np.array([r * math.cos(th), r * math.sin(th), 0.02, 0, 0, psi])
+        ref = interaction_wrench(FOUR, sp, FOUR, tp, order=6)
+        e.append(np.abs(it.wrench(sp, tp) - ref)[:3].max() / np.abs(ref[:3]).max())
+    assert len(e) == 20
+    assert np.median(e) < 1e-3 and max(e) < 5e-3, (np.median(e), max(e))
 
 
 @pytest.mark.parametrize("mv, sign", [(_alternating(FOUR), -1), (_skewed(wrenchtab.get_mover("single_disc")), 0)])
@@ -90,8 +112,8 @@ def test_symmetry_reductions_against_the_exact_wrench(mv, sign):
     assert math.isclose(tab["period_rad"], math.pi / 2 if sign else 2 * math.pi)
     e = _errors(InteractionTable(tab), mv, mv, _random_pairs(mv, mv, 30, seed=5))
     # a wrong sign or turn in a reduction errs by the wrench itself (order 1); the coarse tables'
-    # interpolation, measured: sign -1 median 6.8e-3, max 2.8e-2; no symmetry (32 bearings a turn)
-    # median 1.4e-2, max 4.7e-2
+    # interpolation, measured: sign -1 median 2.4e-3, max 1.0e-2; no symmetry (32 bearings a turn)
+    # median 1.3e-2, max 4.6e-2
     assert np.median(e[:, 0]) < 2.5e-2 and e[:, 0].max() < 8e-2, (np.median(e[:, 0]), e[:, 0].max())
 
 

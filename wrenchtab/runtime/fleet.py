@@ -379,7 +379,7 @@ class Fleet:
         """The interaction tables' wrenches on each mover into the fleet's buffer (poses checked)."""
         if self._inter_one is not None:
             it = self._inter_one
-            code = _fast_inter.all_pairs(it.W, it.c_min, it.c_max, it.period, it.signs[0], it.signs[1],
+            code = _fast_inter.all_pairs(it.V, it.log_g, it.c_min, it.c_max, it.period, it.signs[0], it.signs[1],
                                          self._bounds, P, it._scratch, it._weights, it._index, it._acc, self._pair,
                                          self._inter)
             if code >= 0:

@@ -9,6 +9,16 @@ from wrenchtab.physics.presets import get_mover, mover_from_dict
 from .kernels import interaction as _fast
 
 
+def envelope(W):
+    """(n_c,) the clearance envelope of an interaction table W (n_c, n_theta, n_psi, 6): the rms of the
+    force components over each clearance's nodes (a slice without force: the smallest positive rms of
+    the others, 1 when there is none). Smooth in clearance, positive, in the force's units."""
+    g = np.sqrt(np.mean(np.asarray(W, dtype=np.float64)[..., :3] ** 2, axis=(1, 2, 3)))
+    positive = g[np.isfinite(g) & (g > 0.0)]
+    floor = positive.min() if positive.size else 1.0
+    return np.where(np.isfinite(g) & (g > 0.0), g, floor)
+
+
 def _same(a, b):
     return json.dumps(a.describe(), sort_keys=True) == json.dumps(b.describe(), sort_keys=True)
 
@@ -25,6 +35,11 @@ class InteractionTable:
         self.W = np.ascontiguousarray(table["W"], dtype=np.float64)
         if self.W.ndim != 4 or self.W.shape[3] != 6 or self.W.shape[0] < 3:
             raise InputError(f"interaction table W has shape {self.W.shape}; expected (n_c >= 3, n_bearing, n_yaw, 6)")
+        if not np.all(np.isfinite(self.W)):
+            raise InputError("interaction table W holds values that are not finite")
+        g = envelope(self.W)
+        self.V = np.ascontiguousarray(self.W / g[:, None, None, None])    # what the kernel interpolates
+        self.log_g = np.log(g)
         self.c_min = float(table["c_min_m"])
         self.c_max = float(table["c_max_m"])
         self.period = float(table["period_rad"])
@@ -66,7 +81,7 @@ class InteractionTable:
         """Kernel call: the wrench of mover a on mover b (rows of ``bounds`` (N, 4), ``poses`` (N, 6))
         into ``out`` (6,); returns the clearance or a negative code (``check``)."""
         s_s, s_t = self.signs
-        return _fast.pair_wrench(self.W, self.c_min, self.c_max, self.period, s_s, s_t, bounds, poses, a, b,
+        return _fast.pair_wrench(self.V, self.log_g, self.c_min, self.c_max, self.period, s_s, s_t, bounds, poses, a, b,
                                  self._scratch, self._weights, self._index, self._acc, out)
 
     def check(self, code, a, b):

@@ -1,14 +1,17 @@
 """The mover-mover wrench from an interaction table (``wrenchtab.tables.interaction``) at run time.
 
-W (n_c, n_theta, n_psi, 6) on s = sqrt((c - c_min) / (c_max - c_min)) uniform on [0, 1] and theta,
-psi uniform over ``period`` (periodic). Interpolation is Catmull-Rom (cubic, C1) along each axis;
-along s the nodes beyond the ends are extrapolated quadratically from the three nearest. With
-period = pi/2 the angles are first reduced to one period with the quarter-turn signs s_s, s_t:
-W(theta, psi + 90 deg) = s_t W(theta, psi), W(theta + 90 deg, psi) = s_s s_t R_z(90 deg) W(theta, psi),
-and the same relations give the interpolation's neighbours beyond the period's ends. Along psi the
-interpolation stays within a quarter turn (nodes beyond it are extrapolated from its own): the wrench
-at fixed clearance has a kink wherever the footprints' edges turn parallel.
-Nothing is allocated.
+V (n_c, n_theta, n_psi, 6) on s = sqrt((c - c_min) / (c_max - c_min)) uniform on [0, 1] and theta,
+psi uniform over ``period`` (periodic): the table's wrench divided by its clearance envelope g (one
+positive number per clearance node, ``wrenchtab.runtime.interaction.envelope``). g holds the steep
+fall of the wrench with clearance (28x from 10 to 50 mm between two Halbach movers), so what is
+interpolated varies slowly; log g is interpolated with the same weights and the result multiplied by
+g. Interpolation is Catmull-Rom (cubic, C1) along each axis; along s the nodes beyond the ends are
+extrapolated quadratically from the three nearest. With period = pi/2 the angles are first reduced
+to one period with the quarter-turn signs s_s, s_t: W(theta, psi + 90 deg) = s_t W(theta, psi),
+W(theta + 90 deg, psi) = s_s s_t R_z(90 deg) W(theta, psi), and the same relations give the
+interpolation's neighbours beyond the period's ends. Along psi the interpolation stays within a
+quarter turn (nodes beyond it are extrapolated from its own): the wrench at fixed clearance has a
+kink wherever the footprints' edges turn parallel. Nothing is allocated.
 """
 import math
 
@@ -55,10 +58,11 @@ def _fold(t, lo, hi, i, w, idx):
 
 
 @realtime_kernel
-def pair_wrench(W, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, scratch, weights, index, acc, out):
+def pair_wrench(V, log_g, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, scratch, weights, index, acc, out):
     """Wrench (6,) of mover a on mover b (force on b, torque about b's origin, system frame) into out.
 
-    bounds (N, 4) footprints (x_min, x_max, y_min, y_max) and poses (N, 6); scratch (2, 4, 2),
+    V (n_c, n_theta, n_psi, 6) the table over its envelope and log_g (n_c,) the envelope's log
+    (module docstring); bounds (N, 4) footprints (x_min, x_max, y_min, y_max) and poses (N, 6); scratch (2, 4, 2),
     weights (3, 4), index (3, 4) int and acc (3, 6) scratch. Returns the clearance c (m); -1.0 when
     the footprints overlap and -2.0 - c when c < c_min (out untouched in both). Beyond c_max out is
     zero."""
@@ -93,7 +97,7 @@ def pair_wrench(W, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, scratch,
         if (kti * (1 if s_s * s_t < 0 else 0) + kpi * (1 if s_t < 0 else 0)) % 2 == 1:
             sign = -1.0
         turns = kti
-    nc, nt, npsi = W.shape[0], W.shape[1], W.shape[2]
+    nc, nt, npsi = V.shape[0], V.shape[1], V.shape[2]
     u = math.sqrt((c - c_min) / (c_max - c_min)) * (nc - 1)
     v = theta / period * nt
     w = psi / period * npsi
@@ -134,11 +138,15 @@ def pair_wrench(W, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, scratch,
                 if f != 0.0:
                     i = index[0, p]
                     for r in range(6):
-                        acc[t, r] += f * W[i, bq, de, r]
+                        acc[t, r] += f * V[i, bq, de, r]
     for k in (0, 3):                  # R_z(-90 deg), 1, R_z(+90 deg) on the three accumulators
         out[k] = acc[1, k] + acc[0, k + 1] - acc[2, k + 1]
         out[k + 1] = acc[1, k + 1] - acc[0, k] + acc[2, k]
         out[k + 2] = acc[0, k + 2] + acc[1, k + 2] + acc[2, k + 2]
+    lg = 0.0                          # the envelope at c
+    for p in range(4):
+        lg += weights[0, p] * log_g[index[0, p]]
+    scale = sign * math.exp(lg)
     # source yaw frame (turned by the bearing's quarter turns) -> system frame
     ang = ys + turns * 0.5 * math.pi
     ca = math.cos(ang)
@@ -146,14 +154,14 @@ def pair_wrench(W, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, scratch,
     for k in (0, 3):
         x = out[k]
         y = out[k + 1]
-        out[k] = sign * (ca * x - sa * y)
-        out[k + 1] = sign * (sa * x + ca * y)
-        out[k + 2] = sign * out[k + 2]
+        out[k] = scale * (ca * x - sa * y)
+        out[k + 1] = scale * (sa * x + ca * y)
+        out[k + 2] = scale * out[k + 2]
     return c
 
 
 @realtime_kernel
-def all_pairs(W, c_min, c_max, period, s_s, s_t, bounds, poses, scratch, weights, index, acc, pair, out):
+def all_pairs(V, log_g, c_min, c_max, period, s_s, s_t, bounds, poses, scratch, weights, index, acc, pair, out):
     """out (N, 6): the sum of every other mover's wrench on each (one table serving every pair); pair
     (6,) scratch. Returns -1 on success, else a * N + b of the first pair closer than c_min (or
     overlapping) -- the separation check comes first in the fleet, so this only happens when the
@@ -166,7 +174,8 @@ def all_pairs(W, c_min, c_max, period, s_s, s_t, bounds, poses, scratch, weights
         for b in range(n):
             if a == b:
                 continue
-            c = pair_wrench(W, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, scratch, weights, index, acc, pair)
+            c = pair_wrench(V, log_g, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, scratch, weights, index, acc,
+                            pair)
             if c < 0.0:
                 return a * n + b
             if c < c_max:
