@@ -113,6 +113,12 @@ def critical_stiffness(table):
 
 
 INTERACTION = REPO / "tables" / "halbach_interaction.h5"
+FLEET_TABLE = REPO / "tables" / "halbach_fleet.h5"     # halbach.h5 widened to a 288 mm reach (docs/fleet.md, Reach)
+
+
+def fleet_table():
+    """The coil table the fleet flies with: tables/halbach_fleet.h5 when built, else tables/halbach.h5."""
+    return FLEET_TABLE if FLEET_TABLE.exists() else REPO / "tables" / "halbach.h5"
 
 
 def interaction_table_rows(path, n=40, seed=4):
@@ -472,18 +478,19 @@ def loop_rows(experiments=("fleet-pass", "fleet-swap", "fleet-four"), allocation
                 f"{100 * r.summary['saturation']['cycles'] / max(1, len(r.t)):.1f}",
                 f"{r.summary['wall_time_s']:.0f}"]
 
+    ft = fleet_table()
     rows = []
     for name in experiments:
         rows.append(_fly(name, "mover 0 alone", lambda: alone(name), None))
         for a in allocations:
-            rows.append(_fly(name, a, lambda: _row(name, a, simulate_fleet(name, hb, allocation=a,
+            rows.append(_fly(name, a, lambda: _row(name, a, simulate_fleet(name, ft, allocation=a,
                                                                            interaction=interaction, progress=False)),
-                             interaction))
+                             (interaction, ft.name)))
     return rows
 
 
 def _fly(name, label, run, setup):
-    """The row (name, label) flown with ``setup`` (the interaction table given, or None): kept from
+    """The row (name, label) flown with ``setup`` (what it was flown with: tables, or None): kept from
     this commit's earlier run, or ``run()`` and kept."""
     import json
     path, kept = _kept_rows()
@@ -541,8 +548,9 @@ LOOP_HEADER = ["experiment", "allocation", "lost", "max xy error mm (per mover)"
 
 
 def run_loop(quick=False):
-    """fleet-loop: the three fleet experiments under the three allocations (tables/halbach.h5 and, when
-    built, tables/halbach_interaction.h5 for the feed-forward and the plant's mover-mover wrench)."""
+    """fleet-loop: the three fleet experiments under the three allocations (``fleet_table()`` for the
+    fleet, tables/halbach.h5 for the mover alone and, when built, tables/halbach_interaction.h5 for the
+    feed-forward)."""
     hb = REPO / "tables" / "halbach.h5"
     title = "fleet-loop: several Halbach movers in closed loop, three allocations"
     if quick or not hb.exists():
@@ -550,7 +558,8 @@ def run_loop(quick=False):
     inter = INTERACTION if INTERACTION.exists() else None
     rows = (limit_rows(inter) if inter is not None else []) + loop_rows(interaction=inter)
     return {"title": title, "header": LOOP_HEADER, "rows": rows,
-            "notes": ("Thesis plant and gains (7 ms delay, MagFloor cameras, the cover sheet's damping, 10 A "
+            "notes": (f"The fleet decoupled by {fleet_table().relative_to(REPO)}. "
+                      "Thesis plant and gains (7 ms delay, MagFloor cameras, the cover sheet's damping, 10 A "
                       "amplifiers, 9 A controller limit, pinv allocation); 50 mm closest clearance; the plant's "
                       "mover-mover wrench from the exact fields (order 3) every period, the controller's "
                       + ("from tables/halbach_interaction.h5 at the movers' poses predicted over the camera "

@@ -57,6 +57,20 @@ def test_shipped_paper_specs_are_the_papers_table_3():
     assert s2.axes[2].values[0] == pytest.approx(0.02435) and s2.shape == (21, 21, 7, 3, 3)
 
 
+def test_the_shipped_fleet_spec_is_halbach_widened_on_the_same_grid():
+    """tables/halbach_fleet.toml: halbach.toml with x, y out to 288 mm (docs/fleet.md, Reach) on the
+    same nodes, so every node of the shipped table is a node of the fleet table."""
+    h, f = load_spec(REPO / "tables" / "halbach.toml"), load_spec(REPO / "tables" / "halbach_fleet.toml")
+    assert (f.kind, f.mover.name, f.stator.name, f.dtype, f.activation, f.model) == \
+        (h.kind, h.mover.name, h.stator.name, h.dtype, h.activation, h.model)
+    for a, b in zip(h.axes, f.axes):
+        if a.name in ("x", "y"):
+            assert b.values[-1] == pytest.approx(0.288) and b.size == 121
+            np.testing.assert_allclose(b.values[:a.size], a.values, rtol=0, atol=1e-12)
+        else:
+            np.testing.assert_array_equal(a.values, b.values)
+
+
 def test_entries_equal_wrench_matrix_at_grid_poses(tmp_path):
     spec = load_spec(small_spec(tmp_path, pitch=(-10.0, 10.0, 10.0)))  # roll = pitch axes: mirror
     src = spec.grid_sources

@@ -170,7 +170,7 @@ def wrench(mover, stator, pose, units, coils, activation, coil_positions, field,
 
 @main.command()
 @click.option("--mover", default=None, metavar="NAME",
-              help="Build the shipped spec tables/NAME.toml (single_disc, four_disc, their _paper and _accurate variants, halbach).")
+              help="Build the shipped spec tables/NAME.toml (single_disc, four_disc, their _paper and _accurate variants, halbach, halbach_fleet).")
 @click.option("--spec", "spec_path", default=None, type=click.Path(dir_okay=False), metavar="FILE",
               help="Build any other TOML table spec.")
 @click.option("--out", default=None, type=click.Path(dir_okay=False), metavar="PATH",
