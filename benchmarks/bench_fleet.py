@@ -473,7 +473,7 @@ def loop_rows(experiments=("fleet-pass", "fleet-swap", "fleet-four"), allocation
         exp = FLEET_EXPERIMENTS[name]
         r, exy, ez, eyaw = _alone(exp.build(exp.clearance)[0], hb)
         return [name, "mover 0 alone", "lost at %.3f s" % r.lost["time_s"] if r.lost else "no",
-                f"{exy * 1e3:.3f}", f"{ez * 1e3:.3f}", f"{math.degrees(eyaw):.3f}",
+                f"{exy * 1e3:.3f}", f"{ez * 1e3:.3f}", f"{math.degrees(eyaw):.4f}",
                 f"{r.summary['currents']['peak_A']:.2f}",
                 f"{100 * r.summary['saturation']['cycles'] / max(1, len(r.t)):.1f}",
                 f"{r.summary['wall_time_s']:.0f}"]
@@ -517,7 +517,7 @@ def _row(label, allocation, f):
     return [label, allocation, lost,
             " / ".join(f"{max(m['tracking_error']['x']['max'], m['tracking_error']['y']['max']) * 1e3:.3f}" for m in ms),
             " / ".join(f"{m['tracking_error']['z']['max'] * 1e3:.3f}" for m in ms),
-            " / ".join(f"{math.degrees(m['tracking_error']['yaw']['max']):.3f}" for m in ms),
+            " / ".join(f"{math.degrees(m['tracking_error']['yaw']['max']):.4f}" for m in ms),
             " / ".join(f"{m['peak_current_A']:.2f}" for m in ms),
             " / ".join(f"{100 * m['saturated_fraction']:.1f}" for m in ms),
             f"{s['wall_time_s']:.0f}"]

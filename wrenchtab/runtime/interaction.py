@@ -81,8 +81,8 @@ class InteractionTable:
         """Kernel call: the wrench of mover a on mover b (rows of ``bounds`` (N, 4), ``poses`` (N, 6))
         into ``out`` (6,); returns the clearance or a negative code (``check``)."""
         s_s, s_t = self.signs
-        return _fast.pair_wrench(self.V, self.log_g, self.c_min, self.c_max, self.period, s_s, s_t, bounds, poses, a, b,
-                                 self._scratch, self._weights, self._index, self._acc, out)
+        return _fast.pair_wrench(self.V, self.log_g, self.c_min, self.c_max, self.period, s_s, s_t, bounds, poses,
+                                 a, b, self._scratch, self._weights, self._index, self._acc, out)
 
     def check(self, code, a, b):
         if code == -1.0:

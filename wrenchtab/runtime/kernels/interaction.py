@@ -62,8 +62,8 @@ def pair_wrench(V, log_g, c_min, c_max, period, s_s, s_t, bounds, poses, a, b, s
     """Wrench (6,) of mover a on mover b (force on b, torque about b's origin, system frame) into out.
 
     V (n_c, n_theta, n_psi, 6) the table over its envelope and log_g (n_c,) the envelope's log
-    (module docstring); bounds (N, 4) footprints (x_min, x_max, y_min, y_max) and poses (N, 6); scratch (2, 4, 2),
-    weights (3, 4), index (3, 4) int and acc (3, 6) scratch. Returns the clearance c (m); -1.0 when
+    (module docstring); bounds (N, 4) footprints (x_min, x_max, y_min, y_max) and poses (N, 6);
+    scratch (2, 4, 2), weights (3, 4), index (3, 4) int and acc (3, 6) scratch. Returns the clearance c (m); -1.0 when
     the footprints overlap and -2.0 - c when c < c_min (out untouched in both). Beyond c_max out is
     zero."""
     corners(bounds, poses, a, scratch[0])
