@@ -150,19 +150,24 @@ def interaction_table_rows(path, n=40, seed=4):
     return rows
 
 
+def pass_poses(dx, clearance):
+    """(2, 6) fleet-pass's two movers level at Z, the second ``dx`` m ahead of the first in x, their
+    lines ``clearance`` m apart edge to edge about the midline MID."""
+    from wrenchtab.sim.fleet import HALBACH_SIDE, MID
+    dy = 0.5 * (HALBACH_SIDE + clearance)
+    return np.array([[-dx / 2, MID + dy, Z, 0.0, 0.0, 0.0], [dx / 2, MID - dy, Z, 0.0, 0.0, 0.0]])
+
+
 def pass_profile_rows(path, clearance=0.05, offsets=np.linspace(-0.6, 0.6, 13)):
     """The interaction table against the exact wrench (order 4, the plant's) along fleet-pass: the
     second mover ``offsets`` (m) ahead of the first in x, the lines ``clearance`` apart; the wrench
     on the second mover (Fx, Fy N; Tz N m)."""
     from wrenchtab.runtime.interaction import InteractionTable
-    from wrenchtab.sim.fleet import HALBACH_SIDE, MID
     it = InteractionTable.load(path)
     mv = it.source
-    dy = 0.5 * (HALBACH_SIDE + clearance)
     rows = []
     for dx in offsets:
-        a = np.array([-dx / 2, MID + dy, Z, 0.0, 0.0, 0.0])
-        b = np.array([dx / 2, MID - dy, Z, 0.0, 0.0, 0.0])
+        a, b = pass_poses(dx, clearance)
         ex = interaction_wrench(mv, a, mv, b, order=4)
         tb = it.wrench(a, b)
         rows.append([f"{dx * 1e3:.0f}"] + [f"{v:.3f}" for v in (ex[0], tb[0], ex[1], tb[1])]
@@ -179,15 +184,12 @@ def pass_error_rows(paths, clearance=0.05, span=0.45, step=0.002):
     ``step`` m of relative x over +-``span`` m (the lines ``clearance`` m apart, edges parallel): the
     largest and rms errors of the wrench on the second mover, one row per table in ``paths``."""
     from wrenchtab.runtime.interaction import InteractionTable
-    from wrenchtab.sim.fleet import HALBACH_SIDE, MID
     its = [InteractionTable.load(p) for p in paths]
     mv = its[0].source
-    dy = 0.5 * (HALBACH_SIDE + clearance)
     offsets = np.linspace(-span, span, int(round(2 * span / step)) + 1)
     err = np.zeros((len(its), len(offsets), 6))
     for k, dx in enumerate(offsets):
-        a = np.array([-dx / 2, MID + dy, Z, 0.0, 0.0, 0.0])
-        b = np.array([dx / 2, MID - dy, Z, 0.0, 0.0, 0.0])
+        a, b = pass_poses(dx, clearance)
         ex = interaction_wrench(mv, a, mv, b, order=4)
         for j, it in enumerate(its):
             err[j, k] = it.wrench(a, b) - ex
@@ -249,18 +251,17 @@ def feedforward_miss_rows(table, interaction, lates=(0.0, 0.0021), offsets=np.ar
     its true pose, against what was asked. One row per ``late``: the largest misses over ``offsets``."""
     from wrenchtab import Fleet
     from wrenchtab.physics.wrench_model import WrenchModel
-    from wrenchtab.sim.fleet import HALBACH_SIDE, MID, PLANT_REACH, coils_within
+    from wrenchtab.sim.fleet import PLANT_REACH, coils_within
     fl = Fleet([table, table], clearance=0.005, interaction=interaction)
     wm = WrenchModel(table.mover, table.stator, progress=False)
     centers = table.stator.coil_centers()
-    dy = 0.5 * (HALBACH_SIDE + clearance)
     mg = table.mover.mass * STANDARD_GRAVITY
     w = np.array([[0, 0, mg, 0, 0, 0]] * 2, dtype=float)
     rows = []
     for late in lates:
         miss = []
         for dx in offsets:
-            P = np.array([[-dx / 2, MID + dy, Z, 0, 0, 0.0], [dx / 2, MID - dy, Z, 0, 0, 0.0]])
+            P = pass_poses(dx, clearance)
             ff = fl.interaction(P, model="table")
             d = fl.decouple(P + np.array([[-late, 0, 0, 0, 0, 0], [late, 0, 0, 0, 0, 0]]))
             i = np.zeros(table.stator.n_coils)

@@ -612,7 +612,8 @@ def simulate(experiment=None, table=None, *, trajectory=None, mover=None, stator
         "plant": {"amplifier": amplifier.describe(), "damping": damp.tolist(),
                   "tolerances": None if built is None else {**built.tolerances.describe(), "seed": built.seed},
                   "damping_units": "N s/m (x, y, z), N m s/rad (roll, pitch, yaw)",
-                  "delay_s": dsteps * h, "requested_delay_s": delay, "decoupled_at": decouple_at, "sample_rate_Hz": 1.0 / (hold * h), "noise": noise_name,
+                  "delay_s": dsteps * h, "requested_delay_s": delay, "decoupled_at": decouple_at,
+                  "sample_rate_Hz": 1.0 / (hold * h), "noise": noise_name,
                   "noise_std": sigma.tolist(), "noise_seed": seed, "gravity_m_s2": G,
                   "field_model": plant.wm.model.describe()},
         "controller": {"calibration": None if cal_mv is None else {"mover": cal_mv.name, "source": str(calibration)
